@@ -1,0 +1,22 @@
+"""Frame interface of edge-app: types, joint sets, the source protocol and backends."""
+
+from drivers.errors import (
+    BackendUnavailable,
+    CaptureFormatError,
+    DriverError,
+    JointSetError,
+    SourceNotFound,
+    SourceStateError,
+    TruncatedCaptureWarning,
+    UnknownBackend,
+)
+from drivers.registry import create_source, register, schemes
+from drivers.source import BaseSource, FrameSource
+from drivers.types import Frame, Intrinsics, Skeleton
+
+__all__ = [
+    "BackendUnavailable", "BaseSource", "CaptureFormatError", "DriverError", "Frame",
+    "FrameSource", "Intrinsics", "JointSetError", "Skeleton", "SourceNotFound",
+    "SourceStateError", "TruncatedCaptureWarning", "UnknownBackend", "create_source",
+    "register", "schemes",
+]

@@ -1,0 +1,1 @@
+"""Subcommands of the edge-app CLI, one module each."""

@@ -1,0 +1,1 @@
+"""Importers from public skeleton datasets into skeleton-dataset/1."""
