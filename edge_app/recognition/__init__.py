@@ -1,0 +1,1 @@
+"""Skeleton action recognition: EigenJoints + NF/TD/CO features, block normalisation, PCA, NBNN."""

@@ -1,0 +1,191 @@
+"""Evaluation protocols on a skeleton-dataset/1 folder: cross-subject, episodes, leave one
+subject out; action-set selection; accuracy and confusion matrices."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.skeleton_dataset import SkeletonDataset
+from edge_app.errors import EdgeAppError, UsageError
+
+# MSR Action3D action sets (Li et al. 2010), labels as the importer names them.
+ACTION_SETS: dict[str, tuple[str, ...]] = {
+    "AS1": ("a02", "a03", "a05", "a06", "a10", "a13", "a18", "a20"),
+    "AS2": ("a01", "a04", "a07", "a08", "a09", "a11", "a12", "a14"),
+    "AS3": ("a06", "a14", "a15", "a16", "a17", "a18", "a19", "a20"),
+}
+PROTOCOLS = ("cross-subject", "episodes", "loso")
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One labelled action: its joints (T, J, 3) and where it came from."""
+
+    id: str
+    label: str
+    subject: str
+    episode: str
+    joints: npt.NDArray[np.float32] = field(repr=False)
+
+
+def load_samples(ds: SkeletonDataset, ids: Iterable[str] | None = None) -> list[Sample]:
+    """Every labelled sequence and labelled segment of a dataset, in file order."""
+    info = {s.id: s for s in ds.sequences}
+    wanted = None if ids is None else set(ids)
+    cache: dict[str, npt.NDArray[np.float32]] = {}
+    out = []
+    for seg in ds.labelled_segments():
+        if wanted is not None and seg.id not in wanted:
+            continue
+        if seg.id not in cache:
+            cache[seg.id] = ds.joints(seg.id)
+        seq = info[seg.id]
+        name = seg.id if seq.label else f"{seg.id}:{seg.start}-{seg.end}"
+        out.append(Sample(name, seg.label, seq.subject, seq.episode,
+                          cache[seg.id][seg.start:seg.end + 1]))
+    return out
+
+
+def select_classes(samples: Sequence[Sample], classes: str) -> tuple[str, list[Sample]]:
+    """``AS1``/``AS2``/``AS3``/``ALL`` or a comma list of labels; unknown labels are an error."""
+    present = sorted({s.label for s in samples})
+    if classes.upper() == "ALL":
+        return "ALL", list(samples)
+    if classes.upper() in ACTION_SETS:
+        wanted: tuple[str, ...] = ACTION_SETS[classes.upper()]
+        name = classes.upper()
+    else:
+        wanted = tuple(c.strip() for c in classes.split(",") if c.strip())
+        name = classes
+    missing = [c for c in wanted if c not in present]
+    if missing:
+        raise UsageError(f"--classes {classes}: labels {missing} are not in the dataset "
+                         f"(it has {', '.join(present[:12])}{'...' if len(present) > 12 else ''})")
+    keep = set(wanted)
+    return name, [s for s in samples if s.label in keep]
+
+
+def _parse_list(text: str | None) -> set[str] | None:
+    if text is None:
+        return None
+    return {t.strip().lstrip("0") or "0" for t in text.split(",") if t.strip()}
+
+
+def _norm(value: str) -> str:
+    return value.lstrip("0") or "0"
+
+
+def splits(samples: Sequence[Sample], protocol: str, train_subjects: str | None = None,
+           train_episodes: str | None = None) -> list[tuple[list[int], list[int]]]:
+    """Train/test index lists: one split, or one per held-out subject for ``loso``."""
+    if protocol not in PROTOCOLS:
+        raise UsageError(f"--protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+    idx = range(len(samples))
+    if protocol == "cross-subject":
+        subs = _parse_list(train_subjects)
+        if subs is None:
+            try:
+                subs = {_norm(s.subject) for s in samples if int(s.subject) % 2 == 1}
+            except ValueError:
+                raise UsageError("subjects are not numbers; give --train-subjects") from None
+        train = [i for i in idx if _norm(samples[i].subject) in subs]
+    elif protocol == "episodes":
+        eps = _parse_list(train_episodes or "1")
+        assert eps is not None
+        train = [i for i in idx if _norm(samples[i].episode) in eps]
+    else:
+        subjects = sorted({s.subject for s in samples}, key=lambda x: (len(x), x))
+        if len(subjects) < 2:
+            raise UsageError("leave-one-subject-out needs at least 2 subjects")
+        return [([i for i in idx if samples[i].subject != s],
+                 [i for i in idx if samples[i].subject == s]) for s in subjects]
+    test = [i for i in idx if i not in set(train)]
+    if not train or not test:
+        raise UsageError(f"protocol {protocol} leaves {len(train)} training and {len(test)} "
+                         "test samples; check --train-subjects / --train-episodes")
+    return [(train, test)]
+
+
+Fit = Callable[[list[Sample]], Any]
+
+
+@dataclass
+class Result:
+    classes: str
+    variant: str
+    accuracy: float
+    n_train: int
+    n_test: int
+    labels: list[str]
+    confusion: list[list[int]]
+    predictions: list[tuple[str, str, str]] = field(default_factory=list)  # id, true, predicted
+
+    def to_json(self) -> dict[str, Any]:
+        return {"classes": self.classes, "variant": self.variant, "accuracy": self.accuracy,
+                "n_train": self.n_train, "n_test": self.n_test, "labels": self.labels,
+                "confusion": self.confusion}
+
+
+def confusion_matrix(true: Sequence[str], pred: Sequence[str], labels: Sequence[str]
+                     ) -> list[list[int]]:
+    pos = {lab: i for i, lab in enumerate(labels)}
+    m = np.zeros((len(labels), len(labels)), dtype=int)
+    for t, p in zip(true, pred, strict=True):
+        m[pos[t], pos[p]] += 1
+    return m.tolist()
+
+
+def describe_all(samples: Sequence[Sample], model: Any,
+                 cache: dict[str, npt.NDArray[np.float32]] | None = None
+                 ) -> list[npt.NDArray[np.float32]]:
+    """Descriptors of every sample under ``model``'s features (they do not depend on the split);
+    ``cache`` (sample id → descriptors) is filled and reused."""
+    cache = {} if cache is None else cache
+    out = []
+    for s in samples:
+        if s.id not in cache:
+            try:
+                cache[s.id] = model.describe(s.joints)
+            except EdgeAppError as exc:
+                raise type(exc)(f"sample {s.id}: {exc}") from None
+        out.append(cache[s.id])
+    return out
+
+
+def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
+                 make_model: Callable[[], Any], classes: str, variant: str,
+                 on_fold: Callable[[], None] | None = None,
+                 cache: dict[str, npt.NDArray[np.float32]] | None = None) -> Result:
+    """Fit a new model per fold and pool the test predictions of all folds."""
+    descs = describe_all(samples, make_model(), cache)
+    true: list[str] = []
+    pred: list[str] = []
+    ids: list[str] = []
+    n_train = 0
+    for train, test in folds:
+        model = make_model().fit_descriptors(
+            [descs[i] for i in train], [samples[i].label for i in train],
+            lengths=[samples[i].joints.shape[0] for i in train])
+        known = set(model.classes_.tolist())
+        unseen = sorted({samples[i].label for i in test} - known)
+        if unseen:  # counted as errors (the model cannot predict them), not silently dropped
+            warnings.warn(f"test labels {unseen} have no training sample in this split; "
+                          "their samples count as misclassified", stacklevel=2)
+        if test:
+            scores = model.scores_from_descriptors([descs[i] for i in test])
+            pred.extend(str(x) for x in model.classes_[np.argmin(scores, axis=1)])
+            true.extend(samples[i].label for i in test)
+            ids.extend(samples[i].id for i in test)
+        n_train += len(train)
+        if on_fold:
+            on_fold()
+    labels = sorted({s.label for s in samples})
+    acc = float(np.mean(np.array(true) == np.array(pred))) if true else float("nan")
+    return Result(classes, variant, acc, n_train // max(1, len(folds)), len(true), labels,
+                  confusion_matrix(true, pred, labels), list(zip(ids, true, pred, strict=True)))

@@ -1,0 +1,245 @@
+"""NBNN action recogniser (Boiman et al. 2008; Yang & Tian's EigenJoints-NBNN) as an estimator.
+
+fit(segments, labels): per-frame descriptors → block normalisation → PCA → class-sorted index.
+A segment's class is argmin_c mean_d ‖d − NN_c(d)‖² (video-to-class distance; the mean over its
+frames instead of the sum leaves the argmin unchanged and makes scores comparable across lengths).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.joints import joint_names
+from edge_app.errors import NotFittedError, SegmentError, UsageError
+from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe
+from edge_app.recognition.search import ClassSearch, make_search
+
+FloatArray = npt.NDArray[np.float32]
+NORMALISATIONS = ("block", "zscore", "minmax", "none")
+
+
+class NBNNClassifier:
+    """Naive-Bayes nearest-neighbour classifier on EigenJoints-style descriptors.
+
+    Parameters: features (FeatureConfig), joint_set (name; segments must be of it),
+    normalisation ("block": each channel scaled to unit total variance, then its weight; "zscore";
+    "minmax"; "none"), n_components (PCA size, 0 = no PCA), search ("exact" or "flann"),
+    flann_trees, flann_checks, max_train_frames (subsample training descriptors per class, 0 = all).
+    """
+
+    def __init__(self, features: FeatureConfig | None = None, joint_set: str = "canonical15",
+                 normalisation: str = "block", n_components: int = 128, search: str = "exact",
+                 flann_trees: int = 4, flann_checks: int = 128,
+                 max_train_frames: int = 0) -> None:
+        self.features = features
+        self.joint_set = joint_set
+        self.normalisation = normalisation
+        self.n_components = n_components
+        self.search = search
+        self.flann_trees = flann_trees
+        self.flann_checks = flann_checks
+        self.max_train_frames = max_train_frames
+        self.extra_: dict[str, Any] = {}
+        self.meta_: dict[str, Any] = {}
+
+    # -- parameters -------------------------------------------------------------------------
+    def get_params(self) -> dict[str, Any]:
+        return {"features": self.features, "joint_set": self.joint_set,
+                "normalisation": self.normalisation, "n_components": self.n_components,
+                "search": self.search, "flann_trees": self.flann_trees,
+                "flann_checks": self.flann_checks, "max_train_frames": self.max_train_frames}
+
+    def _validate(self) -> FeatureConfig:
+        cfg = self.features or FeatureConfig()
+        cfg.validate()
+        joint_names(self.joint_set)
+        if self.normalisation not in NORMALISATIONS:
+            raise UsageError(f"normalisation={self.normalisation!r}; allowed: "
+                             f"{', '.join(NORMALISATIONS)}")
+        if self.search not in ("exact", "flann"):
+            raise UsageError(f"search={self.search!r}; allowed: exact, flann")
+        if self.n_components < 0:
+            raise UsageError(f"n_components={self.n_components}; must be >= 0 (0 = no PCA)")
+        return cfg
+
+    # -- fitting ----------------------------------------------------------------------------
+    def fit(self, segments: Sequence[npt.ArrayLike], labels: Sequence[str]) -> NBNNClassifier:
+        cfg = self._validate()
+        if len(segments) != len(labels):
+            raise UsageError(f"{len(segments)} segments but {len(labels)} labels")
+        if len(segments) == 0:
+            raise UsageError("no training segments")
+        descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
+        return self.fit_descriptors(descs, labels,
+                                    lengths=[np.asarray(s).shape[0] for s in segments])
+
+    def describe(self, segment: npt.ArrayLike) -> FloatArray:
+        """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
+        cfg = getattr(self, "features_", None) or self._validate()
+        return self._describe(segment, cfg)
+
+    def fit_descriptors(self, descs: Sequence[FloatArray], labels: Sequence[str],
+                        lengths: Sequence[int] | None = None) -> NBNNClassifier:
+        """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
+        so evaluations compute them once per variant)."""
+        cfg = self._validate()
+        if len(descs) != len(labels) or not descs:
+            raise UsageError(f"{len(descs)} descriptor sets for {len(labels)} labels")
+        classes = sorted(set(labels))
+        if len(classes) < 2:
+            raise UsageError(f"training data has {len(classes)} class(es) {classes}; NBNN needs "
+                             "at least 2")
+        x = np.concatenate(descs)
+        y = np.concatenate([np.full(len(d), lab, dtype=object) for d, lab in
+                            zip(descs, labels, strict=True)])
+        self.features_ = cfg
+        self.classes_ = np.array(classes)
+        self.scale_, self.shift_ = self._fit_normalisation(x, cfg)
+        z = (x - self.shift_) * self.scale_
+        self.projection_, self.offset_ = self._fit_pca(z)
+        proj = (x @ self.projection_ - self.offset_).astype(np.float32)
+        order: list[npt.NDArray[np.intp]] = []
+        starts: list[int] = []
+        counts: list[int] = []
+        rng = np.random.default_rng(0)
+        for c in classes:
+            rows = np.flatnonzero(y == c)
+            if self.max_train_frames and rows.size > self.max_train_frames:
+                rows = np.sort(rng.choice(rows, self.max_train_frames, replace=False))
+            starts.append(sum(counts))
+            counts.append(rows.size)
+            order.append(rows)
+        self.train_ = proj[np.concatenate(order)]
+        self.class_starts_ = np.array(starts, dtype=np.intp)
+        self.n_train_segments_ = len(descs)
+        lens = np.array(lengths if lengths is not None else [len(d) for d in descs], float)
+        lab_arr = np.asarray(labels)
+        self.train_lengths_ = {c: float(lens[lab_arr == c].mean()) for c in classes}
+        self._index: ClassSearch | None = None
+        return self
+
+    def _describe(self, segment: npt.ArrayLike, cfg: FeatureConfig, i: int = 0) -> FloatArray:
+        arr = np.asarray(segment, dtype=np.float32)
+        n = len(joint_names(self.joint_set))
+        if arr.ndim != 3 or arr.shape[1:] != (n, 3):
+            raise SegmentError(f"segment {i} has shape {arr.shape}; this model expects (T, {n}, 3)"
+                               f" joints of joint set {self.joint_set!r}")
+        try:
+            return describe(arr, self.joint_set, cfg)
+        except SegmentError as exc:
+            raise SegmentError(f"segment {i}: {exc}") from None
+
+    def _fit_normalisation(self, x: FloatArray, cfg: FeatureConfig
+                           ) -> tuple[FloatArray, FloatArray]:
+        d = x.shape[1]
+        if self.normalisation == "none":
+            return np.ones(d, np.float32), np.zeros(d, np.float32)
+        if self.normalisation == "minmax":
+            lo, hi = x.min(axis=0), x.max(axis=0)
+            return (1.0 / np.maximum(hi - lo, 1e-6)).astype(np.float32), lo.astype(np.float32)
+        mean = x.mean(axis=0)
+        var = x.var(axis=0)
+        if self.normalisation == "zscore":
+            return (1.0 / np.sqrt(np.maximum(var, 1e-12))).astype(np.float32), mean
+        scale = np.empty(d, np.float32)
+        lo = 0
+        n_joints = len(joint_names(self.joint_set))
+        for name, size in zip(cfg.channels, block_sizes(cfg, n_joints), strict=True):
+            total = float(var[lo:lo + size].sum())
+            weight = cfg.weights.get(name, 1.0)
+            scale[lo:lo + size] = weight / np.sqrt(max(total, 1e-12))
+            lo += size
+        return scale, mean.astype(np.float32)
+
+    def _fit_pca(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Projection (D, k) and offset (k,) with y = x @ P - offset (normalisation folded in)."""
+        d = z.shape[1]
+        if self.n_components == 0 or self.n_components >= d:
+            comps = np.eye(d, dtype=np.float32)
+            mean = np.zeros(d, np.float32)
+        else:
+            from sklearn.decomposition import PCA
+
+            k = min(self.n_components, z.shape[0])
+            pca = PCA(n_components=k, svd_solver="randomized" if d > 500 else "full",
+                      random_state=0).fit(z)
+            comps = pca.components_.astype(np.float32)
+            mean = pca.mean_.astype(np.float32)
+        projection = (self.scale_[:, None] * comps.T).astype(np.float32)
+        offset = ((self.shift_ * self.scale_ + mean) @ comps.T).astype(np.float32)
+        return projection, offset
+
+    # -- prediction -------------------------------------------------------------------------
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "train_"):
+            raise NotFittedError("this NBNNClassifier is not fitted; call fit() or load() first")
+
+    def _search(self) -> ClassSearch:
+        if getattr(self, "_index", None) is None:
+            opts = ({"trees": self.flann_trees, "checks": self.flann_checks}
+                    if self.search == "flann" else {})
+            self._index = make_search(self.search, self.train_, self.class_starts_, **opts)
+        assert self._index is not None
+        return self._index
+
+    def transform(self, segment: npt.ArrayLike) -> FloatArray:
+        """Projected descriptors (N, k) of one segment."""
+        self._check_fitted()
+        d = self._describe(segment, self.features_)
+        return (d @ self.projection_ - self.offset_).astype(np.float32)
+
+    def decision_scores(self, segments: Sequence[npt.ArrayLike]) -> FloatArray:
+        """(n_segments, n_classes) video-to-class distances (lower is better)."""
+        self._check_fitted()
+        search = self._search()
+        out = np.empty((len(segments), self.classes_.size), np.float32)
+        for i, seg in enumerate(segments):
+            q = self._describe(seg, self.features_, i) @ self.projection_ - self.offset_
+            out[i] = search.min_sq_dist(q).mean(axis=0)
+        return out
+
+    def scores_from_descriptors(self, descs: Sequence[FloatArray]) -> FloatArray:
+        """decision_scores() for precomputed ``describe()`` outputs."""
+        self._check_fitted()
+        search = self._search()
+        return np.stack([search.min_sq_dist(d @ self.projection_ - self.offset_).mean(axis=0)
+                         for d in descs]).astype(np.float32)
+
+    def predict(self, segments: Sequence[npt.ArrayLike]) -> npt.NDArray[np.str_]:
+        self._check_fitted()
+        return self.classes_[np.argmin(self.decision_scores(segments), axis=1)]
+
+    def predict_with_confidence(self, segments: Sequence[npt.ArrayLike]
+                                ) -> tuple[npt.NDArray[np.str_], FloatArray]:
+        """Labels and confidence = (d2 − d1) / d2 in [0, 1], d1 ≤ d2 the two best distances."""
+        scores = self.decision_scores(segments)
+        return self.classes_[np.argmin(scores, axis=1)], margin_confidence(scores)
+
+
+    # -- persistence ------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str], training: dict[str, Any] | None = None) -> Path:
+        """One ``.npz`` file with arrays and JSON metadata (see ``model_io``)."""
+        from edge_app.recognition import model_io
+
+        return model_io.save(self, path, training)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str],
+             expect_joint_set: str | None = None) -> NBNNClassifier:
+        from edge_app.recognition import model_io
+
+        return model_io.load(path, expect_joint_set)
+
+
+def margin_confidence(scores: FloatArray) -> FloatArray:
+    """Relative margin between the best and second-best class distance, per row."""
+    if scores.shape[1] < 2:
+        return np.ones(scores.shape[0], np.float32)
+    two = np.partition(scores, 1, axis=1)[:, :2]
+    return ((two[:, 1] - two[:, 0]) / np.maximum(two[:, 1], 1e-12)).astype(np.float32)

@@ -1,0 +1,86 @@
+"""Nearest-neighbour search for NBNN: per-class minimum squared distances.
+
+``ExactSearch``: one BLAS matrix product per query chunk (memory bounded by ``max_elems``) and a
+per-class minimum with ``np.minimum.reduceat`` over class-sorted training rows.
+``FlannSearch``: one ``cv2.flann`` KD-tree forest per class (approximate).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float32]
+
+
+class ClassSearch(Protocol):
+    def min_sq_dist(self, queries: FloatArray) -> FloatArray:
+        """(n, d) queries → (n, C) squared distance to each class's nearest training row."""
+        ...
+
+
+class ExactSearch:
+    """Exact search over ``data`` (N, d) sorted by class; ``starts`` (C,) first row of each."""
+
+    def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp],
+                 max_elems: int = 1 << 24) -> None:
+        self.data = np.ascontiguousarray(data, dtype=np.float32)
+        self.starts = np.asarray(starts, dtype=np.intp)
+        self.sq_norms = np.einsum("ij,ij->i", self.data, self.data)
+        self.max_elems = max_elems
+
+    def min_sq_dist(self, queries: FloatArray) -> FloatArray:
+        q = np.ascontiguousarray(queries, dtype=np.float32)
+        n = q.shape[0]
+        out = np.empty((n, self.starts.size), np.float32)
+        cols = max(1, self.max_elems // max(1, self.data.shape[0]))
+        q_norms = np.einsum("ij,ij->i", q, q)
+        for lo in range(0, n, cols):
+            hi = min(n, lo + cols)
+            # (N, n) = X @ q.T is the fastest layout for thin query blocks (measured).
+            d = self.data @ q[lo:hi].T
+            d *= -2.0
+            d += self.sq_norms[:, None]
+            out[lo:hi] = np.minimum.reduceat(d, self.starts, axis=0).T
+            out[lo:hi] += q_norms[lo:hi, None]
+        np.maximum(out, 0.0, out=out)  # rounding can go slightly negative
+        return out
+
+
+class FlannSearch:
+    """Approximate search: a randomized KD-tree forest per class (FLANN, as the paper used)."""
+
+    def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp], trees: int = 4,
+                 checks: int = 128) -> None:
+        import cv2
+
+        cv2.setRNGSeed(0)
+        bounds = [*np.asarray(starts).tolist(), data.shape[0]]
+        self.checks = checks
+        self._indexes = []
+        self._parts = []
+        for lo, hi in itertools.pairwise(bounds):
+            part = np.ascontiguousarray(data[lo:hi], dtype=np.float32)
+            self._parts.append(part)  # FLANN keeps a pointer: the array must stay alive
+            self._indexes.append(cv2.flann_Index(  # type: ignore[attr-defined]
+                part, {"algorithm": 1, "trees": trees}))
+
+    def min_sq_dist(self, queries: FloatArray) -> FloatArray:
+        q = np.ascontiguousarray(queries, dtype=np.float32)
+        cols = []
+        for index in self._indexes:
+            _, dist = index.knnSearch(q, 1, params={"checks": self.checks})
+            cols.append(dist[:, 0])
+        return np.stack(cols, axis=1).astype(np.float32)
+
+
+def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
+                **options: int) -> ClassSearch:
+    if kind == "exact":
+        return ExactSearch(data, starts)
+    if kind == "flann":
+        return FlannSearch(data, starts, **options)
+    raise ValueError(f"search={kind!r}; allowed: exact, flann")
