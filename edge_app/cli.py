@@ -32,7 +32,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     import importlib
 
-    parser = _Parser(prog="edge-app", description=__doc__.split("\n")[0] if __doc__ else None)
+    parser = _Parser(prog="edge-app", description="On-device action recognition for an "
+                     "assistive home robot: record, replay, import datasets, train, evaluate.")
     parser.add_argument("--version", action="version", version=f"edge-app {__version__}")
     parser.add_argument("--replay", nargs="?", const="", metavar="CAPTURE",
                         help="replay a capture through the app (no path: the shipped sample)")
@@ -51,6 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("matplotlib").setLevel(logging.WARNING)
     warnings.simplefilter("always", TruncatedCaptureWarning)
     warnings.showwarning = _show_warning
     try:

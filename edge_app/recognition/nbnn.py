@@ -167,8 +167,10 @@ class NBNNClassifier:
             from sklearn.decomposition import PCA
 
             k = min(self.n_components, z.shape[0])
-            pca = PCA(n_components=k, svd_solver="randomized" if d > 500 else "full",
-                      random_state=0).fit(z)
+            # Randomized SVD with 3 power iterations: the spectrum of these descriptors decays
+            # fast, so this matches the full SVD's subspace at a fraction of the time.
+            pca = (PCA(n_components=k, svd_solver="randomized", iterated_power=3, random_state=0)
+                   if d > 500 else PCA(n_components=k, svd_solver="full")).fit(z)
             comps = pca.components_.astype(np.float32)
             mean = pca.mean_.astype(np.float32)
         projection = (self.scale_[:, None] * comps.T).astype(np.float32)

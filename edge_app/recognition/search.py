@@ -84,3 +84,13 @@ def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
     if kind == "flann":
         return FlannSearch(data, starts, **options)
     raise ValueError(f"search={kind!r}; allowed: exact, flann")
+
+
+# Training-set size (rows) above which FLANN is faster than exact search for a 20-frame query on
+# the 2-core target, measured by benchmarks/msr_action3d.py (see benchmarks/RESULTS.md).
+FLANN_MIN_ROWS = 200_000
+
+
+def choose_search(train_rows: int) -> str:
+    """The backend the app uses for a model with ``train_rows`` training descriptors."""
+    return "flann" if train_rows >= FLANN_MIN_ROWS else "exact"
