@@ -12,6 +12,7 @@ and evaluates the shipped defaults leave-one-subject-out on Florence3D and KARD.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import tempfile
@@ -24,20 +25,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, SHARED, log, median_time, stamp, table  # noqa: E402
-from edge_app.datasets.florence3d import import_florence3d  # noqa: E402
-from edge_app.datasets.kard import import_kard  # noqa: E402
-from edge_app.datasets.msr_action3d import import_msr_action3d  # noqa: E402
-from edge_app.recognition import variants as V  # noqa: E402
-from edge_app.recognition.data import load_training_samples  # noqa: E402
-from edge_app.recognition.evaluation import (  # noqa: E402
+from benchmarks.common import ROOT, SHARED, log, median_time, stamp, table
+from edge_app.datasets.florence3d import import_florence3d
+from edge_app.datasets.kard import import_kard
+from edge_app.datasets.msr_action3d import import_msr_action3d
+from edge_app.recognition import variants as V
+from edge_app.recognition.data import load_training_samples
+from edge_app.recognition.evaluation import (
     Sample,
     run_protocol,
     select_classes,
     splits,
 )
-from edge_app.recognition.nbnn import NBNNClassifier  # noqa: E402
-from edge_app.recognition.plots import confusion_png  # noqa: E402
+from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.plots import confusion_png
 
 TESTS = {"T1": ("episodes", "1"), "T2": ("episodes", "1,2"), "T3": ("cross-subject", None)}
 SETS = ("AS1", "AS2", "AS3", "ALL")
@@ -92,12 +93,12 @@ def speed(samples: list[Sample], joint_set: str) -> dict[str, Any]:
         model = V.make_classifier(variant, joint_set)
         model.fit([s.joints for s in train], [s.label for s in train])
         one = [segs40[0]]
-        t_exact = float(np.median([median_time(lambda s=s: model.predict([s]), repeat=20)
+        t_exact = float(np.median([median_time(lambda s=s, m=model: m.predict([s]), repeat=20)
                                    for s in segs40[:30]]))
         # Straightforward scikit-learn NBNN: one NearestNeighbors per class, same descriptors.
         bounds = [*model.class_starts_.tolist(), model.train_.shape[0]]
         per_class = [NearestNeighbors(n_neighbors=1).fit(model.train_[lo:hi])
-                     for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+                     for lo, hi in itertools.pairwise(bounds)]
 
         def sk_predict(seg: np.ndarray, model: NBNNClassifier = model,
                        per_class: list[Any] = per_class) -> str:
@@ -110,12 +111,13 @@ def speed(samples: list[Sample], joint_set: str) -> dict[str, Any]:
                                 for s in segs40[:30]]))
         flann = V.make_classifier(variant, joint_set, search="flann")
         flann.fit([s.joints for s in train], [s.label for s in train])
-        t_flann = float(np.median([median_time(lambda s=s: flann.predict([s]), repeat=10)
+        t_flann = float(np.median([median_time(lambda s=s, f=flann: f.predict([s]), repeat=10)
                                    for s in segs40[:30]]))
         truth = np.array([s.label for s in test])
         acc_exact = float(np.mean(model.predict([s.joints for s in test]) == truth))
         acc_flann = float(np.mean(flann.predict([s.joints for s in test]) == truth))
-        out[variant] = {"train_rows": int(model.train_.shape[0]), "dims": int(model.train_.shape[1]),
+        out[variant] = {"train_rows": int(model.train_.shape[0]),
+                        "dims": int(model.train_.shape[1]),
                         "exact_ms": 1e3 * t_exact, "sklearn_ms": 1e3 * t_sk,
                         "flann_ms": 1e3 * t_flann, "ratio_sklearn_over_exact": t_sk / t_exact,
                         "acc_exact": acc_exact, "acc_flann": acc_flann}

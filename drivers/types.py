@@ -31,7 +31,7 @@ class Intrinsics:
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_rad: float, vfov_rad: float) -> Intrinsics:
-        """Intrinsics from a field of view (OpenNI2 reports FOV, not K): fx = w / (2 tan(hfov/2))."""
+        """Intrinsics from a field of view (OpenNI2 gives FOV, not K): fx = w / (2 tan(hfov/2))."""
         fx = width / (2.0 * math.tan(hfov_rad / 2.0))
         fy = height / (2.0 * math.tan(vfov_rad / 2.0))
         return cls(fx=fx, fy=fy, cx=(width - 1) / 2.0, cy=(height - 1) / 2.0,

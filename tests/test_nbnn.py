@@ -113,7 +113,7 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
 def test_load_refuses_other_joint_set_and_version(tmp_path: Path) -> None:
     segs, labels = _toy()
     path = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels).save(tmp_path / "m.npz")
-    with pytest.raises(ModelFormatError, match="joint set 'canonical15'.*'msr20'"):
+    with pytest.raises(ModelFormatError, match=r"joint set 'canonical15'.*'msr20'"):
         NBNNClassifier.load(path, expect_joint_set="msr20")
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
@@ -130,7 +130,7 @@ def test_truncated_or_garbage_model_file(tmp_path: Path) -> None:
     path = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels).save(tmp_path / "m.npz")
     data = path.read_bytes()
     (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ModelFormatError, match="cut.npz"):
+    with pytest.raises(ModelFormatError, match=r"cut\.npz"):
         NBNNClassifier.load(tmp_path / "cut.npz")
     with pytest.raises(ModelFormatError, match="does not exist"):
         NBNNClassifier.load(tmp_path / "nope.npz")

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from typing import Any
 
 from drivers.usb_discovery import find_cameras
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: Any) -> None:
     p = sub.add_parser("devices", help="list connected depth cameras")
     p.add_argument("--json", action="store_true", help="a JSON list on stdout")
     p.set_defaults(handler=run)

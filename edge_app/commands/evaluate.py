@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ from edge_app.recognition.evaluation import PROTOCOLS, Result, run_protocol, sel
 from edge_app.recognition.variants import CLASSIFIER, VARIANTS, make_classifier, variant_config
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: Any) -> None:
     p = sub.add_parser("evaluate", help="evaluate recogniser variants on a dataset",
                        description="Train and test under a protocol; prints a table, optional "
                                    "JSON and confusion-matrix PNGs.")
@@ -53,9 +54,8 @@ def run(args: argparse.Namespace) -> int:
         bar.total = (bar.total or 0) + len(folds)
         bar.refresh()
         res = run_protocol(subset, folds,
-                           lambda v=variant: make_classifier(v, joint_set,
-                                                             n_components=args.n_components,
-                                                             search=args.search),
+                           partial(make_classifier, variant, joint_set,
+                                   n_components=args.n_components, search=args.search),
                            name, variant, on_fold=lambda: bar.update(1), cache=caches[variant])
         results.append(res)
     bar.close()

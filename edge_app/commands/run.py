@@ -6,12 +6,13 @@ import argparse
 import time
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from drivers import create_source
 from drivers.errors import SourceNotFound
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: Any) -> None:
     p = sub.add_parser("run", help="run the app on a frame source",
                        description="Run the perception loop on a source URI (replay:FILE, "
                                    "dataset:DIR[#ID], ...).")

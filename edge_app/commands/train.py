@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import collections
 import hashlib
+from typing import Any
 
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import select_classes
@@ -19,7 +20,7 @@ def add_common_model_options(p: argparse.ArgumentParser) -> None:
                    help="nearest-neighbour backend")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: Any) -> None:
     p = sub.add_parser("train", help="train a recogniser on skeleton datasets",
                        description="Fit EigenJoints/NBNN on every labelled action of one or more "
                                    "skeleton-dataset/1 folders and write a single model file.")

@@ -1,0 +1,511 @@
+"""Reading edge-app captures (see drivers.capture for the format) and the ``replay:`` backend.
+
+The reader is sequential (mcap StreamReader): it never needs the summary or footer, so a file cut
+off by a crash replays every frame whose records all precede the cut, with one
+TruncatedCaptureWarning naming the file and the byte offset.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import dataclasses
+import io
+import json
+import math
+import os
+import struct
+import time
+import warnings
+import zlib
+from collections.abc import Generator, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, BinaryIO, cast
+
+import numpy as np
+import numpy.typing as npt
+import zstandard
+from mcap.exceptions import McapError
+from mcap.records import (
+    Channel,
+    Chunk,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Statistics,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from drivers.capture import (
+    METADATA_NAME,
+    PROFILE,
+    TOPIC_CALIBRATION,
+    TOPIC_COLOR,
+    TOPIC_DEPTH,
+    TOPIC_FRAME,
+    TOPIC_SKELETONS,
+    InvalidOption,
+)
+from drivers.errors import CaptureFormatError, SourceNotFound, TruncatedCaptureWarning
+from drivers.source import BaseSource
+from drivers.types import Frame, Intrinsics, Skeleton
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
+_DEFAULT_PERIOD_NS = 33_333_333  # loop spacing of a one-frame capture (30 fps)
+_PARTS = (TOPIC_DEPTH, TOPIC_COLOR, TOPIC_SKELETONS)
+
+
+class _ShortRead(Exception):
+    """The file ended inside a record."""
+
+
+class _StrictFile:
+    """Counts bytes read and turns a short read into _ShortRead (mcap would parse a short record
+    silently and fail later, or not at all)."""
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self.pos = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        self.pos += len(data)
+        if n > 0 and len(data) < n:
+            raise _ShortRead(f"the file ends inside a record ({len(data)} of {n} bytes left)")
+        return data
+
+
+# What reading a cut-off or corrupt file can raise: end of data, bad lengths or opcodes, zstd
+# errors, chunk CRC mismatches (ValueError), undecodable strings (UnicodeDecodeError).
+_READ_ERRORS = (_ShortRead, McapError, struct.error, zstandard.ZstdError, ValueError, EOFError)
+
+
+@dataclass
+class _Scan:
+    """Where a sequential read of one file got to."""
+
+    path: Path
+    size: int
+    pos: int = 0  # end of the last intact record (bytes)
+    complete: bool = False  # footer and closing magic read
+    cut_reason: str | None = None
+    header: Header | None = None
+    topics: dict[int, str] = field(default_factory=dict)
+
+    def cut_message(self, frames: int) -> str:
+        return (f"{self.path}: capture is cut off at byte {self.pos} of {self.size}: "
+                f"{self.cut_reason}; kept {frames} complete frames (was the recorder killed?)")
+
+
+def _not_capture(path: Path, why: str) -> CaptureFormatError:
+    return CaptureFormatError(f"{path} is not an edge-app capture ({why}); record one with "
+                              "'edge-app record --source URI --out FILE.mcap'")
+
+
+def _open(path: Path) -> BinaryIO:
+    if path.is_dir():
+        raise _not_capture(path, "it is a directory")
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise SourceNotFound(f"{path}: no such capture file; record one with "
+                             "'edge-app record --source URI --out FILE.mcap'") from None
+
+
+def _header(path: Path, f: BinaryIO, size: int) -> tuple[_StrictFile, Iterator[Any], Header]:
+    """Check magic and header (profile 'edge-app'); returns the record iterator after it."""
+    if f.read(len(MAGIC)) != MAGIC:
+        raise _not_capture(path, "no MCAP magic at byte 0")
+    raw = _StrictFile(f)
+    raw.pos = len(MAGIC)
+    records = StreamReader(cast(IO[bytes], raw), skip_magic=True, emit_chunks=True,
+                           record_size_limit=max(size, 1)).records
+    try:
+        header = next(records)
+    except _READ_ERRORS as exc:
+        raise _not_capture(path, f"MCAP, but cut off inside its header: {exc}") from None
+    if not isinstance(header, Header) or header.profile != PROFILE:
+        got = header.profile if isinstance(header, Header) else type(header).__name__
+        raise _not_capture(path, f"MCAP profile {got!r}, expected {PROFILE!r}")
+    return raw, records, header
+
+
+def _scan_messages(scan: _Scan, f: BinaryIO) -> Iterator[tuple[str, Message]]:
+    """(topic, message) in file order; on a cut or corrupt record sets scan.cut_reason and stops."""
+    raw, records, scan.header = _header(scan.path, f, scan.size)
+    scan.pos = raw.pos
+    footer = False
+    while True:
+        try:
+            record = next(records, None)
+            inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) \
+                else [record]
+        except _READ_ERRORS as exc:
+            scan.cut_reason = ("the closing magic after the footer is missing" if footer
+                               else str(exc) or type(exc).__name__)
+            return
+        if record is None:
+            scan.complete = footer
+            if not footer:
+                scan.cut_reason = "no footer"
+            return
+        scan.pos = raw.pos
+        for r in inner:
+            if isinstance(r, Channel):
+                scan.topics[r.id] = r.topic
+            elif isinstance(r, Message):
+                topic = scan.topics.get(r.channel_id)
+                if topic is not None:
+                    yield topic, r
+            elif isinstance(r, Footer):
+                footer = True
+
+
+def _decode_json(scan: _Scan, topic: str, msg: Message) -> Any:
+    try:
+        return json.loads(msg.data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CaptureFormatError(f"{scan.path}: {topic} message before byte {scan.pos} is not "
+                                 f"JSON ({exc}); the file is corrupt") from None
+
+
+def _decode_depth(obj: dict[str, Any]) -> npt.NDArray[np.uint16]:
+    if obj["encoding"] != "16UC1":
+        raise ValueError(f"depth encoding {obj['encoding']!r}, expected '16UC1'")
+    h, w, step = int(obj["height"]), int(obj["width"]), int(obj["step"])
+    buf = bytearray(base64.b64decode(obj["data"], validate=True))
+    rows = np.frombuffer(buf, dtype="<u2").reshape(h, step // 2)
+    return rows[:, :w].astype(np.uint16, copy=False)
+
+
+def _decode_color(obj: dict[str, Any]) -> npt.NDArray[np.uint8]:
+    import cv2  # only readers of color import OpenCV
+
+    data = np.frombuffer(base64.b64decode(obj["data"], validate=True), dtype=np.uint8)
+    flag = cv2.IMREAD_UNCHANGED if obj.get("format") == "png" else cv2.IMREAD_COLOR
+    img = cv2.imdecode(data, flag)
+    if img is None:
+        raise ValueError(f"OpenCV could not decode the {obj.get('format')!r} color image")
+    return cast(npt.NDArray[np.uint8], img)
+
+
+def _floats(values: list[Any]) -> npt.NDArray[np.float32]:
+    return np.array([np.nan if v is None else v for v in values], dtype=np.float32)
+
+
+def _decode_skeletons(obj: dict[str, Any]) -> tuple[Skeleton, ...]:
+    out = []
+    for s in obj["skeletons"]:
+        joints = np.array([[np.nan if v is None else v for v in row] for row in s["joints_m"]],
+                          dtype=np.float32).reshape(-1, 3)
+        out.append(Skeleton(track_id=int(s["track_id"]), joint_set=str(s["joint_set"]),
+                            joints_m=joints, confidence=_floats(s["confidence"])))
+    return tuple(out)
+
+
+def _decode_calibration(obj: dict[str, Any]) -> Intrinsics:
+    k = obj["K"]
+    return Intrinsics(fx=k[0], fy=k[4], cx=k[2], cy=k[5], width=int(obj["width"]),
+                      height=int(obj["height"]), distortion=tuple(obj["D"]),
+                      distortion_model=str(obj["distortion_model"]))
+
+
+def _assemble(scan: _Scan, index: dict[str, Any], parts: dict[str, Any],
+              intrinsics: Intrinsics | None) -> Frame:
+    """One Frame from its /frame index record and the part messages that preceded it."""
+    channels = set(index["channels"])
+    for name, topic in (("depth", TOPIC_DEPTH), ("color", TOPIC_COLOR),
+                        ("skeletons", TOPIC_SKELETONS)):
+        if name in channels and topic not in parts:
+            raise CaptureFormatError(f"{scan.path}: frame seq {index['seq']} lists {name} but "
+                                     f"no {topic} message precedes it (before byte {scan.pos}); "
+                                     "the file is corrupt")
+    return Frame(
+        seq=int(index["seq"]), t_ns=int(index["t_ns"]), t_host_ns=int(index["t_host_ns"]),
+        depth_mm=_decode_depth(parts[TOPIC_DEPTH]) if "depth" in channels else None,
+        color_bgr=_decode_color(parts[TOPIC_COLOR]) if "color" in channels else None,
+        depth_registered=bool(index["depth_registered"]),
+        intrinsics=intrinsics if index["intrinsics"] else None,
+        skeletons=_decode_skeletons(parts[TOPIC_SKELETONS]) if "skeletons" in channels else (),
+        device_id=str(index["device_id"]), source_kind="replay",
+        meta={str(k): str(v) for k, v in index["meta"].items()})
+
+
+@dataclass(frozen=True)
+class CaptureMessage:
+    """One message of a capture: topic, log time (ns) and decoded JSON."""
+
+    topic: str
+    t_ns: int
+    data: Any
+
+
+class CaptureReader:
+    """Reads one capture file; every call re-reads the file from the start (no state kept)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+
+    def check(self) -> Header:
+        """Raise SourceNotFound / CaptureFormatError unless the file starts as a capture."""
+        with _open(self.path) as f:
+            return _header(self.path, f, os.fstat(f.fileno()).st_size)[2]
+
+    def frames(self, *, warn: bool = True) -> Iterator[Frame]:
+        """Every complete frame in file order (source_kind "replay")."""
+        with _open(self.path) as f:
+            scan = _Scan(self.path, os.fstat(f.fileno()).st_size)
+            parts: dict[str, Message] = {}
+            intrinsics: Intrinsics | None = None
+            count = 0
+            for topic, msg in _scan_messages(scan, f):
+                if topic in _PARTS:
+                    parts[topic] = msg
+                elif topic == TOPIC_CALIBRATION:
+                    intrinsics = self._decoded(scan, topic, msg, _decode_calibration)
+                elif topic == TOPIC_FRAME:
+                    index = _decode_json(scan, topic, msg)
+                    decoded = {t: _decode_json(scan, t, m) for t, m in parts.items()}
+                    try:
+                        frame = _assemble(scan, index, decoded, intrinsics)
+                    except (KeyError, TypeError, ValueError, binascii.Error) as exc:
+                        raise CaptureFormatError(f"{scan.path}: frame before byte {scan.pos} "
+                                                 f"is malformed ({exc!r}); the file is corrupt"
+                                                 ) from None
+                    parts.clear()
+                    count += 1
+                    yield frame
+            self._finish(scan, count, warn)
+
+    def messages(self, topics: Iterable[str] | None = None, *, warn: bool = True
+                 ) -> Iterator[CaptureMessage]:
+        """Decoded messages of ``topics`` (default all) in file order, e.g. /events."""
+        wanted = None if topics is None else set(topics)
+        with _open(self.path) as f:
+            scan = _Scan(self.path, os.fstat(f.fileno()).st_size)
+            frames = 0
+            for topic, msg in _scan_messages(scan, f):
+                frames += topic == TOPIC_FRAME
+                if wanted is None or topic in wanted:
+                    yield CaptureMessage(topic, msg.log_time, _decode_json(scan, topic, msg))
+            self._finish(scan, frames, warn)
+
+    def info(self, *, scan: bool = False) -> dict[str, Any]:
+        """Summary of the file; a complete file is summarised from its footer unless scan."""
+        with _open(self.path) as f:
+            size = os.fstat(f.fileno()).st_size
+            fast = None if scan else _info_from_summary(self.path, f, size)
+            if fast is not None:
+                return fast
+            f.seek(0)
+            return _info_by_scan(_Scan(self.path, size), f)
+
+    def _finish(self, scan: _Scan, frames: int, warn: bool) -> None:
+        if scan.complete and TOPIC_FRAME not in scan.topics.values():
+            raise _not_capture(self.path, f"MCAP without a {TOPIC_FRAME} channel")
+        if scan.cut_reason is not None and warn:
+            warnings.warn(TruncatedCaptureWarning(scan.cut_message(frames)), stacklevel=3)
+
+    @staticmethod
+    def _decoded(scan: _Scan, topic: str, msg: Message, decode: Any) -> Any:
+        try:
+            return decode(_decode_json(scan, topic, msg))
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise CaptureFormatError(f"{scan.path}: {topic} message before byte {scan.pos} is "
+                                     f"malformed ({exc!r}); the file is corrupt") from None
+
+
+def info(path: str | os.PathLike[str], *, scan: bool = False) -> dict[str, Any]:
+    """frames, duration_s, channels (topics with messages), messages (count per topic),
+    complete, t_start_ns, t_end_ns, device_ids, bytes, cut_at (byte offset or None), method
+    ("summary": from the footer of a complete file, or "scan": every chunk read)."""
+    return CaptureReader(path).info(scan=scan)
+
+
+def _info_dict(path: Path, size: int, complete: bool, counts: dict[str, int], frames: int,
+               t_range: tuple[int, int] | None, device_ids: Iterable[str], header: Header,
+               cut_at: int | None, cut_reason: str | None, from_summary: bool = False
+               ) -> dict[str, Any]:
+    t0, t1 = t_range if t_range else (None, None)
+    return {"path": str(path), "bytes": size, "complete": complete, "frames": frames,
+            "duration_s": (t1 - t0) / 1e9 if t0 is not None and t1 is not None else 0.0,
+            "t_start_ns": t0, "t_end_ns": t1, "device_ids": sorted(set(device_ids)),
+            "channels": [t for t, n in counts.items() if n > 0], "messages": counts,
+            "profile": header.profile, "library": header.library,
+            "cut_at": cut_at, "cut_reason": cut_reason,
+            "method": "summary" if from_summary else "scan"}
+
+
+def _info_by_scan(scan: _Scan, f: BinaryIO) -> dict[str, Any]:
+    counts: dict[str, int] = {}
+    frames = 0
+    t_range: tuple[int, int] | None = None
+    devices: set[str] = set()
+    for topic, msg in _scan_messages(scan, f):
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic == TOPIC_FRAME:
+            index = _decode_json(scan, topic, msg)
+            t = int(index["t_ns"])
+            t_range = (min(t_range[0], t), max(t_range[1], t)) if t_range else (t, t)
+            devices.add(str(index["device_id"]))
+            frames += 1
+    if scan.complete and TOPIC_FRAME not in scan.topics.values():
+        raise _not_capture(scan.path, f"MCAP without a {TOPIC_FRAME} channel")
+    assert scan.header is not None
+    return _info_dict(scan.path, scan.size, scan.complete, counts, frames, t_range, devices,
+                      scan.header, None if scan.complete else scan.pos, scan.cut_reason)
+
+
+def _info_from_summary(path: Path, f: BinaryIO, size: int) -> dict[str, Any] | None:
+    """info() from the footer, summary and edge_app.capture metadata; None unless all are
+    present and the summary CRC matches (then the caller scans)."""
+    _, _, header = _header(path, f, size)
+    footer_at = size - _FOOTER_SIZE - len(MAGIC)
+    if footer_at < len(MAGIC):
+        return None
+    f.seek(footer_at)
+    end = f.read()
+    if end[-len(MAGIC):] != MAGIC or end[0] != 0x02:  # 0x02: footer opcode
+        return None
+    summary_start, _, crc = struct.unpack("<QQI", end[9:_FOOTER_SIZE])
+    if not len(MAGIC) < summary_start < footer_at:
+        return None
+    f.seek(summary_start)
+    summary = f.read()  # summary records, footer, closing magic
+    if crc and zlib.crc32(summary[:-len(MAGIC) - 4]) != crc:  # covers all up to the crc field
+        return None
+    topics: dict[int, str] = {}
+    stats: Statistics | None = None
+    meta_offset = None
+    try:
+        for r in StreamReader(io.BytesIO(summary), skip_magic=True,
+                              record_size_limit=len(summary)).records:
+            if isinstance(r, Channel):
+                topics[r.id] = r.topic
+            elif isinstance(r, Statistics):
+                stats = r
+            elif isinstance(r, MetadataIndex) and r.name == METADATA_NAME:
+                meta_offset = r.offset
+    except _READ_ERRORS:
+        return None
+    if stats is None or meta_offset is None or TOPIC_FRAME not in topics.values():
+        return None
+    f.seek(meta_offset)
+    try:
+        meta = next(StreamReader(cast(IO[bytes], _StrictFile(f)), skip_magic=True,
+                                 record_size_limit=size).records)
+        if not isinstance(meta, Metadata):
+            return None
+        m = meta.metadata
+        frames = int(m["frames"])
+        t_range = (int(m["t_start_ns"]), int(m["t_end_ns"])) if frames else None
+        devices = [str(d) for d in json.loads(m["device_ids"])]
+    except (*_READ_ERRORS, KeyError, StopIteration):
+        return None
+    counts = {topics[c]: n for c, n in stats.channel_message_counts.items() if c in topics}
+    for topic in topics.values():
+        counts.setdefault(topic, 0)
+    return _info_dict(path, size, True, counts, frames, t_range, devices, header, None, None,
+                      from_summary=True)
+
+
+class _Pacer:
+    """Sleeps until start_host + (t_ns - t0) / speed (time.monotonic_ns)."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self._t0: int | None = None
+        self._host0 = 0
+
+    def wait(self, t_ns: int) -> None:
+        now = time.monotonic_ns()
+        if self._t0 is None:
+            self._t0, self._host0 = t_ns, now
+            return
+        delay_ns = self._host0 + int((t_ns - self._t0) / self.speed) - now
+        if delay_ns > 0:
+            time.sleep(delay_ns / 1e9)
+
+
+class ReplaySource(BaseSource):
+    """Frames of a capture file: as fast as possible, or paced to t_ns (realtime, /speed);
+    ``loop`` restarts at the end with t_ns and seq shifted so they keep increasing;
+    ``seek_s`` skips frames before t0 + seek_s on the first pass."""
+
+    kind = "replay"
+
+    def __init__(self, uri: str, path: str | os.PathLike[str], *, realtime: bool = False,
+                 loop: bool = False, seek_s: float = 0.0, speed: float = 1.0) -> None:
+        super().__init__(uri)
+        self.path = Path(path)
+        self.realtime = realtime
+        self.loop = loop
+        self.seek_s = seek_s
+        self.speed = speed
+        self._iterators: list[Generator[Frame, None, None]] = []
+
+    def _open(self) -> None:
+        if not _is_number(self.speed) or not 0 < float(self.speed) < math.inf:
+            raise InvalidOption(f"speed={self.speed!r}; use a finite number > 0 "
+                                "(1 = recorded pace)")
+        if not _is_number(self.seek_s) or not 0 <= float(self.seek_s) < math.inf:
+            raise InvalidOption(f"seek_s={self.seek_s!r}; use seconds >= 0 from the first frame")
+        if not self.path.exists():
+            raise SourceNotFound(f"{self.path}: no such capture file (from {self.uri!r}); "
+                                 "record one with 'edge-app record --source URI --out FILE.mcap'")
+        CaptureReader(self.path).check()
+
+    def _frames(self) -> Iterator[Frame]:
+        it = self._iterate()
+        self._iterators.append(it)
+        return it
+
+    def _close(self) -> None:
+        for it in self._iterators:
+            it.close()
+        self._iterators.clear()
+
+    def _iterate(self) -> Generator[Frame, None, None]:
+        reader = CaptureReader(self.path)
+        pacer = _Pacer(float(self.speed)) if self.realtime else None
+        seek_ns = round(float(self.seek_s) * 1e9)
+        shift_t = shift_seq = 0
+        first_pass = True
+        while True:
+            n = 0
+            t_first = t_last = s_first = s_last = 0
+            for frame in reader.frames(warn=first_pass):
+                if n == 0:
+                    t_first, s_first = frame.t_ns, frame.seq
+                t_last, s_last = frame.t_ns, frame.seq
+                n += 1
+                if first_pass and frame.t_ns < t_first + seek_ns:
+                    continue
+                if shift_t or shift_seq:
+                    frame = dataclasses.replace(frame, t_ns=frame.t_ns + shift_t,
+                                                seq=frame.seq + shift_seq)
+                if pacer is not None:
+                    pacer.wait(frame.t_ns)
+                yield frame
+            if not self.loop or n == 0:
+                return
+            period = (t_last - t_first) // (n - 1) if n > 1 else _DEFAULT_PERIOD_NS
+            shift_t += t_last - t_first + period
+            shift_seq += s_last - s_first + 1  # the frame count when seq has no gaps
+            first_pass = False
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def open_replay(uri: str, rest: str, realtime: bool = False, loop: bool = False,
+                seek_s: float = 0.0, speed: float = 1.0) -> ReplaySource:
+    """Factory for ``replay:PATH`` (or a bare ``PATH.mcap``); returns an unopened source."""
+    if not rest:
+        raise SourceNotFound(f"{uri!r} names no file; use replay:PATH.mcap")
+    return ReplaySource(uri, rest, realtime=realtime, loop=loop, seek_s=seek_s, speed=speed)

@@ -1,0 +1,109 @@
+"""``edge-app dataset``: import public skeleton datasets into skeleton-dataset/1, and summarise
+an imported folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from drivers.joints import JOINT_SETS
+from edge_app.datasets.report import ImportReport
+from edge_app.errors import UsageError
+
+FORMATS = ("msr-action3d", "msr-action3d-screen", "utkinect", "florence3d", "kard", "pyskl")
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``dataset import`` and ``dataset info`` on the CLI's subparsers."""
+    p = sub.add_parser("dataset", help="import or summarise skeleton datasets",
+                       description="Import public skeleton datasets into skeleton-dataset/1, "
+                       "or summarise an imported folder.")
+    p.set_defaults(handler=lambda args: _no_action(p))
+    actions = p.add_subparsers(dest="dataset_command", parser_class=type(p))
+
+    imp = actions.add_parser("import", help="convert a public dataset to skeleton-dataset/1")
+    imp.add_argument("--format", required=True, choices=FORMATS, dest="fmt",
+                     help="source dataset format")
+    imp.add_argument("src", type=Path, metavar="SRC",
+                     help="source folder (or .tar.xz for kard, .pkl for pyskl)")
+    imp.add_argument("dest", type=Path, metavar="DEST", help="output dataset folder")
+    imp.add_argument("--subset", choices=("all", "cvpr12"), default="all",
+                     help="msr-action3d*: all sequences, or the 557 of the CVPR 2012 list")
+    imp.add_argument("--joints", choices=sorted(JOINT_SETS), default=None,
+                     help="pyskl: joint set of the keypoints (default kinect_v2 for V=25)")
+    imp.add_argument("--labels", type=Path, default=None, metavar="FILE",
+                     help="pyskl: label names, one per line (line 1 = label 0)")
+    imp.add_argument("--force", action="store_true",
+                     help="replace the dataset already in DEST")
+    imp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    imp.set_defaults(handler=run_import)
+
+    info = actions.add_parser("info", help="summarise a skeleton-dataset/1 folder")
+    info.add_argument("dir", type=Path, metavar="DIR")
+    info.add_argument("--json", action="store_true", help="print JSON instead of text")
+    info.set_defaults(handler=run_info)
+
+
+def _no_action(parser: argparse.ArgumentParser) -> int:
+    parser.print_help(sys.stderr)
+    return 2
+
+
+def _importer(args: argparse.Namespace) -> Callable[[], ImportReport]:
+    """The import call for ``args.fmt``, with only the options that format takes."""
+    show = not args.no_progress
+    for option, allowed in (("subset", ("msr-action3d", "msr-action3d-screen")),
+                            ("joints", ("pyskl",)), ("labels", ("pyskl",))):
+        value = getattr(args, option)
+        if value not in (None, "all") and args.fmt not in allowed:
+            raise UsageError(f"--{option} {value} does not apply to --format {args.fmt}; "
+                             f"it is for {', '.join(allowed)}")
+    if args.fmt == "msr-action3d":
+        from edge_app.datasets.msr_action3d import import_msr_action3d
+        return lambda: import_msr_action3d(args.src, args.dest, show, subset=args.subset)
+    if args.fmt == "msr-action3d-screen":
+        from edge_app.datasets.msr_action3d import import_msr_action3d_screen
+        return lambda: import_msr_action3d_screen(args.src, args.dest, show, subset=args.subset)
+    if args.fmt == "utkinect":
+        from edge_app.datasets.utkinect import import_utkinect
+        return lambda: import_utkinect(args.src, args.dest, show)
+    if args.fmt == "florence3d":
+        from edge_app.datasets.florence3d import import_florence3d
+        return lambda: import_florence3d(args.src, args.dest, show)
+    if args.fmt == "kard":
+        from edge_app.datasets.kard import import_kard
+        return lambda: import_kard(args.src, args.dest, show)
+    from edge_app.datasets.pyskl import import_pyskl
+    return lambda: import_pyskl(args.src, args.dest, show, joints=args.joints,
+                                labels=args.labels)
+
+
+def run_import(args: argparse.Namespace) -> int:
+    """Import SRC into DEST; refuses to replace an existing dataset without --force."""
+    dest: Path = args.dest
+    if dest.exists() and not dest.is_dir():
+        raise UsageError(f"DEST {dest} is a file; give a folder for the dataset")
+    if (dest / "dataset.json").is_file() and not args.force:
+        raise UsageError(f"DEST {dest} already holds a dataset (dataset.json); pass --force to "
+                         "replace it, or pick another folder")
+    src, out = args.src.resolve(), dest.resolve()
+    if src == out or src in out.parents or out in src.parents:
+        raise UsageError(f"DEST {dest} overlaps SRC {args.src}; write the dataset to a folder "
+                         "outside the source")
+    report = _importer(args)()
+    print(report.format())
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    """Print counts per label and subject, frame totals and lengths of DIR."""
+    from drivers.skeleton_dataset import load
+    from edge_app.datasets.info import format_summary, summarize
+
+    info = summarize(load(args.dir))
+    print(json.dumps(info, indent=2) if args.json else format_summary(info))
+    return 0

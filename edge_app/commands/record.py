@@ -1,0 +1,47 @@
+"""``edge-app record``: write any source to a capture file (MCAP; see drivers.capture)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from edge_app.errors import UsageError
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a frame count >= 1")
+    return value
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("record", help="record a source to a capture file (.mcap)",
+                       description=__doc__)
+    p.add_argument("--source", required=True, metavar="URI",
+                   help="e.g. dataset:DIR#ID, replay:x.mcap, openni2:, oak:")
+    p.add_argument("--out", required=True, metavar="FILE", help="capture to write (.mcap)")
+    p.add_argument("--frames", type=_count, metavar="N", help="stop after N frames")
+    p.add_argument("--color-format", choices=["png", "jpeg"], default="png",
+                   help="color image coding (png: lossless, default)")
+    p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from drivers.capture import record
+    from drivers.registry import create_source
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise UsageError(f"{out} exists; pass --force to overwrite it or choose another --out")
+    source = create_source(args.source)
+    n = record(source, out, max_frames=args.frames, progress=not args.no_progress,
+               color_format=args.color_format, stop_on_interrupt=True)
+    print(f"{n} frames written to {out}")
+    return 0

@@ -1,0 +1,114 @@
+"""KARD (Gaglio et al. 2014) to skeleton-dataset/1 (kard15).
+
+``kard_realworld/aAA_sSS_eEE_realworld.txt``, read straight from ``kard_realworld.tar.xz`` or from
+an unpacked folder: 15 rows of ``x y z`` per frame in millimetres, camera frame with y up. KARD is
+not mirrored (the right shoulder already has the smaller x), so the optical frame is
+(x, -y, z) / 1000.
+"""
+
+from __future__ import annotations
+
+import re
+import tarfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from drivers.skeleton_dataset import SequenceInfo
+from edge_app.datasets.common import (
+    load_frames,
+    open_writer,
+    to_optical,
+    track,
+    unpadded,
+    zero_frames,
+)
+from edge_app.datasets.report import ImportReport
+from edge_app.errors import ImportFormatError
+
+ACTIONS: tuple[str, ...] = (
+    "horizontal_arm_wave", "high_arm_wave", "two_hand_wave", "catch_cap", "high_throw", "draw_x",
+    "draw_tick", "toss_paper", "forward_kick", "side_kick", "take_umbrella", "bend", "hand_clap",
+    "walk", "phone_call", "drink", "sit_down", "stand_up",
+)
+FPS = 30.0  # nominal: the source gives no frame rate
+ARCHIVE = "kard_realworld.tar.xz"
+N_FILES = 540
+_NAME = re.compile(r"^(a(\d\d)_s(\d\d)_e(\d\d))_realworld\.txt$")
+_EXPECT = (f"the KARD folder (with {ARCHIVE}), the archive itself, or an unpacked folder of "
+           "aAA_sSS_eEE_realworld.txt")
+
+
+def _from_tar(path: Path) -> Iterator[tuple[str, bytes]]:
+    """(file name, bytes) of every member; read in archive order (xz cannot seek cheaply)."""
+    try:
+        with tarfile.open(path, "r:*") as tar:
+            for member in tar:
+                if member.isfile():
+                    f = tar.extractfile(member)
+                    if f is not None:
+                        yield Path(member.name).name, f.read()
+    except (tarfile.TarError, EOFError, OSError) as exc:
+        raise ImportFormatError(f"{path}: not a readable tar archive ({exc}); expected "
+                                f"{_EXPECT}") from None
+
+
+def _from_folder(folder: Path) -> Iterator[tuple[str, bytes]]:
+    for path in sorted(folder.glob("a??_s??_e??_realworld.txt")):
+        yield path.name, path.read_bytes()
+
+
+def _open_source(src: Path) -> tuple[str, Iterator[tuple[str, bytes]]]:
+    if not src.exists():
+        raise ImportFormatError(f"{src}: no such file or folder; expected {_EXPECT}")
+    if src.is_file():
+        return str(src), _from_tar(src)
+    for folder in (src, src / "kard_realworld"):
+        if folder.is_dir() and any(folder.glob("a??_s??_e??_realworld.txt")):
+            return str(folder), _from_folder(folder)
+    if (src / ARCHIVE).is_file():
+        return str(src / ARCHIVE), _from_tar(src / ARCHIVE)
+    raise ImportFormatError(f"{src}: neither {ARCHIVE} nor aAA_sSS_eEE_realworld.txt files "
+                            f"(looked in {src} and {src / 'kard_realworld'}); expected {_EXPECT}")
+
+
+def import_kard(src: Path, dest: Path, progress: bool = True) -> ImportReport:
+    """Import the 540 sequences into ``dest``."""
+    dest = Path(dest)
+    where, members = _open_source(Path(src))
+    report = ImportReport("kard", dest)
+    parsed = {}
+    for name, data in track(members, "kard", progress, total=N_FILES):
+        m = _NAME.match(name)
+        if m is None:
+            continue
+        action = int(m.group(2))
+        if not 1 <= action <= len(ACTIONS):
+            report.note(f"{name}: skipped: activity {action} is not 1..{len(ACTIONS)}")
+            continue
+        parsed[m.group(1)] = (m, load_frames(data, f"{where}: {name}", 15, 3))
+    if not parsed:
+        raise ImportFormatError(f"{where}: no aAA_sSS_eEE_realworld.txt inside; expected "
+                                f"{_EXPECT}")
+    with open_writer(dest, "KARD", "kard15", FPS, source=f"KARD ({where})") as writer:
+        for seq_id in sorted(parsed):
+            m, mm = parsed[seq_id]
+            zero = zero_frames(mm)
+            if zero.any():
+                report.note(f"{seq_id}: dropped {int(zero.sum())} all-zero frames of {len(mm)}")
+            if len(mm) - int(zero.sum()) < 2:
+                report.note(f"{seq_id}: dropped the sequence: fewer than 2 frames")
+                continue
+            joints = to_optical(mm[~zero], flip_x=False, scale=1e-3)
+            writer.add(SequenceInfo(seq_id, ACTIONS[int(m.group(2)) - 1], unpadded(m.group(3)),
+                                    unpadded(m.group(4))), joints)
+            report.sequences += 1
+            report.frames += len(joints)
+        if report.sequences != N_FILES:
+            report.note(f"{report.sequences} sequences, KARD has {N_FILES}: is {where} complete?")
+        writer.meta["notes"] = [
+            f"imported from {where} by edge-app dataset import --format kard",
+            "joints: metres, optical frame; source is millimetres with y up, not mirrored: "
+            "(x, y, z) -> (x, -y, z) / 1000",
+            f"fps {FPS:g} is nominal: the source gives no frame rate",
+            *report.lines]
+    return report

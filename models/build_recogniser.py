@@ -1,0 +1,125 @@
+"""Build the shipped everyday-action recogniser ``models/recogniser_everyday.npz``.
+
+Trains the ``best`` variant on canonical15 skeletons of the everyday actions in KARD,
+Florence3D and UTKinect-Action3D (labels mapped to one vocabulary below), holding out subject 10
+of every dataset; reports accuracy on the held-out people, then registers the file in
+``models/manifest.json`` with its sha256.
+
+    python models/build_recogniser.py [--shared ../shared/datasets]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import sys
+import tempfile
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from edge_app import __version__  # noqa: E402
+from edge_app.datasets.florence3d import import_florence3d  # noqa: E402
+from edge_app.datasets.kard import import_kard  # noqa: E402
+from edge_app.datasets.utkinect import import_utkinect  # noqa: E402
+from edge_app.recognition.data import load_training_samples  # noqa: E402
+from edge_app.recognition.evaluation import Sample, confusion_matrix  # noqa: E402
+from edge_app.recognition.variants import BEST, make_classifier  # noqa: E402
+
+NAME = "recogniser_everyday"
+HELD_OUT = "10"
+# dataset label -> everyday label (None: not an everyday action for the robot; left out)
+LABELS: dict[str, dict[str, str | None]] = {
+    "KARD": {"drink": "drink", "phone_call": "phone_call", "sit_down": "sit_down",
+             "stand_up": "stand_up", "walk": "walk", "bend": "bend", "hand_clap": "clap",
+             "horizontal_arm_wave": "wave", "high_arm_wave": "wave", "two_hand_wave": "wave",
+             "take_umbrella": "take_umbrella"},
+    "Florence3D": {"drink": "drink", "answer_phone": "phone_call", "sit_down": "sit_down",
+                   "stand_up": "stand_up", "clap": "clap", "wave": "wave",
+                   "read_watch": "read_watch", "tight_lace": "tie_shoelace", "bow": "bend"},
+    "UTKinect-Action3D": {"walk": "walk", "sitDown": "sit_down", "standUp": "stand_up",
+                          "pickUp": "pick_up", "carry": "carry", "push": "push", "pull": "pull",
+                          "waveHands": "wave", "clapHands": "clap"},
+}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--shared", type=Path, default=ROOT.parent / "shared" / "datasets")
+    ap.add_argument("--out", type=Path, default=ROOT / "models" / f"{NAME}.npz")
+    args = ap.parse_args()
+    samples: list[Sample] = []
+    identity = []
+    durations: dict[str, list[float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, fn, src in (("KARD", import_kard, args.shared / "KARD"),
+                              ("Florence3D", import_florence3d, args.shared / "Florence3D"),
+                              ("UTKinect-Action3D", import_utkinect,
+                               args.shared / "UTKinect-Action3D")):
+            dest = Path(tmp) / name
+            fn(src, dest, progress=False)
+            got, _, ident = load_training_samples([dest], "canonical15",
+                                                          prefix_subjects=False)
+            fps = json.loads((dest / "dataset.json").read_text())["fps"]
+            kept = 0
+            for s in got:
+                label = LABELS[name].get(s.label)
+                if label is None:
+                    continue
+                samples.append(replace(s, id=f"{name}/{s.id}", label=label,
+                                       subject=f"{name}:{s.subject}"))
+                durations.setdefault(label, []).append(s.joints.shape[0] / fps)
+                kept += 1
+            identity.append({**ident[0], "path": f"../shared/datasets/{name}",
+                             "n_used": kept, "label_map": LABELS[name]})
+    train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
+    test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
+    model = make_classifier(BEST, "canonical15")
+    model.fit([s.joints for s in train], [s.label for s in train])
+    pred = model.predict([s.joints for s in test])
+    truth = [s.label for s in test]
+    acc = float(np.mean(pred == np.array(truth)))
+    names = [str(d["name"]) for d in identity]
+    per_ds = {n: float(np.mean([p == s.label for p, s in zip(pred, test, strict=True)
+                                if s.id.startswith(n + "/")])) for n in names}
+    labels = [str(c) for c in model.classes_]
+    model.extra_ = {"train_durations_s": {k: float(np.mean(v)) for k, v in durations.items()},
+                    "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each"}
+    training = {"datasets": identity, "held_out": f"subject {HELD_OUT} of every dataset",
+                "n_train": len(train), "n_test": len(test),
+                "train_counts": dict(sorted(Counter(s.label for s in train).items()))}
+    model.save(args.out, training=training)
+    import models
+
+    models.register(NAME, {
+        "file": args.out.name, "kind": "nbnn-recogniser", "format": "edge-app-nbnn/1",
+        "joint_set": "canonical15", "variant": BEST, "classes": labels,
+        "licence": "model: Apache-2.0 (this project). Trained on public research datasets "
+                   "(KARD, Florence3D, UTKinect-Action3D); check their terms before commercial "
+                   "use.",
+        "provenance": "built by models/build_recogniser.py from ../shared/datasets",
+        "built_by": "python models/build_recogniser.py", "package_version": __version__,
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "held_out_accuracy": round(acc, 4),
+        "held_out_accuracy_per_dataset": {k: round(v, 4) for k, v in per_ds.items()},
+        "n_train": len(train), "n_test": len(test),
+    })
+    cm = confusion_matrix(truth, [str(p) for p in pred], labels)
+    print(f"{NAME}: {len(labels)} classes, {len(train)} training / {len(test)} held-out samples")
+    print(f"held-out (subject {HELD_OUT}) accuracy {100 * acc:.1f}%; per dataset " +
+          ", ".join(f"{k} {100 * v:.1f}%" for k, v in per_ds.items()))
+    width = max(len(x) for x in labels)
+    for lab, row in zip(labels, cm, strict=True):
+        print(f"  {lab:>{width}} " + " ".join(f"{v:2d}" for v in row))
+    print(f"wrote {args.out} and its models/manifest.json entry")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
