@@ -4,19 +4,35 @@ from drivers.errors import (
     BackendUnavailable,
     CaptureFormatError,
     DriverError,
+    InvalidOption,
     JointSetError,
     SourceNotFound,
     SourceStateError,
     TruncatedCaptureWarning,
     UnknownBackend,
+    UnrecordableFrame,
 )
 from drivers.registry import create_source, register, schemes
 from drivers.source import BaseSource, FrameSource
 from drivers.types import Frame, Intrinsics, Skeleton
 
 __all__ = [
-    "BackendUnavailable", "BaseSource", "CaptureFormatError", "DriverError", "Frame",
-    "FrameSource", "Intrinsics", "JointSetError", "Skeleton", "SourceNotFound",
-    "SourceStateError", "TruncatedCaptureWarning", "UnknownBackend", "create_source",
-    "register", "schemes",
+    "BackendUnavailable",
+    "BaseSource",
+    "CaptureFormatError",
+    "DriverError",
+    "Frame",
+    "FrameSource",
+    "Intrinsics",
+    "InvalidOption",
+    "JointSetError",
+    "Skeleton",
+    "SourceNotFound",
+    "SourceStateError",
+    "TruncatedCaptureWarning",
+    "UnknownBackend",
+    "UnrecordableFrame",
+    "create_source",
+    "register",
+    "schemes",
 ]

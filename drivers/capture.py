@@ -31,7 +31,7 @@ from typing import IO, Any, BinaryIO, Literal, Self, cast
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from drivers.errors import CaptureFormatError, DriverError, SourceStateError
+from drivers.errors import InvalidOption, SourceStateError, UnrecordableFrame
 from drivers.source import FrameSource
 from drivers.types import Frame, Intrinsics, Skeleton
 
@@ -100,14 +100,6 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
     TOPIC_DETECTIONS: ("edge_app.Detections", {"title": "edge_app.Detections", "type": "object"}),
     TOPIC_EVENTS: ("edge_app.Event", {"title": "edge_app.Event", "type": "object"}),
 }
-
-
-class InvalidOption(DriverError, ValueError):
-    """An option of a writer or replay source has a value that is not allowed."""
-
-
-class UnrecordableFrame(CaptureFormatError):
-    """A frame (or message) cannot be written as it is: negative time, wrong dtype or shape."""
 
 
 def dumps(obj: object) -> bytes:

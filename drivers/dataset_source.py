@@ -8,7 +8,6 @@ sequence. Frame i (running over all sequences played) has seq = i and t_ns = i Ã
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
@@ -16,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from drivers import skeleton_dataset
-from drivers.capture import InvalidOption
-from drivers.errors import SourceNotFound
-from drivers.source import BaseSource
+from drivers.errors import InvalidOption, SourceNotFound
+from drivers.source import BaseSource, Pacer
 from drivers.types import Frame, Skeleton
 
 
@@ -58,7 +56,7 @@ class DatasetSource(BaseSource):
         assert ds is not None
         joint_set, device_id = ds.joint_set, f"dataset:{ds.name}"
         num, den = self._fps.numerator, self._fps.denominator
-        host0: int | None = None
+        pacer = Pacer() if self.realtime else None
         i = 0
         for seq_id in self._ids:
             joints = ds.joints(seq_id)  # float32 (T, J, 3), metres
@@ -66,12 +64,8 @@ class DatasetSource(BaseSource):
             conf = np.where(finite, np.float32(1), np.float32(0)).astype(np.float32)
             for k in range(joints.shape[0]):
                 t_ns = i * 1_000_000_000 * den // num
-                if self.realtime:
-                    if host0 is None:
-                        host0 = time.monotonic_ns()
-                    delay_ns = host0 + t_ns - time.monotonic_ns()
-                    if delay_ns > 0:
-                        time.sleep(delay_ns / 1e9)
+                if pacer is not None:
+                    pacer.wait(t_ns)
                 yield Frame(seq=i, t_ns=t_ns, t_host_ns=t_ns,
                             skeletons=(Skeleton(0, joint_set, joints[k], conf[k]),),
                             device_id=device_id, source_kind="replay",

@@ -31,6 +31,14 @@ class CaptureFormatError(DriverError, ValueError):
     """A file is not an edge-app capture, or its content is corrupt."""
 
 
+class InvalidOption(DriverError, ValueError):
+    """An option of a writer or source has a value that is not allowed."""
+
+
+class UnrecordableFrame(CaptureFormatError):
+    """A frame (or message) cannot be written as it is: negative time, wrong dtype or shape."""
+
+
 class JointSetError(DriverError, ValueError):
     """Unknown joint set, or joints of the wrong shape for a joint set."""
 

@@ -15,7 +15,6 @@ import json
 import math
 import os
 import struct
-import time
 import warnings
 import zlib
 from collections.abc import Generator, Iterable, Iterator
@@ -47,10 +46,14 @@ from drivers.capture import (
     TOPIC_DEPTH,
     TOPIC_FRAME,
     TOPIC_SKELETONS,
-    InvalidOption,
 )
-from drivers.errors import CaptureFormatError, SourceNotFound, TruncatedCaptureWarning
-from drivers.source import BaseSource
+from drivers.errors import (
+    CaptureFormatError,
+    InvalidOption,
+    SourceNotFound,
+    TruncatedCaptureWarning,
+)
+from drivers.source import BaseSource, Pacer
 from drivers.types import Frame, Intrinsics, Skeleton
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -413,24 +416,6 @@ def _info_from_summary(path: Path, f: BinaryIO, size: int) -> dict[str, Any] | N
                       from_summary=True)
 
 
-class _Pacer:
-    """Sleeps until start_host + (t_ns - t0) / speed (time.monotonic_ns)."""
-
-    def __init__(self, speed: float) -> None:
-        self.speed = speed
-        self._t0: int | None = None
-        self._host0 = 0
-
-    def wait(self, t_ns: int) -> None:
-        now = time.monotonic_ns()
-        if self._t0 is None:
-            self._t0, self._host0 = t_ns, now
-            return
-        delay_ns = self._host0 + int((t_ns - self._t0) / self.speed) - now
-        if delay_ns > 0:
-            time.sleep(delay_ns / 1e9)
-
-
 class ReplaySource(BaseSource):
     """Frames of a capture file: as fast as possible, or paced to t_ns (realtime, /speed);
     ``loop`` restarts at the end with t_ns and seq shifted so they keep increasing;
@@ -471,7 +456,7 @@ class ReplaySource(BaseSource):
 
     def _iterate(self) -> Generator[Frame, None, None]:
         reader = CaptureReader(self.path)
-        pacer = _Pacer(float(self.speed)) if self.realtime else None
+        pacer = Pacer(float(self.speed)) if self.realtime else None
         seek_ns = round(float(self.seek_s) * 1e9)
         shift_t = shift_seq = 0
         first_pass = True

@@ -7,6 +7,7 @@ safe twice; ``frames()`` on a source that is not open raises ``SourceStateError`
 from __future__ import annotations
 
 import abc
+import time
 from collections.abc import Iterator
 from types import TracebackType
 from typing import Literal, Protocol, Self, runtime_checkable
@@ -85,3 +86,22 @@ class BaseSource(abc.ABC):
 
     def _close(self) -> None:  # noqa: B027 - optional hook
         """Release resources; must tolerate a half-done _open()."""
+
+
+class Pacer:
+    """Paces replayed frames: ``wait(t_ns)`` sleeps until start_host + (t_ns − t0) / speed
+    (``time.monotonic_ns``); the first call sets the start."""
+
+    def __init__(self, speed: float = 1.0) -> None:
+        self.speed = speed
+        self._t0: int | None = None
+        self._host0 = 0
+
+    def wait(self, t_ns: int) -> None:
+        now = time.monotonic_ns()
+        if self._t0 is None:
+            self._t0, self._host0 = t_ns, now
+            return
+        delay_ns = self._host0 + int((t_ns - self._t0) / self.speed) - now
+        if delay_ns > 0:
+            time.sleep(delay_ns / 1e9)

@@ -76,7 +76,7 @@ def main() -> int:
                                        subject=f"{name}:{s.subject}"))
                 durations.setdefault(label, []).append(s.joints.shape[0] / fps)
                 kept += 1
-            identity.append({**ident[0], "path": f"../shared/datasets/{name}",
+            identity.append({**ident[0], "key": name, "path": f"../shared/datasets/{name}",
                              "n_used": kept, "label_map": LABELS[name]})
     train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
     test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
@@ -85,7 +85,7 @@ def main() -> int:
     pred = model.predict([s.joints for s in test])
     truth = [s.label for s in test]
     acc = float(np.mean(pred == np.array(truth)))
-    names = [str(d["name"]) for d in identity]
+    names = [str(d["key"]) for d in identity]
     per_ds = {n: float(np.mean([p == s.label for p, s in zip(pred, test, strict=True)
                                 if s.id.startswith(n + "/")])) for n in names}
     labels = [str(c) for c in model.classes_]

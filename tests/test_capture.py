@@ -28,15 +28,15 @@ from drivers.capture import (
     TOPIC_EVENTS,
     TOPIC_FRAME,
     CaptureWriter,
-    InvalidOption,
-    UnrecordableFrame,
     record,
 )
 from drivers.errors import (
     CaptureFormatError,
+    InvalidOption,
     SourceNotFound,
     SourceStateError,
     TruncatedCaptureWarning,
+    UnrecordableFrame,
 )
 from drivers.registry import create_source
 from drivers.replay import CaptureReader, ReplaySource, info

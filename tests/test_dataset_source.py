@@ -11,8 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.capture import InvalidOption
-from drivers.errors import SourceNotFound, SourceStateError
+from drivers.errors import InvalidOption, SourceNotFound, SourceStateError
 from drivers.registry import create_source
 from drivers.replay import CaptureReader
 from drivers.skeleton_dataset import DatasetWriter, SequenceInfo

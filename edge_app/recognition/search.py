@@ -23,29 +23,35 @@ class ClassSearch(Protocol):
 
 
 class ExactSearch:
-    """Exact search over ``data`` (N, d) sorted by class; ``starts`` (C,) first row of each."""
+    """Exact search over ``data`` (N, d) sorted by class; ``starts`` (C,) first row of each.
+
+    ‖q − x‖² = ‖q‖² + (‖x‖² − 2 q·x): the bracket is one product with the augmented, transposed
+    training matrix [−2X | ‖x‖²]ᵀ (d+1, N) and [q | 1], laid out so that both the product and
+    the per-class minimum run along contiguous rows (the fastest layout measured here).
+    """
 
     def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp],
                  max_elems: int = 1 << 24) -> None:
-        self.data = np.ascontiguousarray(data, dtype=np.float32)
+        x = np.asarray(data, dtype=np.float32)
+        self.n_rows = x.shape[0]
         self.starts = np.asarray(starts, dtype=np.intp)
-        self.sq_norms = np.einsum("ij,ij->i", self.data, self.data)
+        sq = np.einsum("ij,ij->i", x, x)
+        self._aug_t = np.ascontiguousarray(np.concatenate([-2.0 * x, sq[:, None]], axis=1).T,
+                                           dtype=np.float32)
         self.max_elems = max_elems
 
     def min_sq_dist(self, queries: FloatArray) -> FloatArray:
-        q = np.ascontiguousarray(queries, dtype=np.float32)
+        q = np.asarray(queries, dtype=np.float32)
         n = q.shape[0]
+        qa = np.empty((n, q.shape[1] + 1), np.float32)
+        qa[:, :-1] = q
+        qa[:, -1] = 1.0
         out = np.empty((n, self.starts.size), np.float32)
-        cols = max(1, self.max_elems // max(1, self.data.shape[0]))
-        q_norms = np.einsum("ij,ij->i", q, q)
-        for lo in range(0, n, cols):
-            hi = min(n, lo + cols)
-            # (N, n) = X @ q.T is the fastest layout for thin query blocks (measured).
-            d = self.data @ q[lo:hi].T
-            d *= -2.0
-            d += self.sq_norms[:, None]
-            out[lo:hi] = np.minimum.reduceat(d, self.starts, axis=0).T
-            out[lo:hi] += q_norms[lo:hi, None]
+        rows = max(1, self.max_elems // max(1, self.n_rows))
+        for lo in range(0, n, rows):  # bounds memory to max_elems floats per block
+            hi = min(n, lo + rows)
+            out[lo:hi] = np.minimum.reduceat(qa[lo:hi] @ self._aug_t, self.starts, axis=1)
+        out += np.einsum("ij,ij->i", q, q)[:, None]
         np.maximum(out, 0.0, out=out)  # rounding can go slightly negative
         return out
 

@@ -44,7 +44,7 @@ BEST_CANDIDATES: dict[str, FeatureConfig] = {
     "nf+td+co/fci2": replace(_NFTDCO, weights={"fci": 2.0}),
     "nf+td+co/td2": replace(_NFTDCO, weights={"td": 2.0}),
 }
-BEST = "nf+td+co/energy"
+BEST = "nf+td+co/fcc0.5"
 VARIANTS["best"] = BEST_CANDIDATES[BEST]
 
 
