@@ -107,7 +107,11 @@ class SkeletonDataset:
         for s in self.sequences:
             if s.label:
                 if s.id not in lengths:
-                    lengths[s.id] = int(np.load(self.joints_path(s.id), mmap_mode="r").shape[0])
+                    path = self.joints_path(s.id)
+                    if not path.is_file():
+                        raise SourceNotFound(f"{path}: joints of sequence {s.id!r} are missing; "
+                                             "re-import the dataset")
+                    lengths[s.id] = int(np.load(path, mmap_mode="r").shape[0])
                 out.append(Segment(s.id, s.label, 0, lengths[s.id] - 1))
         out.extend(self.segments)
         return out

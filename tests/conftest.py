@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
+
+from drivers.skeleton_dataset import SkeletonDataset, load
+from edge_app.datasets.florence3d import import_florence3d
+from edge_app.datasets.kard import import_kard
+from edge_app.datasets.msr_action3d import import_msr_action3d, import_msr_action3d_screen
+from edge_app.datasets.report import ImportReport
+from edge_app.datasets.utkinect import import_utkinect
 
 SHARED_DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
 
@@ -16,3 +24,54 @@ def shared_datasets() -> Path:
         pytest.skip(f"real skeleton datasets not staged at {SHARED_DATASETS} "
                     "(see shared/datasets/README.md)")
     return SHARED_DATASETS
+
+
+@pytest.fixture
+def cli() -> Callable[[Sequence[str]], int]:
+    """The real ``edge-app`` entry point (every subcommand loaded), called in-process."""
+    from edge_app.cli import main
+
+    return main
+
+
+Imported = tuple[ImportReport, SkeletonDataset]
+
+
+def _import(shared: Path, tmp_path_factory: pytest.TempPathFactory, folder: str,
+            fn: Callable[..., ImportReport], **kw: object) -> Imported:
+    if not (shared / folder).exists():
+        pytest.skip(f"{shared / folder} is not staged")
+    dest = tmp_path_factory.mktemp(fn.__name__)
+    report = fn(shared / folder, dest, progress=False, **kw)
+    return report, load(dest)
+
+
+@pytest.fixture(scope="session")
+def msr(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d)
+
+
+@pytest.fixture(scope="session")
+def msr_cvpr12(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d,
+                   subset="cvpr12")
+
+
+@pytest.fixture(scope="session")
+def msr_screen(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d_screen)
+
+
+@pytest.fixture(scope="session")
+def utk(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "UTKinect-Action3D", import_utkinect)
+
+
+@pytest.fixture(scope="session")
+def florence(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "Florence3D", import_florence3d)
+
+
+@pytest.fixture(scope="session")
+def kard(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
+    return _import(shared_datasets, tmp_path_factory, "KARD", import_kard)

@@ -411,14 +411,6 @@ def test_truncated_replay_warns_once_when_looping(capture: Path, tmp_path: Path)
 
 # --- CLI --------------------------------------------------------------------------------------
 
-@pytest.fixture()
-def cli(monkeypatch: pytest.MonkeyPatch) -> Callable[..., int]:
-    """edge_app.cli.main with only the capture subcommands (others are tested elsewhere)."""
-    from edge_app import cli as cli_module
-
-    monkeypatch.setattr(cli_module, "_SUBCOMMANDS",
-                        ("edge_app.commands.record", "edge_app.commands.capture"))
-    return cli_module.main
 
 
 def test_cli_capture_info(cli: Callable[[list[str]], int], capture: Path, tmp_path: Path,

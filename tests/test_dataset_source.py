@@ -96,14 +96,6 @@ def test_lifecycle_and_realtime(dataset: tuple[Path, dict[str, np.ndarray]]) -> 
         src.frames()
 
 
-@pytest.fixture()
-def cli(monkeypatch: pytest.MonkeyPatch) -> Callable[..., int]:
-    """edge_app.cli.main with only the capture subcommands (others are tested elsewhere)."""
-    from edge_app import cli as cli_module
-
-    monkeypatch.setattr(cli_module, "_SUBCOMMANDS",
-                        ("edge_app.commands.record", "edge_app.commands.capture"))
-    return cli_module.main
 
 
 def test_cli_record_dataset_then_info(cli: Callable[[list[str]], int], tmp_path: Path,

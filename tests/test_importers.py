@@ -3,7 +3,6 @@ pickles built here, and the ``edge-app dataset`` CLI."""
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import json
 import os
@@ -15,61 +14,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import Imported
 
-from drivers.skeleton_dataset import SkeletonDataset, load
-from edge_app.datasets.florence3d import import_florence3d
+from drivers.skeleton_dataset import load
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.msr_action3d import (
     import_msr_action3d,
-    import_msr_action3d_screen,
     read_cvpr12_list,
 )
 from edge_app.datasets.pyskl import import_pyskl
-from edge_app.datasets.report import ImportReport
 from edge_app.datasets.utkinect import import_utkinect, map_segment
 from edge_app.errors import ImportFormatError, UnsafePickleError
-
-Imported = tuple[ImportReport, SkeletonDataset]
-
-
-def _import(shared: Path, tmp_path_factory: pytest.TempPathFactory, folder: str,
-            fn: Callable[..., ImportReport], **kw: object) -> Imported:
-    if not (shared / folder).exists():
-        pytest.skip(f"{shared / folder} is not staged")
-    dest = tmp_path_factory.mktemp(fn.__name__)
-    report = fn(shared / folder, dest, progress=False, **kw)
-    return report, load(dest)
-
-
-@pytest.fixture(scope="session")
-def msr(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d)
-
-
-@pytest.fixture(scope="session")
-def msr_cvpr12(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d,
-                   subset="cvpr12")
-
-
-@pytest.fixture(scope="session")
-def msr_screen(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "MSRAction3D", import_msr_action3d_screen)
-
-
-@pytest.fixture(scope="session")
-def utk(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "UTKinect-Action3D", import_utkinect)
-
-
-@pytest.fixture(scope="session")
-def florence(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "Florence3D", import_florence3d)
-
-
-@pytest.fixture(scope="session")
-def kard(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
-    return _import(shared_datasets, tmp_path_factory, "KARD", import_kard)
 
 
 def _msr_raw(shared: Path, seq_id: str, screen: bool = False) -> np.ndarray:
@@ -403,14 +358,6 @@ def test_pyskl_refuses_malicious_pickle(tmp_path: Path) -> None:
 
 # --- CLI ----------------------------------------------------------------------------------------
 
-@pytest.fixture
-def cli(monkeypatch: pytest.MonkeyPatch) -> Callable[[Sequence[str]], int]:
-    """edge_app.cli.main with only the subcommand modules that exist yet."""
-    from edge_app import cli as cli_module
-
-    present = tuple(m for m in cli_module._SUBCOMMANDS if importlib.util.find_spec(m))
-    monkeypatch.setattr(cli_module, "_SUBCOMMANDS", present)
-    return cli_module.main
 
 
 def test_cli_import_and_info(cli: Callable[[Sequence[str]], int], shared_datasets: Path,

@@ -1,0 +1,136 @@
+"""The main job end to end: the shipped sample and model through `edge-app --replay`, streaming
+recognition on a real continuous recording, bad files, and the models manifest."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Imported
+
+import models
+from drivers import create_source
+from edge_app.commands.run import load_default_model, sample_capture
+from edge_app.segmentation import RollingWindowSpotter
+
+Cli = Callable[[Sequence[str]], int]
+
+
+def test_replay_of_shipped_sample_recognises_actions(cli: Cli,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["--replay"]) == 0
+    out = capsys.readouterr().out
+    assert "949 frames" in out
+    # UTKinect s10_e01 (a person the model never saw) walks, sits down and stands up first.
+    lines = [ln.split() for ln in out.splitlines() if ln.startswith("  ")]
+    labels = [ln[3] for ln in lines]
+    assert labels[0] == "walk"
+    assert "sit_down" in labels and "stand_up" in labels
+
+
+def test_replay_of_cut_capture_warns_with_file_name(cli: Cli, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = sample_capture().read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    assert cli(["--replay", str(cut)]) == 0
+    captured = capsys.readouterr()
+    assert f"{cut}: capture is cut off" in captured.err
+    assert cli(["capture", "info", str(cut), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["complete"] is False and 0 < info["frames"] < 949
+
+
+def test_replay_of_a_file_that_is_not_a_capture_fails_in_one_line(
+        cli: Cli, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli(["--replay", "/etc/hostname"]) != 0
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.count("\n") == 1 and "/etc/hostname" in captured.err
+
+
+def test_spotter_finds_actions_in_a_continuous_recording(utk: Imported) -> None:
+    """UTKinect s10_e01 streamed frame by frame: sit down and stand up are found where the
+    labels put them (IoU > 0.3), and the spotter never reports more than one action at a time."""
+    _, ds = utk
+    model = load_default_model()
+    spotter = RollingWindowSpotter(model)
+    found = []
+    with create_source(f"dataset:{ds.root}#s10_e01") as src:
+        for frame in src.frames():
+            found.extend(spotter.push(frame))
+    found.extend(spotter.finish())
+    truth = {s.label: (s.start, s.end) for s in ds.segments if s.id == "s10_e01"}
+
+    def best_iou(label: str, span: tuple[int, int]) -> float:
+        ious = [(min(d.seq_end, span[1]) - max(d.seq_start, span[0])) /
+                (max(d.seq_end, span[1]) - min(d.seq_start, span[0]))
+                for d in found if d.label == label]
+        return max(ious, default=0.0)
+
+    assert best_iou("sit_down", truth["sitDown"]) > 0.3
+    assert best_iou("stand_up", truth["standUp"]) > 0.3
+    ends = [d.t_end_ns for d in found]
+    starts = [d.t_start_ns for d in found]
+    assert all(s2 >= e1 for e1, s2 in zip(ends, starts[1:], strict=False))
+
+
+def test_record_real_dataset_sequence_and_count_frames(cli: Cli, msr: Imported, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    _, ds = msr
+    out = tmp_path / "x.mcap"
+    assert cli(["record", "--source", f"dataset:{ds.root}#a01_s01_e01", "--out", str(out),
+                "--no-progress"]) == 0
+    capsys.readouterr()
+    assert cli(["capture", "info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["frames"] == ds.joints("a01_s01_e01").shape[0]
+    assert info["complete"] is True
+
+
+def test_shipped_model_manifest_and_checksum(tmp_path: Path,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    entry = models.entry("recogniser_everyday")
+    assert entry["joint_set"] == "canonical15" and len(entry["sha256"]) == 64
+    model = load_default_model()
+    assert model.joint_set == "canonical15"
+    assert sorted(model.classes_.tolist()) == sorted(entry["classes"])
+    # a corrupted copy is refused with the file name and the way out
+    copy = tmp_path / "models"
+    shutil.copytree(models.folder(), copy)
+    path = copy / entry["file"]
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    monkeypatch.setattr(models, "folder", lambda: copy)
+    with pytest.raises(models.ArtifactError, match="corrupted"):
+        models.path("recogniser_everyday")
+    with pytest.raises(models.ArtifactError, match="no model 'nope'"):
+        models.path("nope")
+
+
+def test_edge_calibrate_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
+    from calibration.cli import main
+
+    assert main([]) == 0
+    assert "edge-calibrate" in capsys.readouterr().out
+
+
+def test_devices_lists_or_explains(cli: Cli, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = cli(["devices", "--json"])
+    captured = capsys.readouterr()
+    if rc == 0:
+        assert isinstance(json.loads(captured.out), list)
+    else:  # no libusb on this machine: the message names the package to install
+        assert "libusb-1.0-0" in captured.err
+
+
+def test_joint_arrays_are_untouched_by_replay(msr: Imported) -> None:
+    _, ds = msr
+    with create_source(f"dataset:{ds.root}#a02_s01_e01") as src:
+        got = np.stack([f.skeletons[0].joints_m for f in src.frames()])
+    np.testing.assert_array_equal(got, ds.joints("a02_s01_e01"))
