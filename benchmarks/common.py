@@ -66,3 +66,21 @@ def table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+RESULTS = ROOT / "benchmarks" / "RESULTS.md"
+
+
+def write_section(name: str, markdown: str, path: Path = RESULTS) -> None:
+    """Replace (or append) the section ``name`` of RESULTS.md, delimited by HTML comments, so
+    every benchmark script owns its part of one results file."""
+    begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
+    text = path.read_text() if path.is_file() else "# Benchmark results\n\n"
+    block = f"{begin}\n{markdown.rstrip()}\n{end}\n"
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = head + block + tail.lstrip("\n")
+    else:
+        text = text.rstrip() + "\n\n" + block
+    path.write_text(text)

@@ -172,8 +172,7 @@ def generalisation(work: Path) -> dict[str, Any]:
 
 
 def markdown(res: dict[str, Any], command: str) -> str:
-    lines = ["# Benchmark results", "",
-             "## MSR Action3D: the PETRA 2017 table (`benchmarks/msr_action3d.py`)", "",
+    lines = ["## MSR Action3D: the PETRA 2017 table (`benchmarks/msr_action3d.py`)", "",
              stamp(command), ""]
     lines += ["Protocols: T1 = episode 1 trains, episodes 2-3 test; T2 = episodes 1-2 train, 3 "
               "tests; T3 = cross-subject (subjects 1,3,5,7,9 train). Native 20-joint skeletons. "
@@ -302,8 +301,9 @@ def main() -> int:
                 for cell in t.values():
                     cell.pop("labels")
     (args.out / "msr_action3d.json").write_text(json.dumps(slim, indent=1) + "\n")
-    (args.out / "RESULTS.md").write_text(markdown(res, command))
-    print((args.out / "RESULTS.md").read_text())
+    text = markdown(res, command)
+    write_section("msr_action3d", text, args.out / "RESULTS.md")
+    print(text)
     return 0
 
 
