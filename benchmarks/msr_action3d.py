@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, SHARED, log, median_time, stamp, table
+from benchmarks.common import ROOT, SHARED, log, median_time, stamp, table, write_section
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.msr_action3d import import_msr_action3d
