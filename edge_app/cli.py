@@ -19,8 +19,10 @@ _SUBCOMMANDS = (
     "edge_app.commands.capture",
     "edge_app.commands.devices",
     "edge_app.commands.run",
+    "edge_app.commands.config",
     "edge_app.commands.train",
     "edge_app.commands.evaluate",
+    "edge_app.commands.evaluate_stream",
 )
 
 
@@ -40,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--realtime", action="store_true",
                         help="with --replay: pace frames to their recorded timestamps")
     parser.add_argument("--loop", action="store_true", help="with --replay: loop forever")
+    parser.add_argument("--config", metavar="FILE", help="YAML config file")
+    parser.add_argument("--events", metavar="PATH", help="write events as JSONL ('-': stdout)")
+    parser.add_argument("--stats", metavar="FILE", help="write run statistics JSON at the end")
+    parser.add_argument("--live", action="store_true", help="serve the Foxglove live view")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name in _SUBCOMMANDS:

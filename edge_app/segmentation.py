@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +31,7 @@ class Detection:
     confidence: float
     seq_start: int
     seq_end: int
+    t_emit_ns: int = 0  # stream time at which the detection became final (its event time)
 
 
 def _iou(a: Detection, b: Detection) -> float:
@@ -71,9 +72,11 @@ class RollingWindowSpotter:
             collections.deque()
         self._next_ns: int | None = None
         self._pending: list[Detection] = []
+        self._last_ns = 0
 
     def push(self, frame: Frame) -> Iterator[Detection]:
         """Add a frame; yield detections that are final."""
+        self._last_ns = frame.t_ns
         if frame.skeletons:
             s = frame.skeletons[0]
             joints = (s.joints_m if s.joint_set == self.model.joint_set
@@ -126,4 +129,6 @@ class RollingWindowSpotter:
                     min(clash.seq_start, d.seq_start), max(clash.seq_end, d.seq_end))
         settled = [k for k in kept if now_ns is None or now_ns - k.t_end_ns > self._horizon_ns]
         self._pending = [k for k in kept if k not in settled]
-        yield from sorted(settled, key=lambda d: d.t_start_ns)
+        t_emit = self._last_ns if now_ns is None else now_ns
+        yield from sorted((replace(k, t_emit_ns=t_emit) for k in settled),
+                          key=lambda d: d.t_start_ns)

@@ -13,7 +13,14 @@ from tqdm import tqdm
 
 from edge_app.commands.train import add_common_model_options
 from edge_app.recognition.data import load_training_samples
-from edge_app.recognition.evaluation import PROTOCOLS, Result, run_protocol, select_classes, splits
+from edge_app.recognition.evaluation import (
+    PROTOCOLS,
+    Result,
+    parse_object_cue,
+    run_protocol,
+    select_classes,
+    splits,
+)
 from edge_app.recognition.variants import CLASSIFIER, VARIANTS, make_classifier, variant_config
 
 
@@ -31,6 +38,9 @@ def add_parser(sub: Any) -> None:
                    help="AS1|AS2|AS3|ALL|label,label,... (repeatable; default ALL)")
     p.add_argument("--variant", nargs="+", default=None, metavar="NAME",
                    help=f"variants to compare (default nf+td+co); known: {', '.join(VARIANTS)}")
+    p.add_argument("--object-cue", default="none", metavar="none|oracle|noisy:P",
+                   help="test-time object cue: none, the annotated object, or the annotation "
+                        "replaced by a wrong object or none with probability P")
     p.add_argument("--json", metavar="OUT", help="write results as JSON")
     p.add_argument("--plots", metavar="DIR", help="write confusion-matrix PNGs here")
     p.add_argument("--no-progress", action="store_true")
@@ -40,6 +50,7 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     variants = args.variant or ["nf+td+co"]
+    parse_object_cue(args.object_cue)
     for v in variants:
         variant_config(v)  # validate names before any work
     samples, joint_set, identity = load_training_samples([args.dataset], args.joints or "native")
@@ -56,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         res = run_protocol(subset, folds,
                            partial(make_classifier, variant, joint_set,
                                    n_components=args.n_components, search=args.search),
-                           name, variant, on_fold=lambda: bar.update(1), cache=caches[variant])
+                           name, variant, on_fold=lambda: bar.update(1), cache=caches[variant],
+                           object_cue=args.object_cue)
         results.append(res)
     bar.close()
     print(f"{identity[0]['name']}: protocol {args.protocol}, joint set {joint_set}")
@@ -64,7 +76,8 @@ def run(args: argparse.Namespace) -> int:
     for r in results:
         print(f"{r.classes:<10} {r.variant:<22} {100 * r.accuracy:7.1f}% {r.n_train:>6} "
               f"{r.n_test:>6}")
-    options = {"joint_set": joint_set, "train_subjects": args.train_subjects,
+    options = {"joint_set": joint_set, "object_cue": args.object_cue,
+               "train_subjects": args.train_subjects,
                "train_episodes": args.train_episodes, "search": args.search,
                "classifier": {**CLASSIFIER, "n_components": args.n_components},
                "variants": {v: variant_config(v).to_json() for v in variants}}

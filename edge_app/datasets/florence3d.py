@@ -21,6 +21,7 @@ from edge_app.datasets.common import (
     unpadded,
     zero_frames,
 )
+from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 
 ACTIONS: tuple[str, ...] = ("wave", "drink", "answer_phone", "clap", "tight_lace", "sit_down",
@@ -64,6 +65,7 @@ def import_florence3d(src: Path, dest: Path, progress: bool = True) -> ImportRep
                                     str(repetition[action, actor])), joints)
             report.sequences += 1
             report.frames += len(joints)
+        writer.add_objects(object_spans("Florence 3D Actions", writer.sequences, writer.segments))
         writer.meta["notes"] = [
             f"imported from {folder} by edge-app dataset import --format florence3d",
             "joints: metres, optical frame; source is millimetres, mirrored with y up: "

@@ -22,6 +22,7 @@ from edge_app.datasets.common import (
     unpadded,
     zero_frames,
 )
+from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
 
@@ -105,6 +106,7 @@ def import_kard(src: Path, dest: Path, progress: bool = True) -> ImportReport:
             report.frames += len(joints)
         if report.sequences != N_FILES:
             report.note(f"{report.sequences} sequences, KARD has {N_FILES}: is {where} complete?")
+        writer.add_objects(object_spans("KARD", writer.sequences, writer.segments))
         writer.meta["notes"] = [
             f"imported from {where} by edge-app dataset import --format kard",
             "joints: metres, optical frame; source is millimetres with y up, not mirrored: "

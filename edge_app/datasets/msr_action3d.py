@@ -26,6 +26,7 @@ from edge_app.datasets.common import (
     unpadded,
     zero_frames,
 )
+from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError, UsageError
 
@@ -162,6 +163,7 @@ def _import(folder: Path, dest: Path, fmt: str, pattern: str,
         if fmt.endswith("screen"):
             _compare_frame_counts(folder, files, report)
         report.note(f"{report.sequences} of {len(files)} sequences written (subset {subset})")
+        writer.add_objects(object_spans(name, writer.sequences, writer.segments))
         writer.meta["notes"] = [*notes, "all-zero frames (nobody tracked) are dropped, and "
                                 "sequences left with < 2 frames; what was dropped/fixed:",
                                 *report.lines]

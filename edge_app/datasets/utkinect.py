@@ -26,6 +26,7 @@ from edge_app.datasets.common import (
     unpadded,
     zero_frames,
 )
+from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
 
@@ -143,6 +144,7 @@ def import_utkinect(src: Path, dest: Path, progress: bool = True) -> ImportRepor
             report.frames += len(arrays[rec])
         w.add_segments(segments)
         report.segments = len(segments)
+        w.add_objects(object_spans("UTKinect-Action3D", w.sequences, w.segments))
         w.meta["notes"] = [
             f"imported from {folder} by edge-app dataset import --format utkinect",
             "joints: metres, optical frame; source is mirrored with y up: (x, y, z) -> "

@@ -32,12 +32,30 @@ class Sample:
     subject: str
     episode: str
     joints: npt.NDArray[np.float32] = field(repr=False)
+    object: str | None = None  # the manipulated object ("none" for none), None when unknown
 
 
 def load_samples(ds: SkeletonDataset, ids: Iterable[str] | None = None) -> list[Sample]:
     """Every labelled sequence and labelled segment of a dataset, in file order."""
     info = {s.id: s for s in ds.sequences}
     wanted = None if ids is None else set(ids)
+    spans: dict[str, list[tuple[int | None, int | None, str]]] = {}
+    for o in ds.objects:
+        spans.setdefault(o.id, []).append((o.start, o.end, o.object))
+
+    def object_of(seq_id: str, start: int, end: int) -> str | None:
+        """The annotated object overlapping most of [start, end]; "none" if the dataset has
+        object annotations but none overlaps; None if it has none at all."""
+        if not ds.objects:
+            return None
+        best, best_overlap = "none", 0
+        for lo, hi, name in spans.get(seq_id, []):
+            lo_, hi_ = start if lo is None else lo, end if hi is None else hi
+            overlap = min(end, hi_) - max(start, lo_) + 1
+            if overlap > best_overlap:
+                best, best_overlap = name, overlap
+        return best
+
     cache: dict[str, npt.NDArray[np.float32]] = {}
     out = []
     for seg in ds.labelled_segments():
@@ -48,7 +66,8 @@ def load_samples(ds: SkeletonDataset, ids: Iterable[str] | None = None) -> list[
         seq = info[seg.id]
         name = seg.id if seq.label else f"{seg.id}:{seg.start}-{seg.end}"
         out.append(Sample(name, seg.label, seq.subject, seq.episode,
-                          cache[seg.id][seg.start:seg.end + 1]))
+                          cache[seg.id][seg.start:seg.end + 1],
+                          object_of(seg.id, seg.start, seg.end)))
     return out
 
 
@@ -158,12 +177,52 @@ def describe_all(samples: Sequence[Sample], model: Any,
     return out
 
 
+def parse_object_cue(cue: str) -> tuple[str, float]:
+    """``none`` | ``oracle`` | ``noisy:P`` → (mode, P)."""
+    if cue in ("none", "oracle"):
+        return cue, 0.0
+    if cue.startswith("noisy:"):
+        try:
+            p = float(cue.split(":", 1)[1])
+        except ValueError:
+            p = -1.0
+        if 0.0 <= p <= 1.0:
+            return "noisy", p
+    raise UsageError(f"--object-cue {cue!r}; allowed: none, oracle, noisy:P with P in [0, 1]")
+
+
+def cue_objects(samples: Sequence[Sample], cue: str, seed: int = 0) -> list[str | None] | None:
+    """Test-time objects: none (no cue), the annotation (oracle), or the annotation replaced
+    with probability P by a wrong object or by "none" (a detector's confusions and misses)."""
+    mode, p = parse_object_cue(cue)
+    if mode == "none":
+        return None
+    truth = [s.object for s in samples]
+    if mode == "oracle":
+        return truth
+    vocab = sorted({o for o in truth if o is not None} | {"none"})
+    rng = np.random.default_rng(seed)
+    out: list[str | None] = []
+    for obj in truth:
+        if obj is not None and rng.random() < p:
+            wrong = [v for v in vocab if v != obj]
+            out.append(str(rng.choice(wrong)) if wrong else obj)
+        else:
+            out.append(obj)
+    return out
+
+
 def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
                  make_model: Callable[[], Any], classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
-                 cache: dict[str, npt.NDArray[np.float32]] | None = None) -> Result:
-    """Fit a new model per fold and pool the test predictions of all folds."""
+                 cache: dict[str, npt.NDArray[np.float32]] | None = None,
+                 object_cue: str = "none") -> Result:
+    """Fit a new model per fold and pool the test predictions of all folds. Models learn
+    object-action pairs from the training annotations; ``object_cue`` sets what they are told
+    at test time (see ``cue_objects``)."""
+    parse_object_cue(object_cue)
     descs = describe_all(samples, make_model(), cache)
+    annotated = any(s.object is not None for s in samples)
     true: list[str] = []
     pred: list[str] = []
     ids: list[str] = []
@@ -171,14 +230,16 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
     for train, test in folds:
         model = make_model().fit_descriptors(
             [descs[i] for i in train], [samples[i].label for i in train],
-            lengths=[samples[i].joints.shape[0] for i in train])
+            lengths=[samples[i].joints.shape[0] for i in train],
+            objects=[samples[i].object for i in train] if annotated else None)
         known = set(model.classes_.tolist())
         unseen = sorted({samples[i].label for i in test} - known)
         if unseen:  # counted as errors (the model cannot predict them), not silently dropped
             warnings.warn(f"test labels {unseen} have no training sample in this split; "
                           "their samples count as misclassified", stacklevel=2)
         if test:
-            scores = model.scores_from_descriptors([descs[i] for i in test])
+            objects = cue_objects([samples[i] for i in test], object_cue, seed=len(pred))
+            scores = model.scores_from_descriptors([descs[i] for i in test], objects)
             pred.extend(str(x) for x in model.classes_[np.argmin(scores, axis=1)])
             true.extend(samples[i].label for i in test)
             ids.extend(samples[i].id for i in test)

@@ -48,6 +48,7 @@ def save(model: NBNNClassifier, path: str | os.PathLike[str],
         "training": training or {},
         "train_sha256": hashlib.sha256(model.train_.tobytes()).hexdigest(),
         "extra": getattr(model, "extra_", {}),
+        "object_actions": getattr(model, "object_actions_", {}),
     }
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     tmp = path.with_name(path.name + ".tmp")
@@ -102,6 +103,7 @@ def load(path: str | os.PathLike[str], expect_joint_set: str | None = None) -> N
     model.train_lengths_ = meta.get("train_lengths", {})
     model.n_train_segments_ = meta.get("n_train_segments", 0)
     model.extra_ = meta.get("extra", {})
+    model.object_actions_ = meta.get("object_actions", {})
     model.meta_ = meta
     model._index = None
     return model

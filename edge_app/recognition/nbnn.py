@@ -36,7 +36,7 @@ class NBNNClassifier:
     def __init__(self, features: FeatureConfig | None = None, joint_set: str = "canonical15",
                  normalisation: str = "block", n_components: int = 128, search: str = "exact",
                  flann_trees: int = 4, flann_checks: int = 128,
-                 max_train_frames: int = 0) -> None:
+                 max_train_frames: int = 0, object_penalty: float = 0.25) -> None:
         self.features = features
         self.joint_set = joint_set
         self.normalisation = normalisation
@@ -45,6 +45,7 @@ class NBNNClassifier:
         self.flann_trees = flann_trees
         self.flann_checks = flann_checks
         self.max_train_frames = max_train_frames
+        self.object_penalty = object_penalty
         self.extra_: dict[str, Any] = {}
         self.meta_: dict[str, Any] = {}
 
@@ -53,7 +54,8 @@ class NBNNClassifier:
         return {"features": self.features, "joint_set": self.joint_set,
                 "normalisation": self.normalisation, "n_components": self.n_components,
                 "search": self.search, "flann_trees": self.flann_trees,
-                "flann_checks": self.flann_checks, "max_train_frames": self.max_train_frames}
+                "flann_checks": self.flann_checks, "max_train_frames": self.max_train_frames,
+                "object_penalty": self.object_penalty}
 
     def _validate(self) -> FeatureConfig:
         cfg = self.features or FeatureConfig()
@@ -69,7 +71,11 @@ class NBNNClassifier:
         return cfg
 
     # -- fitting ----------------------------------------------------------------------------
-    def fit(self, segments: Sequence[npt.ArrayLike], labels: Sequence[str]) -> NBNNClassifier:
+    def fit(self, segments: Sequence[npt.ArrayLike], labels: Sequence[str],
+            objects: Sequence[str | None] | None = None) -> NBNNClassifier:
+        """Fit on segments (T, J, 3) with labels; ``objects`` (the manipulated object of each
+        segment, "none" for none, None for unknown) teaches which objects go with which
+        actions."""
         cfg = self._validate()
         if len(segments) != len(labels):
             raise UsageError(f"{len(segments)} segments but {len(labels)} labels")
@@ -77,7 +83,8 @@ class NBNNClassifier:
             raise UsageError("no training segments")
         descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
         return self.fit_descriptors(descs, labels,
-                                    lengths=[np.asarray(s).shape[0] for s in segments])
+                                    lengths=[np.asarray(s).shape[0] for s in segments],
+                                    objects=objects)
 
     def describe(self, segment: npt.ArrayLike) -> FloatArray:
         """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
@@ -85,7 +92,8 @@ class NBNNClassifier:
         return self._describe(segment, cfg)
 
     def fit_descriptors(self, descs: Sequence[FloatArray], labels: Sequence[str],
-                        lengths: Sequence[int] | None = None) -> NBNNClassifier:
+                        lengths: Sequence[int] | None = None,
+                        objects: Sequence[str | None] | None = None) -> NBNNClassifier:
         """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
         so evaluations compute them once per variant)."""
         cfg = self._validate()
@@ -121,6 +129,15 @@ class NBNNClassifier:
         lens = np.array(lengths if lengths is not None else [len(d) for d in descs], float)
         lab_arr = np.asarray(labels)
         self.train_lengths_ = {c: float(lens[lab_arr == c].mean()) for c in classes}
+        self.object_actions_: dict[str, list[str]] = {}
+        if objects is not None:
+            if len(objects) != len(labels):
+                raise UsageError(f"{len(objects)} objects for {len(labels)} labels")
+            pairs: dict[str, set[str]] = {}
+            for obj, lab in zip(objects, labels, strict=True):
+                if obj is not None:
+                    pairs.setdefault(obj, set()).add(lab)
+            self.object_actions_ = {o: sorted(v) for o, v in sorted(pairs.items())}
         self._index: ClassSearch | None = None
         return self
 
@@ -196,31 +213,54 @@ class NBNNClassifier:
         d = self._describe(segment, self.features_)
         return (d @ self.projection_ - self.offset_).astype(np.float32)
 
-    def decision_scores(self, segments: Sequence[npt.ArrayLike]) -> FloatArray:
-        """(n_segments, n_classes) video-to-class distances (lower is better)."""
+    def apply_objects(self, scores: FloatArray, objects: Sequence[str | None] | None
+                      ) -> FloatArray:
+        """The object cue: a class never seen with the observed object in training has its
+        distance multiplied by (1 + object_penalty). An object the model never saw, or None
+        (no observation), changes nothing. Soft, so that clear movement still wins over a
+        detector's mistake."""
+        if objects is None or not getattr(self, "object_actions_", None):
+            return scores
+        if len(objects) != scores.shape[0]:
+            raise UsageError(f"{len(objects)} objects for {scores.shape[0]} segments")
+        out = scores.copy()
+        for i, obj in enumerate(objects):
+            allowed = self.object_actions_.get(obj) if obj is not None else None
+            if allowed is not None:
+                out[i, ~np.isin(self.classes_, allowed)] *= 1.0 + self.object_penalty
+        return out
+
+    def decision_scores(self, segments: Sequence[npt.ArrayLike],
+                        objects: Sequence[str | None] | None = None) -> FloatArray:
+        """(n_segments, n_classes) video-to-class distances (lower is better), with the object
+        cue applied when ``objects`` is given."""
         self._check_fitted()
         search = self._search()
         out = np.empty((len(segments), self.classes_.size), np.float32)
         for i, seg in enumerate(segments):
             q = self._describe(seg, self.features_, i) @ self.projection_ - self.offset_
             out[i] = search.min_sq_dist(q).mean(axis=0)
-        return out
+        return self.apply_objects(out, objects)
 
-    def scores_from_descriptors(self, descs: Sequence[FloatArray]) -> FloatArray:
+    def scores_from_descriptors(self, descs: Sequence[FloatArray],
+                                objects: Sequence[str | None] | None = None) -> FloatArray:
         """decision_scores() for precomputed ``describe()`` outputs."""
         self._check_fitted()
         search = self._search()
-        return np.stack([search.min_sq_dist(d @ self.projection_ - self.offset_).mean(axis=0)
-                         for d in descs]).astype(np.float32)
+        scores = np.stack([search.min_sq_dist(d @ self.projection_ - self.offset_).mean(axis=0)
+                           for d in descs]).astype(np.float32)
+        return self.apply_objects(scores, objects)
 
-    def predict(self, segments: Sequence[npt.ArrayLike]) -> npt.NDArray[np.str_]:
+    def predict(self, segments: Sequence[npt.ArrayLike],
+                objects: Sequence[str | None] | None = None) -> npt.NDArray[np.str_]:
         self._check_fitted()
-        return self.classes_[np.argmin(self.decision_scores(segments), axis=1)]
+        return self.classes_[np.argmin(self.decision_scores(segments, objects), axis=1)]
 
-    def predict_with_confidence(self, segments: Sequence[npt.ArrayLike]
+    def predict_with_confidence(self, segments: Sequence[npt.ArrayLike],
+                                objects: Sequence[str | None] | None = None
                                 ) -> tuple[npt.NDArray[np.str_], FloatArray]:
         """Labels and confidence = (d2 − d1) / d2 in [0, 1], d1 ≤ d2 the two best distances."""
-        scores = self.decision_scores(segments)
+        scores = self.decision_scores(segments, objects)
         return self.classes_[np.argmin(scores, axis=1)], margin_confidence(scores)
 
 

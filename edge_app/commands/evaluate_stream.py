@@ -1,0 +1,83 @@
+"""``edge-app evaluate-stream DATASET``: action spotting on continuous recordings, scored with
+the PKU-MMD definitions (F1 at temporal IoU 0.5, latency after each action's end)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from drivers.skeleton_dataset import load
+from edge_app.recognition.data import load_training_samples
+from edge_app.recognition.evaluation import splits
+from edge_app.recognition.stream_eval import recordings, score, spot_recording
+from edge_app.recognition.variants import make_classifier, variant_config
+from edge_app.segmentation import RollingWindowSpotter
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("evaluate-stream", help="evaluate action spotting on continuous streams",
+                       description="Train on the labelled segments of the training subjects, "
+                                   "stream every test recording through the spotter and match "
+                                   "its detections to the ground truth (PKU-MMD).")
+    p.add_argument("dataset", metavar="DATASET")
+    p.add_argument("--protocol", choices=("cross-subject", "loso"), default="cross-subject")
+    p.add_argument("--train-subjects", metavar="1,3,5,7,9")
+    p.add_argument("--variant", default="best")
+    p.add_argument("--iou", type=float, default=0.5, help="IoU threshold θ (default 0.5)")
+    p.add_argument("--min-confidence", type=float, default=None,
+                   help="rejection threshold of the spotter (default: the spotter's)")
+    p.add_argument("--stride", type=float, default=0.5, help="seconds between windows")
+    p.add_argument("--json", metavar="OUT")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    variant_config(args.variant)
+    ds = load(args.dataset)
+    recs = recordings(ds)
+    samples, joint_set, identity = load_training_samples([args.dataset], "native")
+    folds = splits(samples, args.protocol, args.train_subjects)
+    subject_of = {s.id: s.subject for s in ds.sequences}
+    bar = tqdm(total=len(recs), disable=args.no_progress or not sys.stderr.isatty(),
+               unit="recording", desc="evaluate-stream")
+    results = []
+    spot_opts: dict[str, Any] = {"stride_s": args.stride}
+    if args.min_confidence is not None:
+        spot_opts["min_confidence"] = args.min_confidence
+    for train, test in folds:
+        tr = [samples[i] for i in train]
+        test_subjects = {samples[i].subject for i in test}
+        model = make_classifier(args.variant, joint_set)
+        model.fit([s.joints for s in tr], [s.label for s in tr])
+        durations: dict[str, list[float]] = {}
+        for s in tr:
+            durations.setdefault(s.label, []).append(s.joints.shape[0] / ds.fps)
+        model.extra_ = {"train_durations_s": {k: float(np.mean(v)) for k, v in durations.items()}}
+        for rec, segs in recs.items():
+            if subject_of[rec] not in test_subjects:
+                continue
+            dets = spot_recording(ds, rec, partial(RollingWindowSpotter, model, **spot_opts))
+            results.append((dets, segs))
+            bar.update(1)
+    bar.close()
+    sc = score(results, ds.fps, args.iou)
+    print(f"{identity[0]['name']}: {len(results)} recordings, protocol {args.protocol}, "
+          f"variant {args.variant}")
+    print(f"F1@{args.iou:.1f} {sc.f1:.3f} (precision {sc.precision:.3f}, recall {sc.recall:.3f}; "
+          f"{sc.n_detections} detections, {sc.n_ground_truth} actions); latency after the "
+          f"action's end {sc.latency_s:.2f} s; F1 at IoU " +
+          ", ".join(f"{k}: {v:.2f}" for k, v in sc.per_iou.items()))
+    if args.json:
+        doc = {"dataset": identity[0]["name"], "protocol": args.protocol,
+               "options": {"variant": args.variant, "iou": args.iou, **spot_opts},
+               **sc.to_json()}
+        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
+    return 0
