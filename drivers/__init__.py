@@ -3,9 +3,12 @@
 from drivers.errors import (
     BackendUnavailable,
     CaptureFormatError,
+    DeviceDisconnected,
+    DeviceNotFound,
     DriverError,
     InvalidOption,
     JointSetError,
+    ReadTimeout,
     SourceNotFound,
     SourceStateError,
     TruncatedCaptureWarning,

@@ -43,5 +43,17 @@ class JointSetError(DriverError, ValueError):
     """Unknown joint set, or joints of the wrong shape for a joint set."""
 
 
+class DeviceNotFound(DriverError, LookupError):
+    """No connected device matches a URI (none at all, or not that serial)."""
+
+
+class DeviceDisconnected(DriverError, ConnectionError):
+    """A device vanished mid-stream, or did not come back after reconnect attempts."""
+
+
+class ReadTimeout(DriverError, TimeoutError):
+    """A device sent no frame within the read timeout (stalled stream)."""
+
+
 class TruncatedCaptureWarning(UserWarning):
     """A capture ended mid-record (process killed, disk full); frames before the cut were kept."""

@@ -16,6 +16,8 @@ from drivers.source import FrameSource
 _BACKENDS: dict[str, str] = {
     "replay": "drivers.replay:open_replay",
     "dataset": "drivers.dataset_source:open_dataset",
+    "openni2": "drivers.openni2:open_openni2",
+    "oak": "drivers.oak:open_oak",
 }
 
 
