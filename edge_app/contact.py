@@ -1,0 +1,118 @@
+"""Hand–object contact with a distance threshold, a minimum duration and hysteresis.
+
+Per (hand, object) pair: contact starts once the hand has been within ``enter_m`` of the
+object's box for ``min_duration_s``; it ends once the hand has been farther than ``exit_m``
+(> enter_m: hysteresis, so tracker jitter at the boundary does not flicker) for
+``release_s``, or the object/hand has not been seen for ``lost_s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.joints import joint_names
+from edge_app.errors import UsageError
+from edge_app.objects import ObjectObservation
+
+HANDS = ("left_wrist", "right_wrist")
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    kind: str  # "start" or "end"
+    hand: str
+    object: str
+    t_ns: int  # start: when the hand first came near; end: when it last was near
+    t_emit_ns: int  # stream time at which the event became certain
+    distance_m: float
+
+
+@dataclass
+class _Pair:
+    near_since_ns: int | None = None
+    far_since_ns: int | None = None
+    active: bool = False
+    last_near_ns: int = 0
+    last_seen_ns: int = 0
+    start_ns: int = 0
+    min_d: float = field(default=float("inf"))
+
+
+class ContactDetector:
+    """Feed ``update(t_ns, joints_m, joint_set, observations)``; yields ContactEvents."""
+
+    def __init__(self, enter_m: float = 0.10, exit_m: float = 0.15, min_duration_s: float = 0.3,
+                 release_s: float = 0.3, lost_s: float = 1.0, hands: tuple[str, ...] = HANDS
+                 ) -> None:
+        if not 0 < enter_m <= exit_m:
+            raise UsageError(f"contact distances enter={enter_m} m, exit={exit_m} m; need "
+                             "0 < enter <= exit")
+        if min_duration_s < 0 or release_s < 0:
+            raise UsageError("contact durations must be >= 0 s")
+        self.enter_m, self.exit_m = enter_m, exit_m
+        self.min_ns, self.release_ns = int(min_duration_s * 1e9), int(release_s * 1e9)
+        self.lost_ns = int(lost_s * 1e9)
+        self.hands = hands
+        self._pairs: dict[tuple[str, str], _Pair] = {}
+
+    @property
+    def active(self) -> list[tuple[str, str]]:
+        """(hand, object) pairs in contact now."""
+        return [k for k, p in self._pairs.items() if p.active]
+
+    def update(self, t_ns: int, joints_m: np.ndarray | None, joint_set: str,
+               observations: Iterable[ObjectObservation]) -> Iterator[ContactEvent]:
+        obs = list(observations)
+        names = joint_names(joint_set)
+        seen: set[tuple[str, str]] = set()
+        if joints_m is not None:
+            for hand in self.hands:
+                if hand not in names:
+                    continue
+                p = joints_m[names.index(hand)]
+                if not np.all(np.isfinite(p)):
+                    continue
+                for o in obs:
+                    key = (hand, o.name)
+                    seen.add(key)
+                    yield from self._step(key, t_ns, float(o.distance_m(p)))
+        for key, pair in list(self._pairs.items()):
+            if key not in seen and pair.active and t_ns - pair.last_seen_ns > self.lost_ns:
+                pair.active = False
+                yield ContactEvent("end", key[0], key[1], pair.last_near_ns, t_ns, pair.min_d)
+
+    def finish(self, t_ns: int) -> Iterator[ContactEvent]:
+        """End every open contact (stream over)."""
+        for key, pair in self._pairs.items():
+            if pair.active:
+                pair.active = False
+                yield ContactEvent("end", key[0], key[1], pair.last_near_ns, t_ns, pair.min_d)
+
+    def _step(self, key: tuple[str, str], t_ns: int, d: float) -> Iterator[ContactEvent]:
+        pair = self._pairs.setdefault(key, _Pair())
+        pair.last_seen_ns = t_ns
+        if d <= self.enter_m:
+            pair.far_since_ns = None
+            pair.last_near_ns = t_ns
+            if pair.near_since_ns is None:
+                pair.near_since_ns = t_ns
+                pair.min_d = d
+            pair.min_d = min(pair.min_d, d)
+            if not pair.active and t_ns - pair.near_since_ns >= self.min_ns:
+                pair.active = True
+                pair.start_ns = pair.near_since_ns
+                yield ContactEvent("start", key[0], key[1], pair.near_since_ns, t_ns, pair.min_d)
+        elif d > self.exit_m or not pair.active:
+            pair.near_since_ns = None if not pair.active or d > self.exit_m else pair.near_since_ns
+            if pair.active:
+                if pair.far_since_ns is None:
+                    pair.far_since_ns = t_ns
+                if t_ns - pair.far_since_ns >= self.release_ns:
+                    pair.active = False
+                    pair.near_since_ns = None
+                    yield ContactEvent("end", key[0], key[1], pair.last_near_ns, t_ns, pair.min_d)
+        else:  # between enter and exit while active: still in contact (hysteresis)
+            pair.far_since_ns = None

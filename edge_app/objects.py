@@ -1,0 +1,139 @@
+"""Objects the hands can touch, in 3D camera coordinates: detector boxes lifted with the
+registered depth, ArUco-tagged objects, and the calibration file's static interaction zones.
+
+Every source gives ``ObjectObservation``s: a name, a centre and half-extents in metres in the
+camera optical frame (an axis-aligned box around the object), so contact treats them alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.types import Intrinsics
+from edge_app.errors import EdgeAppError
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class ObjectError(EdgeAppError, ValueError):
+    """Bad object input: a box outside the image, depth of the wrong type, a bad zone."""
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectObservation:
+    """An object at a time: centre_m (3,), half_extent_m (3,), both metres, optical frame."""
+
+    name: str
+    centre_m: FloatArray
+    half_extent_m: FloatArray
+    source: str  # "detector", "marker" or "zone"
+    score: float = 1.0
+
+    def distance_m(self, points_m: npt.ArrayLike) -> FloatArray:
+        """Euclidean distance (…,) from points (…, 3) to the box (0 inside)."""
+        p = np.asarray(points_m, dtype=np.float64)
+        outside = np.maximum(np.abs(p - self.centre_m) - self.half_extent_m, 0.0)
+        return np.linalg.norm(outside, axis=-1)
+
+
+def _check_depth(depth_mm: npt.NDArray[Any]) -> None:
+    if depth_mm.dtype != np.uint16 or depth_mm.ndim != 2:
+        raise ObjectError(f"depth of dtype {depth_mm.dtype} and shape {depth_mm.shape}; expected "
+                          "uint16 (H, W) millimetres, registered to the color image")
+
+
+def lift_box(name: str, box_xyxy: Sequence[float], depth_mm: npt.NDArray[np.uint16],
+             k: Intrinsics, score: float = 1.0, shrink: float = 0.5,
+             percentile: float = 30.0) -> ObjectObservation | None:
+    """A detector box in registered depth → a 3D observation, or None when no valid depth lies
+    in the box's central part (the object cannot be placed; callers count it, not guess).
+
+    Depth is a low percentile of the valid pixels in the box shrunk to its centre (``shrink``
+    of its width/height): a box also covers the wall behind a cup, and the object is in front.
+    """
+    _check_depth(depth_mm)
+    h, w = depth_mm.shape
+    x1, y1, x2, y2 = (float(v) for v in box_xyxy)
+    if not (x2 > x1 and y2 > y1):
+        raise ObjectError(f"box {list(box_xyxy)} of {name!r} has no area; expected x1<x2, y1<y2")
+    cx, cy = (x1 + x2) / 2, (y1 + y2) / 2
+    hw, hh = (x2 - x1) * shrink / 2, (y2 - y1) * shrink / 2
+    u0, u1 = int(max(0, np.floor(cx - hw))), int(min(w, np.ceil(cx + hw)))
+    v0, v1 = int(max(0, np.floor(cy - hh))), int(min(h, np.ceil(cy + hh)))
+    patch = depth_mm[v0:v1, u0:u1]
+    valid = patch[patch > 0]
+    if valid.size == 0:
+        return None
+    z = float(np.percentile(valid, percentile)) / 1000.0
+    centre = np.array([(cx - k.cx) * z / k.fx, (cy - k.cy) * z / k.fy, z])
+    half = np.array([(x2 - x1) / 2 * z / k.fx, (y2 - y1) / 2 * z / k.fy,
+                     min((x2 - x1) / 2 * z / k.fx, (y2 - y1) / 2 * z / k.fy)])
+    return ObjectObservation(name, centre, half, "detector", score)
+
+
+def detect_markers(color_bgr: npt.NDArray[np.uint8], k: Intrinsics,
+                   tags: dict[int, tuple[str, float]], dictionary: str = "DICT_4X4_50"
+                   ) -> list[ObjectObservation]:
+    """ArUco-tagged objects: marker id → (object name, marker side in metres); the marker's pose
+    from its corners and size (solvePnP, IPPE_SQUARE), so no depth is needed. Unknown ids are
+    ignored (a marker of something else in the home)."""
+    import cv2
+
+    if color_bgr.dtype != np.uint8 or color_bgr.ndim != 3:
+        raise ObjectError(f"color of dtype {color_bgr.dtype}, shape {color_bgr.shape}; expected "
+                          "uint8 (H, W, 3) BGR")
+    try:
+        dict_id = getattr(cv2.aruco, dictionary)
+    except AttributeError:
+        raise ObjectError(f"ArUco dictionary {dictionary!r} does not exist; e.g. DICT_4X4_50"
+                          ) from None
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(dict_id),
+                                       cv2.aruco.DetectorParameters())
+    corners, ids, _ = detector.detectMarkers(color_bgr)
+    out: list[ObjectObservation] = []
+    if ids is None:
+        return out
+    kmat = k.matrix()
+    dist = np.array(k.distortion, dtype=np.float64) if k.distortion else np.zeros(5)
+    for c, marker_id in zip(corners, ids.ravel(), strict=True):
+        if int(marker_id) not in tags:
+            continue
+        name, side = tags[int(marker_id)]
+        s = side / 2
+        obj = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]], dtype=np.float64)
+        ok, _, tvec = cv2.solvePnP(obj, c.reshape(4, 2).astype(np.float64), kmat, dist,
+                                   flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if ok:
+            out.append(ObjectObservation(name, tvec.ravel().astype(np.float64),
+                                         np.full(3, s), "marker"))
+    return out
+
+
+def zone_observations(cal: Any) -> list[ObjectObservation]:
+    """The calibration file's zones as boxes in the camera frame (their 8 corners transformed,
+    then bounded): static objects such as the fridge door or a cupboard shelf."""
+    out = []
+    for zone in cal.zones:
+        corners = np.asarray(cal.zone_corners_camera(zone), dtype=np.float64)
+        lo, hi = corners.min(axis=0), corners.max(axis=0)
+        if np.any(hi - lo <= 0):
+            raise ObjectError(f"zone {zone.name!r} has a non-positive size {hi - lo}; fix it in "
+                              "the calibration file (edge-calibrate --zone ...)")
+        out.append(ObjectObservation(zone.name, (lo + hi) / 2, (hi - lo) / 2, "zone"))
+    return out
+
+
+def nearest(observations: Iterable[ObjectObservation], point_m: npt.ArrayLike
+            ) -> tuple[ObjectObservation | None, float]:
+    """The observation closest to a point and its distance (inf when there is none)."""
+    best, best_d = None, float("inf")
+    for o in observations:
+        d = float(o.distance_m(point_m))
+        if d < best_d:
+            best, best_d = o, d
+    return best, best_d

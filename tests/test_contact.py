@@ -1,0 +1,109 @@
+"""Objects in 3D (box lifting, ArUco tags, zones) and hand-object contact with hysteresis."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from drivers.joints import joint_names
+from drivers.types import Intrinsics
+from edge_app.contact import ContactDetector
+from edge_app.errors import UsageError
+from edge_app.objects import ObjectError, ObjectObservation, detect_markers, lift_box, nearest
+
+K = Intrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
+CUP = ObjectObservation("cup", np.array([0.0, 0.0, 1.0]), np.array([0.04, 0.05, 0.04]),
+                        "detector")
+RIGHT = joint_names("canonical15").index("right_wrist")
+
+
+def _hand_at(x: float) -> np.ndarray:
+    j = np.full((15, 3), np.nan, np.float32)
+    j[RIGHT] = (x, 0.0, 1.0)
+    return j
+
+
+def test_box_distance() -> None:
+    assert CUP.distance_m([0.0, 0.0, 1.0]) == 0.0
+    assert CUP.distance_m([0.14, 0.0, 1.0]) == pytest.approx(0.10)
+    assert CUP.distance_m([0.07, 0.08, 1.0]) == pytest.approx(np.hypot(0.03, 0.03))
+
+
+def test_contact_needs_min_duration_and_has_hysteresis() -> None:
+    det = ContactDetector(enter_m=0.10, exit_m=0.15, min_duration_s=0.3, release_s=0.2)
+    # hand distance to the cup box edge over time (0.1 s steps): approach, jitter, leave
+    xs = [0.30, 0.13, 0.12, 0.13, 0.13, 0.13, 0.18, 0.13, 0.20, 0.25, 0.25, 0.25]
+    #  d:  .26  .09  .08  .09  .09  .09  .14  .09  .16  .21  .21  .21
+    events = []
+    for i, x in enumerate(xs):
+        events += [(e.kind, i) for e in det.update(int(i * 1e8), _hand_at(x), "canonical15",
+                                                  [CUP])]
+    # near from step 1; active once 0.3 s have passed (step 4); the 0.14 m excursion at step 6
+    # is inside the hysteresis band; far from step 8, released 0.2 s later (step 10)
+    assert events == [("start", 4), ("end", 10)]
+
+
+def test_brief_touch_is_not_a_contact_and_lost_objects_end_contacts() -> None:
+    det = ContactDetector(min_duration_s=0.3, lost_s=0.5)
+    got = [e for i, x in enumerate([0.1, 0.1, 0.3, 0.3])
+           for e in det.update(int(i * 1e8), _hand_at(x), "canonical15", [CUP])]
+    assert got == []  # 0.1 s near is a pass-by
+    for i in range(6):
+        list(det.update(int(i * 1e8), _hand_at(0.05), "canonical15", [CUP]))
+    assert det.active == [("right_wrist", "cup")]
+    ends = list(det.update(int(2e9), _hand_at(0.05), "canonical15", []))  # cup not seen 1.5 s
+    assert [e.kind for e in ends] == ["end"]
+    det2 = ContactDetector(min_duration_s=0.0)
+    assert [e.kind for e in det2.update(0, _hand_at(0.0), "canonical15", [CUP])] == ["start"]
+    assert [e.kind for e in det2.finish(int(1e9))] == ["end"]
+
+
+def test_overlapping_contacts_with_two_objects_are_independent() -> None:
+    bottle = ObjectObservation("bottle", np.array([0.1, 0.0, 1.0]), np.full(3, 0.03), "detector")
+    det = ContactDetector(min_duration_s=0.0, release_s=0.0)
+    got = [(e.kind, e.object) for e in det.update(0, _hand_at(0.05), "canonical15",
+                                                  [CUP, bottle])]
+    assert sorted(got) == [("start", "bottle"), ("start", "cup")]
+    assert nearest([CUP, bottle], [0.12, 0, 1.0])[0] is bottle
+
+
+def test_bad_contact_parameters() -> None:
+    with pytest.raises(UsageError, match="enter"):
+        ContactDetector(enter_m=0.2, exit_m=0.1)
+
+
+def test_lift_box_takes_the_foreground_depth() -> None:
+    depth = np.full((480, 640), 2000, np.uint16)  # wall at 2 m
+    depth[200:280, 300:340] = 1000  # cup at 1 m, smaller than its box
+    depth[0:10, :] = 0  # holes are ignored
+    obs = lift_box("cup", (290, 190, 350, 290), depth, K)
+    assert obs is not None
+    assert obs.centre_m[2] == pytest.approx(1.0)
+    assert obs.centre_m[0] == pytest.approx((320 - K.cx) / K.fx, abs=1e-3)
+    empty = np.zeros_like(depth)
+    assert lift_box("cup", (290, 190, 350, 290), empty, K) is None  # documented: not placed
+    with pytest.raises(ObjectError, match="uint16"):
+        lift_box("cup", (290, 190, 350, 290), depth.astype(np.float32), K)  # type: ignore[arg-type]
+    with pytest.raises(ObjectError, match="no area"):
+        lift_box("cup", (300, 190, 300, 290), depth, K)
+
+
+def test_aruco_tag_pose_from_a_rendered_marker() -> None:
+    side_m, z_m = 0.08, 1.2
+    px = int(round(side_m * K.fx / z_m))  # fronto-parallel marker side in pixels
+    marker = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 7, px)
+    img = np.full((480, 640, 3), 255, np.uint8)
+    u0, v0 = 400, 150
+    img[v0:v0 + px, u0:u0 + px] = marker[..., None]
+    found = detect_markers(img, K, {7: ("pill_box", side_m), 9: ("keys", 0.05)})
+    assert [o.name for o in found] == ["pill_box"]
+    c = found[0].centre_m
+    cu, cv = u0 + px / 2 - 0.5, v0 + px / 2 - 0.5
+    assert c[2] == pytest.approx(z_m, rel=0.03)
+    assert c[0] == pytest.approx((cu - K.cx) * z_m / K.fx, abs=0.01)
+    assert c[1] == pytest.approx((cv - K.cy) * z_m / K.fy, abs=0.01)
+    assert detect_markers(img, K, {}) == []  # unknown ids are ignored
+    with pytest.raises(ObjectError, match="dictionary"):
+        detect_markers(img, K, {7: ("x", 0.1)}, dictionary="DICT_NOPE")
