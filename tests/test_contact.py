@@ -91,7 +91,7 @@ def test_lift_box_takes_the_foreground_depth() -> None:
 
 def test_aruco_tag_pose_from_a_rendered_marker() -> None:
     side_m, z_m = 0.08, 1.2
-    px = int(round(side_m * K.fx / z_m))  # fronto-parallel marker side in pixels
+    px = round(side_m * K.fx / z_m)  # fronto-parallel marker side in pixels
     marker = cv2.aruco.generateImageMarker(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 7, px)
     img = np.full((480, 640, 3), 255, np.uint8)
