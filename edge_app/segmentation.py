@@ -132,3 +132,147 @@ class RollingWindowSpotter:
         t_emit = self._last_ns if now_ns is None else now_ns
         yield from sorted((replace(k, t_emit_ns=t_emit) for k in settled),
                           key=lambda d: d.t_start_ns)
+
+
+class VotingSpotter(RollingWindowSpotter):
+    """Rolling windows vote for the frames they cover; frames take the label with the most
+    confidence-weighted votes (or background when no window was confident), and runs of one
+    label become detections.
+
+    Localises better than merging whole windows: a boundary falls where the votes change, not
+    where a window happened to start. A frame is final once no future window can cover it
+    (the longest scale + one stride), which is the spotter's latency after an action ends.
+    min_votes: the summed confidence a frame needs to leave the background. min_run: fraction of
+    the class's mean training duration a run must last to be reported.
+    """
+
+    def __init__(self, model: NBNNClassifier, stride_s: float = 0.5,
+                 min_confidence: float = 0.2, scales_s: tuple[float, ...] | None = None,
+                 fit: float = 1.6, min_frames: int = 5, min_votes: float = 0.8,
+                 min_run: float = 0.3) -> None:
+        super().__init__(model, stride_s, min_confidence, scales_s, fit, min_frames)
+        self.min_votes = min_votes
+        self.min_run = min_run
+        self._classes = [str(c) for c in model.classes_]
+        self._votes: collections.OrderedDict[int, tuple[int, npt.NDArray[np.float64]]] = \
+            collections.OrderedDict()  # seq -> (t_ns, votes per class)
+        self._run: tuple[str, int, int, int, int, float] | None = None  # label, t0, t1, s0, s1, c
+
+    def push(self, frame: Frame) -> Iterator[Detection]:
+        self._last_ns = frame.t_ns
+        if frame.skeletons:
+            self._votes[frame.seq] = (frame.t_ns, np.zeros(len(self._classes)))
+        list(super().push(frame))  # windows are classified into self._pending
+        self._cast_votes()
+        while self._votes:
+            seq, (t_ns, _) = next(iter(self._votes.items()))
+            if frame.t_ns - t_ns <= self._horizon_ns:
+                break
+            yield from self._finalise(seq)
+
+    def finish(self) -> Iterator[Detection]:
+        self._cast_votes()
+        while self._votes:
+            yield from self._finalise(next(iter(self._votes)))
+        yield from self._close_run()
+
+    def _cast_votes(self) -> None:
+        for d in self._pending:
+            k = self._classes.index(d.label)
+            for seq in range(d.seq_start, d.seq_end + 1):
+                if seq in self._votes:
+                    self._votes[seq][1][k] += d.confidence
+        self._pending = []
+
+    def _finalise(self, seq: int) -> Iterator[Detection]:
+        t_ns, votes = self._votes.pop(seq)
+        k = int(np.argmax(votes))
+        label = self._classes[k] if votes[k] >= self.min_votes else None
+        if self._run is not None and (label != self._run[0]):
+            yield from self._close_run()
+        if label is not None:
+            if self._run is None:
+                self._run = (label, t_ns, t_ns, seq, seq, float(votes[k]))
+            else:
+                r = self._run
+                self._run = (r[0], r[1], t_ns, r[3], seq, max(r[5], float(votes[k])))
+
+    def _close_run(self) -> Iterator[Detection]:
+        if self._run is None:
+            return
+        label, t0, t1, s0, s1, conf = self._run
+        self._run = None
+        duration_s = (t1 - t0) / 1e9
+        if duration_s >= self.min_run * self.durations.get(label, 0.0):
+            yield Detection(label, t0, t1, min(1.0, conf), s0, s1, t_emit_ns=self._last_ns)
+
+
+class ContactSegmenter:
+    """Object actions from contact onsets (the paper's segmentation for object actions).
+
+    A contact start with object ``o`` opens a candidate segment at the onset whose length is the
+    mean training duration of the actions seen with ``o``; once the stream passes its end, the
+    frames in it are classified with ``o`` as the object cue. A candidate whose best class falls
+    below ``min_confidence`` yields nothing (a touch that was no action).
+    """
+
+    def __init__(self, model: NBNNClassifier, min_confidence: float = 0.05,
+                 default_s: float = 3.0) -> None:
+        self.model = model
+        self.min_confidence = min_confidence
+        durations = dict(model.extra_.get("train_durations_s", {}))
+        objects = getattr(model, "object_actions_", {}) or {}
+        self.length_ns: dict[str, int] = {}
+        for obj, actions in objects.items():
+            ds = [durations[a] for a in actions if a in durations]
+            self.length_ns[obj] = int((float(np.mean(ds)) if ds else default_s) * 1e9)
+        self.default_ns = int(default_s * 1e9)
+        self._buf: collections.deque[tuple[int, int, npt.NDArray[np.float32]]] = \
+            collections.deque()
+        self._open: list[tuple[str, int, int]] = []  # object, t_start_ns, t_end_ns
+
+    def knows(self, obj: str) -> bool:
+        """Whether the model has actions with this object (else contacts are only events)."""
+        return obj in self.length_ns and obj != "none"
+
+    def contact_started(self, obj: str, t_ns: int) -> None:
+        if self.knows(obj) and not any(o == obj and s <= t_ns <= e for o, s, e in self._open):
+            self._open.append((obj, t_ns, t_ns + self.length_ns.get(obj, self.default_ns)))
+
+    def push(self, frame: Frame) -> Iterator[Detection]:
+        if frame.skeletons:
+            s = frame.skeletons[0]
+            joints = (s.joints_m if s.joint_set == self.model.joint_set
+                      else adapt(s.joints_m, s.joint_set, self.model.joint_set))
+            self._buf.append((frame.t_ns, frame.seq, joints))
+        horizon = max([self.default_ns, *self.length_ns.values()]) * 2
+        while self._buf and frame.t_ns - self._buf[0][0] > horizon:
+            self._buf.popleft()
+        due = [c for c in self._open if frame.t_ns >= c[2]]
+        self._open = [c for c in self._open if frame.t_ns < c[2]]
+        for obj, t0, t1 in due:
+            det = self._classify(obj, t0, t1, frame.t_ns)
+            if det is not None:
+                yield det
+
+    def finish(self) -> Iterator[Detection]:
+        t_last = self._buf[-1][0] if self._buf else 0
+        for obj, t0, t1 in self._open:
+            det = self._classify(obj, t0, min(t1, t_last), t_last)
+            if det is not None:
+                yield det
+        self._open = []
+
+    def _classify(self, obj: str, t0: int, t1: int, now_ns: int) -> Detection | None:
+        rows = [b for b in self._buf if t0 <= b[0] <= t1]
+        if len(rows) < 2:
+            return None
+        seg = np.stack([r[2] for r in rows])
+        try:
+            label, conf = self.model.predict_with_confidence([seg], [obj])
+        except SegmentError:
+            return None
+        if conf[0] < self.min_confidence:
+            return None
+        return Detection(str(label[0]), rows[0][0], rows[-1][0], float(conf[0]), rows[0][1],
+                         rows[-1][1], t_emit_ns=now_ns)

@@ -81,8 +81,9 @@ def main() -> int:
     train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
     test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
     model = make_classifier(BEST, "canonical15")
-    model.fit([s.joints for s in train], [s.label for s in train])
-    pred = model.predict([s.joints for s in test])
+    model.fit([s.joints for s in train], [s.label for s in train],
+              [s.object for s in train])
+    pred = model.predict([s.joints for s in test])  # no object cue: the movement alone
     truth = [s.label for s in test]
     acc = float(np.mean(pred == np.array(truth)))
     names = [str(d["key"]) for d in identity]

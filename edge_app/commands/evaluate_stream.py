@@ -18,7 +18,7 @@ from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import splits
 from edge_app.recognition.stream_eval import recordings, score, spot_recording
 from edge_app.recognition.variants import make_classifier, variant_config
-from edge_app.segmentation import RollingWindowSpotter
+from edge_app.segmentation import RollingWindowSpotter, VotingSpotter
 
 
 def add_parser(sub: Any) -> None:
@@ -34,6 +34,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--min-confidence", type=float, default=None,
                    help="rejection threshold of the spotter (default: the spotter's)")
     p.add_argument("--stride", type=float, default=0.5, help="seconds between windows")
+    p.add_argument("--spotter", choices=("voting", "windows"), default="voting",
+                   help="frame voting (default) or merged windows")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(handler=run)
@@ -64,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         for rec, segs in recs.items():
             if subject_of[rec] not in test_subjects:
                 continue
-            dets = spot_recording(ds, rec, partial(RollingWindowSpotter, model, **spot_opts))
+            cls = VotingSpotter if args.spotter == "voting" else RollingWindowSpotter
+            dets = spot_recording(ds, rec, partial(cls, model, **spot_opts))
             results.append((dets, segs))
             bar.update(1)
     bar.close()

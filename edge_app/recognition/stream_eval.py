@@ -105,7 +105,7 @@ def score(results: Sequence[tuple[list[Detection], list[Segment]]], fps: float,
 
 def recordings(ds: SkeletonDataset) -> dict[str, list[Segment]]:
     """Continuous recordings (empty label) with their labelled segments."""
-    recs = {s.id: [] for s in ds.sequences if not s.label}
+    recs: dict[str, list[Segment]] = {s.id: [] for s in ds.sequences if not s.label}
     for seg in ds.segments:
         if seg.id in recs:
             recs[seg.id].append(seg)

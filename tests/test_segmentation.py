@@ -1,0 +1,85 @@
+"""Segmentation of continuous streams: contact onsets, rolling windows, stream edges."""
+
+from __future__ import annotations
+
+import numpy as np
+from conftest import Imported
+
+from drivers.types import Frame, Skeleton
+from edge_app.commands.run import load_default_model
+from edge_app.segmentation import ContactSegmenter, VotingSpotter
+
+
+def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0: int = 0):
+    conf = np.ones(joints.shape[1], np.float32)
+    for i, j in enumerate(joints):
+        yield Frame(seq=seq0 + i, t_ns=t0_ns + int(i * 1e9 / fps), t_host_ns=0,
+                    skeletons=(Skeleton(0, joint_set, j, conf),), source_kind="replay")
+
+
+def test_contact_onset_segments_an_unseen_persons_drink(kard: Imported) -> None:
+    """KARD subject 10 (held out of the shipped model) drinks; a cup contact at the onset opens
+    a segment of the drink's mean training length, classified with the cup as object cue."""
+    _, ds = kard
+    model = load_default_model()
+    seg = ContactSegmenter(model)
+    assert seg.knows("cup") and not seg.knows("none") and not seg.knows("remote")
+    joints = ds.joints("a16_s10_e01")  # drink
+    found = []
+    for i, f in enumerate(_frames(joints, ds.fps, ds.joint_set)):
+        if i == 0:
+            seg.contact_started("cup", f.t_ns)
+            seg.contact_started("cup", f.t_ns)  # a second start inside the open segment: ignored
+            seg.contact_started("remote", f.t_ns)  # no action uses it: no segment
+        found.extend(seg.push(f))
+    found.extend(seg.finish())
+    assert [d.label for d in found] == ["drink"]
+    length_s = (found[0].t_end_ns - found[0].t_start_ns) / 1e9
+    expected = model.extra_["train_durations_s"]["drink"]
+    assert abs(length_s - min(expected, joints.shape[0] / ds.fps)) < 0.1
+
+
+def test_contact_at_stream_end_is_classified_on_what_there_is(kard: Imported) -> None:
+    _, ds = kard
+    seg = ContactSegmenter(load_default_model())
+    joints = ds.joints("a16_s10_e02")
+    frames = list(_frames(joints, ds.fps, ds.joint_set))
+    out = []
+    for f in frames:
+        out.extend(seg.push(f))
+    seg.contact_started("cup", frames[-1].t_ns)  # onset on the very last frame: too short
+    out.extend(seg.finish())
+    assert out == []
+
+
+def test_rolling_window_on_a_still_person_reports_nothing(kard: Imported) -> None:
+    """'Nothing happening' (a person standing still) yields no action."""
+    _, ds = kard
+    still = np.repeat(ds.joints("a17_s10_e01")[:1], 300, axis=0)  # 10 s of one pose
+    still = still + np.random.default_rng(0).normal(scale=0.005, size=still.shape)
+    spotter = VotingSpotter(load_default_model())
+    found = []
+    for f in _frames(still.astype(np.float32), ds.fps, ds.joint_set):
+        found.extend(spotter.push(f))
+    found.extend(spotter.finish())
+    assert found == []
+
+
+def test_stream_start_and_end_are_handled(kard: Imported) -> None:
+    """An action cut at the start of the stream and one running into its end are both still
+    found; an empty stream and a stream shorter than any window give nothing."""
+    _, ds = kard
+    model = load_default_model()
+    walk = ds.joints("a14_s10_e01")
+    spotter = VotingSpotter(model)
+    found = []
+    for f in _frames(walk, ds.fps, ds.joint_set):
+        found.extend(spotter.push(f))
+    found.extend(spotter.finish())
+    assert "walk" in [d.label for d in found]
+    assert all(d.t_emit_ns >= d.t_end_ns for d in found)
+    empty = VotingSpotter(model)
+    assert list(empty.finish()) == []
+    short = VotingSpotter(model)
+    got = [d for f in _frames(walk[:3], ds.fps, ds.joint_set) for d in short.push(f)]
+    assert got + list(short.finish()) == []
