@@ -1,0 +1,126 @@
+"""The object detector: NanoDet (COCO-80) on ONNX Runtime, household classes by default."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+import models
+from edge_app.detection import nanodet
+from edge_app.detection.errors import DetectionInputError, DetectorModelError
+
+# The COCO classes a home robot cares about (DESIGN.md section 3); what the config asks for.
+HOUSEHOLD_CLASSES: tuple[str, ...] = (
+    "cup", "bottle", "wine glass", "bowl", "spoon", "fork", "knife", "cell phone", "book",
+    "remote", "toothbrush", "laptop", "refrigerator", "oven", "microwave", "sink", "chair", "couch",
+)
+
+
+@dataclass(frozen=True)
+class Detection2D:
+    """One detected object: COCO label, score in [0, 1], box (x1, y1, x2, y2) in image pixels."""
+
+    label: str
+    score: float
+    box_xyxy: tuple[float, float, float, float]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"label": self.label, "score": round(self.score, 4),
+                "box": [round(v, 1) for v in self.box_xyxy]}
+
+
+class ObjectDetector:
+    """NanoDet on ONNX Runtime. ``load()`` (or the first ``detect``) opens the verified model once.
+
+    classes: COCO names to report (default: HOUSEHOLD_CLASSES; None: all 80).
+    min_score: report threshold; iou_threshold: per-class NMS; threads: ONNX Runtime intra-op
+    threads; resize: "letterbox" (upstream NanoDet, keep_ratio) or "stretch".
+    """
+
+    def __init__(self, model: str = "nanodet", *, classes: Sequence[str] | None = HOUSEHOLD_CLASSES,
+                 min_score: float = 0.25, iou_threshold: float = 0.6, threads: int = 2,
+                 resize: nanodet.Resize = "letterbox") -> None:
+        self.model = model
+        self.classes = classes
+        self.min_score = min_score
+        self.iou_threshold = iou_threshold
+        self.threads = threads
+        self.resize = resize
+        self._session: Any = None
+        self.last_inference_ms: float = float("nan")
+
+    def load(self) -> ObjectDetector:
+        """Validate the options, verify and open the model; returns self."""
+        if self._session is not None:
+            return self
+        if not 0.0 <= self.min_score <= 1.0:
+            raise DetectionInputError(f"min_score={self.min_score}: must be in [0, 1]")
+        if self.threads < 1:
+            raise DetectionInputError(f"threads={self.threads}: must be at least 1")
+        if self.resize not in ("letterbox", "stretch"):
+            raise DetectionInputError(f"resize={self.resize!r}: use 'letterbox' or 'stretch'")
+        try:
+            path = models.path(self.model)
+            info = models.entry(self.model)
+        except models.ArtifactError as exc:
+            raise DetectorModelError(str(exc)) from None
+        self.class_names_: tuple[str, ...] = tuple(info["class_names"])
+        wanted = self.class_names_ if self.classes is None else tuple(self.classes)
+        unknown = [c for c in wanted if c not in self.class_names_]
+        if unknown:
+            raise DetectionInputError(
+                f"unknown class {', '.join(map(repr, unknown))}; {self.model} knows: "
+                f"{', '.join(self.class_names_)}")
+        self.class_ids_ = np.array([self.class_names_.index(c) for c in wanted], np.intp)
+        self.input_size_ = int(info["input_size"][0])
+        self.outputs_ = {(o["role"], int(o["stride"])): o["name"] for o in info["outputs"]}
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = self.threads
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        # Idle ORT threads spin by default; on two cores shared with the processing loop (and
+        # the other model) spinning only steals CPU: measured 50 vs 65 CPU-ms per NanoDet run.
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        try:
+            session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # ORT raises its own untyped errors for a bad graph
+            raise DetectorModelError(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it "
+                                     f"with {info.get('built_by', 'its build script')}") from None
+        self.input_name_ = session.get_inputs()[0].name
+        self._names = [o.name for o in session.get_outputs()]
+        missing = set(self.outputs_.values()) - set(self._names)
+        if missing:
+            raise DetectorModelError(f"{path}: outputs {sorted(missing)} from the manifest are "
+                                     f"not in the graph ({self._names})")
+        self._session = session
+        return self
+
+    def detect(self, bgr: npt.NDArray[np.uint8]) -> list[Detection2D]:
+        """Objects in one BGR uint8 (H, W, 3) image, best score first."""
+        if not (isinstance(bgr, np.ndarray) and bgr.dtype == np.uint8 and bgr.ndim == 3
+                and bgr.shape[2] == 3 and min(bgr.shape[:2]) > 0):
+            shape = getattr(bgr, "shape", None)
+            dtype = getattr(bgr, "dtype", type(bgr).__name__)
+            raise DetectionInputError(f"image of shape {shape} and dtype {dtype}: the detector "
+                                      "takes a uint8 (H, W, 3) BGR image")
+        self.load()
+        h, w = bgr.shape[:2]
+        x, m = nanodet.preprocess(np.ascontiguousarray(bgr), self.input_size_, self.resize)
+        t0 = time.perf_counter()
+        out = dict(zip(self._names, self._session.run(None, {self.input_name_: x}), strict=True))
+        self.last_inference_ms = (time.perf_counter() - t0) * 1e3
+        levels = [(s, out[self.outputs_[("scores", s)]][0], out[self.outputs_[("boxes", s)]][0])
+                  for s in sorted({s for _, s in self.outputs_})]
+        boxes, scores, cls = nanodet.decode(levels, self.input_size_, self.class_ids_,
+                                            self.min_score, self.iou_threshold)
+        boxes = nanodet.to_original(boxes, m, w, h)
+        return [Detection2D(self.class_names_[c], float(s),
+                            (float(b[0]), float(b[1]), float(b[2]), float(b[3])))
+                for b, s, c in zip(boxes, scores, cls, strict=True)]

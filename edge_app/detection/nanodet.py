@@ -1,0 +1,135 @@
+"""NanoDet pre- and post-processing, as its upstream definition (RangiLyu/nanodet v0.x) does it.
+
+Preprocessing: ``get_resize_matrix`` with ``keep_ratio=True`` — scale by the smaller ratio and
+centre in the square input with black borders (``cv2.warpPerspective``, bilinear), then
+per-channel (BGR − mean) / std, NCHW float32.
+
+Decode (``NanoDetHead.get_bboxes``): anchor points at ((col + 0.5)·s, (row + 0.5)·s) per stride s;
+a box is four distances (left, top, right, bottom), each the expectation of a softmax over
+reg_max + 1 bins times s (distribution focal loss); at most 1000 points per level by best score;
+every (point, class) with score above the threshold is a candidate; per-class NMS (IoU 0.6);
+at most 100 boxes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float32]
+Resize = Literal["letterbox", "stretch"]
+
+MEAN_BGR = np.array([103.53, 116.28, 123.675], np.float32)
+STD_BGR = np.array([57.375, 57.12, 58.395], np.float32)
+NMS_PRE = 1000
+MAX_DETECTIONS = 100
+
+
+def resize_matrix(width: int, height: int, size: int, resize: Resize = "letterbox"
+                  ) -> npt.NDArray[np.float64]:
+    """2×3 affine from original pixels to the size×size network input."""
+    if resize == "stretch":
+        return np.array([[size / width, 0.0, 0.0], [0.0, size / height, 0.0]])
+    r = min(size / width, size / height)
+    return np.array([[r, 0.0, 0.5 * size - r * width / 2.0],
+                     [0.0, r, 0.5 * size - r * height / 2.0]])
+
+
+def preprocess(bgr: npt.NDArray[np.uint8], size: int, resize: Resize = "letterbox"
+               ) -> tuple[FloatArray, npt.NDArray[np.float64]]:
+    """(1, 3, size, size) float32 network input and the 2×3 affine that made it."""
+    h, w = bgr.shape[:2]
+    m = resize_matrix(w, h, size, resize)
+    img = cv2.warpAffine(bgr, m, (size, size), flags=cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    x = (img.astype(np.float32) - MEAN_BGR) / STD_BGR
+    return np.ascontiguousarray(x.transpose(2, 0, 1)[None]), m
+
+
+def dfl_distances(reg: FloatArray, stride: int) -> FloatArray:
+    """(N, 4·(reg_max+1)) logits → (N, 4) distances in input pixels (softmax expectation × s)."""
+    n, ch = reg.shape
+    bins = ch // 4
+    logits = reg.reshape(n, 4, bins).astype(np.float32)
+    logits = logits - logits.max(axis=2, keepdims=True)
+    p = np.exp(logits)
+    p /= p.sum(axis=2, keepdims=True)
+    return (p @ np.arange(bins, dtype=np.float32)) * np.float32(stride)
+
+
+def anchor_points(size: int, stride: int) -> FloatArray:
+    """(N, 2) x, y of a level's anchor points, row-major as the head flattens them."""
+    cells = size // stride
+    xs = (np.arange(cells, dtype=np.float32) + 0.5) * stride
+    gx, gy = np.meshgrid(xs, xs)
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def decode(levels: Sequence[tuple[int, FloatArray, FloatArray]], size: int,
+           class_ids: npt.NDArray[np.intp], score_threshold: float, iou_threshold: float = 0.6
+           ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.intp]]:
+    """Boxes (K, 4) xyxy in input pixels, scores (K,), class ids (K,), best first.
+
+    levels: (stride, scores (N, C), box logits (N, 4·(reg_max+1))) per output level;
+    class_ids: the classes to keep (the others are never candidates).
+    """
+    all_boxes, all_scores, all_cls = [], [], []
+    for stride, cls, reg in levels:
+        cls = cls[:, class_ids]
+        pts = anchor_points(size, stride)
+        if cls.shape[0] > NMS_PRE:
+            keep = np.argsort(-cls.max(axis=1), kind="stable")[:NMS_PRE]
+            cls, reg, pts = cls[keep], reg[keep], pts[keep]
+        rows, cols = np.nonzero(cls > score_threshold)
+        if rows.size == 0:
+            continue
+        d = dfl_distances(reg[rows], stride)
+        p = pts[rows]
+        boxes = np.concatenate([p - d[:, :2], p + d[:, 2:]], axis=1).clip(0, size)
+        all_boxes.append(boxes)
+        all_scores.append(cls[rows, cols])
+        all_cls.append(class_ids[cols])
+    if not all_boxes:
+        return (np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.intp))
+    boxes = np.concatenate(all_boxes).astype(np.float32)
+    scores = np.concatenate(all_scores).astype(np.float32)
+    cls_ids = np.concatenate(all_cls).astype(np.intp)
+    keep = batched_nms(boxes, scores, cls_ids, iou_threshold)[:MAX_DETECTIONS]
+    return boxes[keep], scores[keep], cls_ids[keep]
+
+
+def batched_nms(boxes: FloatArray, scores: FloatArray, class_ids: npt.NDArray[np.intp],
+                iou_threshold: float) -> npt.NDArray[np.intp]:
+    """Indices kept by per-class greedy NMS, best score first (boxes of different classes are
+    shifted apart so one pass suppresses only within a class)."""
+    if boxes.shape[0] == 0:
+        return np.zeros(0, np.intp)
+    offset = class_ids.astype(np.float32)[:, None] * (float(boxes.max()) + 1.0)
+    b = boxes + offset
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    while order.size:
+        i = int(order[0])
+        keep.append(i)
+        rest = order[1:]
+        w = np.minimum(b[i, 2], b[rest, 2]) - np.maximum(b[i, 0], b[rest, 0])
+        h = np.minimum(b[i, 3], b[rest, 3]) - np.maximum(b[i, 1], b[rest, 1])
+        inter = w.clip(0) * h.clip(0)
+        iou = inter / np.maximum(area[i] + area[rest] - inter, 1e-9)
+        order = rest[iou <= iou_threshold]
+    return np.array(keep, np.intp)
+
+
+def to_original(boxes: FloatArray, m: npt.NDArray[np.float64], width: int, height: int
+                ) -> FloatArray:
+    """Boxes from network-input pixels back to the original image's pixels (clipped)."""
+    sx, tx, sy, ty = m[0, 0], m[0, 2], m[1, 1], m[1, 2]
+    out = np.empty_like(boxes)
+    out[:, [0, 2]] = ((boxes[:, [0, 2]] - tx) / sx).clip(0, width)
+    out[:, [1, 3]] = ((boxes[:, [1, 3]] - ty) / sy).clip(0, height)
+    return out

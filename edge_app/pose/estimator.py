@@ -1,0 +1,141 @@
+"""2D pose: MoveNet single-pose (COCO-17) on ONNX Runtime, keypoints in image pixels."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+import models
+from drivers.joints import JOINT_SETS
+from edge_app.pose.errors import PoseInputError, PoseModelError
+
+COCO17: tuple[str, ...] = JOINT_SETS["coco17"]
+Square = tuple[float, float, float]  # x0, y0, side of a square region in image pixels
+
+
+@dataclass(frozen=True, eq=False)
+class Person2D:
+    """One person in one image.
+
+    score: mean keypoint confidence; xy: float32 (17, 2) pixels (x right, y down, pixel centres
+    at integers); confidence: float32 (17,) in [0, 1]; order: COCO-17 (``JOINT_SETS["coco17"]``).
+    """
+
+    score: float
+    xy: npt.NDArray[np.float32]
+    confidence: npt.NDArray[np.float32]
+
+    @property
+    def keypoints(self) -> dict[str, tuple[float, float, float]]:
+        return {name: (float(x), float(y), float(c))
+                for name, (x, y), c in zip(COCO17, self.xy, self.confidence, strict=True)}
+
+    def to_json(self) -> dict[str, Any]:
+        return {"score": round(self.score, 4),
+                "keypoints": {n: [round(x, 1), round(y, 1), round(c, 4)]
+                              for n, (x, y, c) in self.keypoints.items()}}
+
+
+def square_matrix(region: Square, size: int) -> npt.NDArray[np.float64]:
+    """2×3 affine from image pixels to the size×size input showing ``region`` (pixel centres
+    aligned as in ``cv2.resize``: x_in + ½ = s·(x − x0 + ½))."""
+    x0, y0, side = region
+    s = size / side
+    return np.array([[s, 0.0, s * (0.5 - x0) - 0.5], [0.0, s, s * (0.5 - y0) - 0.5]])
+
+
+def full_frame_region(width: int, height: int) -> Square:
+    """The square that holds the whole image centred (``tf.image.resize_with_pad``)."""
+    side = float(max(width, height))
+    return ((width - side) / 2.0, (height - side) / 2.0, side)
+
+
+class PoseEstimator2D:
+    """MoveNet on ONNX Runtime. ``load()`` (or the first ``estimate``) opens the verified model.
+
+    model: manifest name; min_score: a person is reported when the mean keypoint confidence
+    reaches it; threads: ONNX Runtime intra-op threads.
+    """
+
+    def __init__(self, model: str = "movenet_lightning", *, min_score: float = 0.2,
+                 threads: int = 2) -> None:
+        self.model = model
+        self.min_score = min_score
+        self.threads = threads
+        self._session: Any = None
+        self.last_inference_ms: float = float("nan")
+
+    def load(self) -> PoseEstimator2D:
+        if self._session is not None:
+            return self
+        if not 0.0 <= self.min_score <= 1.0:
+            raise PoseInputError(f"min_score={self.min_score}: must be in [0, 1]")
+        if self.threads < 1:
+            raise PoseInputError(f"threads={self.threads}: must be at least 1")
+        try:
+            path = models.path(self.model)
+            info = models.entry(self.model)
+        except models.ArtifactError as exc:
+            raise PoseModelError(str(exc)) from None
+        if tuple(info.get("keypoints", ())) != COCO17:
+            raise PoseModelError(f"model {self.model!r} does not give COCO-17 keypoints; "
+                                 "use a MoveNet entry of models/manifest.json")
+        self.input_size_ = int(info["input_size"][0])
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = self.threads
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        # Idle ORT threads spin by default; on two cores shared with the processing loop (and
+        # the other model) spinning only steals CPU: measured 50 vs 65 CPU-ms per NanoDet run.
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        try:
+            session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # ORT raises its own untyped errors for a bad graph
+            raise PoseModelError(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it with "
+                                 f"{info.get('built_by', 'its build script')}") from None
+        self.input_name_ = session.get_inputs()[0].name
+        self._session = session
+        return self
+
+    def estimate(self, bgr: npt.NDArray[np.uint8], region: Square | None = None
+                 ) -> list[Person2D]:
+        """People (at most one: single-pose model) in a BGR uint8 (H, W, 3) image.
+
+        region: the square (x0, y0, side) in pixels to look at, which may reach outside the
+        image (zero padding); default the whole image, letterboxed.
+        """
+        if not (isinstance(bgr, np.ndarray) and bgr.dtype == np.uint8 and bgr.ndim == 3
+                and bgr.shape[2] == 3 and min(bgr.shape[:2]) > 0):
+            raise PoseInputError(f"image of shape {getattr(bgr, 'shape', None)} and dtype "
+                                 f"{getattr(bgr, 'dtype', type(bgr).__name__)}: the pose "
+                                 "estimator takes a uint8 (H, W, 3) BGR image")
+        self.load()
+        h, w = bgr.shape[:2]
+        region = region or full_frame_region(w, h)
+        if region[2] <= 1:
+            raise PoseInputError(f"region side {region[2]}: must be more than one pixel")
+        size = self.input_size_
+        m = square_matrix(region, size)
+        rgb = cv2.cvtColor(np.ascontiguousarray(bgr), cv2.COLOR_BGR2RGB)
+        img = cv2.warpAffine(rgb, m, (size, size), flags=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        t0 = time.perf_counter()
+        (out,) = self._session.run(None, {self.input_name_: img[None].astype(np.int32)})
+        self.last_inference_ms = (time.perf_counter() - t0) * 1e3
+        kp = np.asarray(out, np.float32).reshape(17, 3)
+        # (y, x) normalised to the input square (0..1 spans it) -> input pixel centres -> image
+        x_in = kp[:, 1] * size - 0.5
+        y_in = kp[:, 0] * size - 0.5
+        xy = np.stack([(x_in - m[0, 2]) / m[0, 0], (y_in - m[1, 2]) / m[1, 1]], axis=1)
+        conf = kp[:, 2].clip(0.0, 1.0).astype(np.float32)
+        score = float(conf.mean())
+        if score < self.min_score:
+            return []
+        return [Person2D(score, xy.astype(np.float32), conf)]

@@ -1,0 +1,80 @@
+"""Lift 2D keypoints to 3D with registered depth: metres in the camera optical frame.
+
+Per keypoint, the valid depths (non-zero) in a small square window are taken; where the window
+straddles a depth edge the **nearest** surface is kept (a keypoint sits on the body, which is in
+front of what is behind it): the median of the depths within ``edge_mm`` of the window's 10th
+percentile. Then keypoints whose depth lies more than ``max_behind_m`` behind the median of the
+confident keypoints fell off the body (onto the wall behind an arm) and are dropped. A dropped or
+depth-less keypoint is NaN with confidence 0; a partial window lowers confidence in proportion
+(full confidence from ``full_valid_fraction`` valid pixels up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.types import Intrinsics
+
+F32 = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class LiftOptions:
+    """window_px: half side of the depth window (a (2k+1)² square); edge_mm: depth band of the
+    nearest surface in a window; max_behind_m: how far behind the body's median depth a keypoint
+    may be; min_confidence: 2D confidence of the keypoints that set the body's median;
+    full_valid_fraction: valid-pixel fraction from which a window keeps full confidence."""
+
+    window_px: int = 4
+    edge_mm: float = 150.0
+    max_behind_m: float = 0.5
+    min_confidence: float = 0.3
+    full_valid_fraction: float = 0.5
+
+
+def keypoint_depths_m(xy: F32, depth_mm: npt.NDArray[np.uint16], opts: LiftOptions
+                      ) -> tuple[F32, F32]:
+    """(J,) depth in metres (NaN: none) and (J,) fraction of valid pixels in each window."""
+    h, w = depth_mm.shape
+    k = opts.window_px
+    z = np.full(len(xy), np.nan, np.float32)
+    frac = np.zeros(len(xy), np.float32)
+    for j, (x, y) in enumerate(xy):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        u, v = round(float(x)), round(float(y))
+        if not (0 <= u < w and 0 <= v < h):
+            continue
+        win = depth_mm[max(v - k, 0):v + k + 1, max(u - k, 0):u + k + 1]
+        valid = win[win > 0].astype(np.float32)
+        frac[j] = valid.size / float((2 * k + 1) ** 2)
+        if valid.size == 0:
+            continue
+        near = np.percentile(valid, 10.0)
+        z[j] = np.median(valid[valid <= near + opts.edge_mm]) / 1000.0
+    return z, frac
+
+
+def lift(xy: F32, confidence: F32, depth_mm: npt.NDArray[np.uint16], intrinsics: Intrinsics,
+         opts: LiftOptions | None = None) -> tuple[F32, F32]:
+    """Keypoints (J, 2) pixels + (J,) confidence → joints float32 (J, 3) metres (NaN rows where
+    unknown) and honest float32 (J,) confidence."""
+    opts = opts or LiftOptions()
+    xy = np.asarray(xy, np.float32)
+    conf = np.asarray(confidence, np.float32).copy()
+    z, frac = keypoint_depths_m(xy, depth_mm, opts)
+    body = z[np.isfinite(z) & (conf >= opts.min_confidence)]
+    if body.size:
+        behind = z > np.median(body) + opts.max_behind_m
+        z[behind] = np.nan
+    known = np.isfinite(z)
+    conf *= np.minimum(frac / opts.full_valid_fraction, 1.0)
+    conf[~known] = 0.0
+    joints = np.full((len(xy), 3), np.nan, np.float32)
+    joints[known, 0] = (xy[known, 0] - intrinsics.cx) * z[known] / intrinsics.fx
+    joints[known, 1] = (xy[known, 1] - intrinsics.cy) * z[known] / intrinsics.fy
+    joints[known, 2] = z[known]
+    return joints, conf.astype(np.float32)

@@ -1,0 +1,196 @@
+"""The shipped NanoDet detector on real photos (scikit-image's bundled coffee.png, chelsea.png),
+its decode on a hand-made output tensor, and the bad-input paths."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+import models
+from edge_app.detection import (
+    HOUSEHOLD_CLASSES,
+    Detection2D,
+    DetectionInputError,
+    DetectorModelError,
+    ObjectDetector,
+    nanodet,
+)
+
+data = pytest.importorskip("skimage.data")
+Cli = Callable[[Sequence[str]], int]
+
+# The cup's body in coffee.png (600x400), read off the image by eye: rim top at y≈20, left/right
+# sides at x≈172/412, bottom of the body at y≈265 (handle and saucer excluded).
+CUP_BOX = (172.0, 20.0, 412.0, 265.0)
+
+
+def iou(a: Sequence[float], b: Sequence[float]) -> float:
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = w * h
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def bgr(rgb: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(rgb[:, :, ::-1])
+
+
+@pytest.fixture(scope="module")
+def detector() -> ObjectDetector:
+    return ObjectDetector().load()
+
+
+def test_finds_the_cup_on_coffee(detector: ObjectDetector) -> None:
+    image = bgr(data.coffee())
+    found = detector.detect(image)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        detector.detect(image)
+        times.append((time.perf_counter() - t0) * 1e3)
+    print(f"\nnanodet on coffee.png {image.shape[1]}x{image.shape[0]}: median "
+          f"{np.median(times):.1f} ms per image (inference {detector.last_inference_ms:.1f} ms)")
+    assert found, "nothing found on coffee.png"
+    best = found[0]
+    assert best.label == "cup"
+    assert 0.2 < best.score <= 1.0
+    assert iou(best.box_xyxy, CUP_BOX) > 0.8, best.box_xyxy
+    assert all(isinstance(d, Detection2D) and d.label in HOUSEHOLD_CLASSES for d in found)
+    assert [d.score for d in found] == sorted((d.score for d in found), reverse=True)
+
+
+def test_nothing_absurd_on_the_cat(detector: ObjectDetector) -> None:
+    image = bgr(data.chelsea())
+    assert detector.detect(image) == []  # no household object in a cat photo
+    everything = ObjectDetector(classes=None, min_score=0.3).load().detect(image)
+    assert everything[0].label == "cat"
+    h, w = image.shape[:2]
+    assert iou(everything[0].box_xyxy, (0, 0, w, h)) > 0.8
+
+
+def test_class_filter_and_all_classes() -> None:
+    image = bgr(data.coffee())
+    only_spoons = ObjectDetector(classes=["spoon"], min_score=0.1).load().detect(image)
+    assert only_spoons and {d.label for d in only_spoons} == {"spoon"}
+    everything = ObjectDetector(classes=None).load().detect(image)
+    assert "dining table" in {d.label for d in everything}  # not a household class
+
+
+def test_decode_on_a_hand_made_tensor() -> None:
+    size, stride, bins = 416, 8, 11
+    cells = size // stride
+    n = cells * cells
+    scores = np.zeros((n, 80), np.float32)
+    reg = np.full((n, 4 * bins), -20.0, np.float32)
+    row, col = 30, 20
+    i = row * cells + col
+    scores[i, 41] = 0.9      # a cup at (col 20, row 30)
+    scores[i + 1, 41] = 0.6  # its neighbour, same class, overlapping: suppressed by NMS
+    scores[i, 45] = 0.5      # a bowl at the same place: another class, kept
+    for k in (i, i + 1):
+        reg[k].reshape(4, bins)[:, 3] = 20.0  # every side 3 bins = 24 px
+    levels = [(stride, scores, reg),
+              (16, np.zeros((676, 80), np.float32), np.zeros((676, 44), np.float32)),
+              (32, np.zeros((169, 80), np.float32), np.zeros((169, 44), np.float32))]
+    boxes, sc, cls = nanodet.decode(levels, size, np.arange(80), 0.3, 0.6)
+    cx, cy = (col + 0.5) * stride, (row + 0.5) * stride
+    assert cls.tolist() == [41, 45]
+    np.testing.assert_allclose(sc, [0.9, 0.5])
+    np.testing.assert_allclose(boxes[0], [cx - 24, cy - 24, cx + 24, cy + 24], atol=1e-3)
+    only_bowls = nanodet.decode(levels, size, np.array([45]), 0.3)
+    assert only_bowls[2].tolist() == [45]
+    # back to a 800x400 original through the letterbox: scale 416/800, 104 px border on top
+    m = nanodet.resize_matrix(800, 400, size)
+    orig = nanodet.to_original(boxes[:1], m, 800, 400)
+    r = size / 800
+    np.testing.assert_allclose(orig[0], [(cx - 24) / r, (cy - 24 - 104) / r,
+                                         (cx + 24) / r, (cy + 24 - 104) / r], atol=1e-2)
+
+
+def test_bad_inputs_are_specific_errors(detector: ObjectDetector) -> None:
+    with pytest.raises(DetectionInputError, match="uint8"):
+        detector.detect(np.zeros((10, 10, 3), np.float32))
+    with pytest.raises(DetectionInputError, match="uint8"):
+        detector.detect(np.zeros((10, 10), np.uint8))
+    with pytest.raises(DetectionInputError, match="'teapot'"):
+        ObjectDetector(classes=["cup", "teapot"]).load()
+    with pytest.raises(DetectionInputError, match="min_score"):
+        ObjectDetector(min_score=2.0).load()
+
+
+@pytest.fixture
+def corrupted_models(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A copy of the models folder whose nanodet.onnx lost a byte, as the package folder."""
+    folder = tmp_path / "models"
+    folder.mkdir()
+    shutil.copyfile(models.folder() / "manifest.json", folder / "manifest.json")
+    raw = (models.folder() / "nanodet.onnx").read_bytes()
+    (folder / "nanodet.onnx").write_bytes(raw[:1000] + raw[1001:])
+    monkeypatch.setattr(models, "folder", lambda: folder)
+    return folder
+
+
+def test_corrupted_model_is_a_clear_error(corrupted_models: Path, cli: Cli,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(DetectorModelError, match="corrupted"):
+        ObjectDetector().load()
+    cv2.imwrite(str(corrupted_models / "coffee.png"), bgr(data.coffee()))
+    assert cli(["detect", str(corrupted_models / "coffee.png")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "corrupted" in err and "convert_nanodet.py" in err
+
+
+def test_cli_json_and_text(cli: Cli, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "coffee.png"
+    cv2.imwrite(str(path), bgr(data.coffee()))
+    assert cli(["detect", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out[0]["label"] == "cup" and isinstance(out[0]["score"], float)
+    assert len(out[0]["box"]) == 4 and iou(out[0]["box"], CUP_BOX) > 0.8
+    assert cli(["detect", str(path), "--classes", "spoon,bowl", "--min-score", "0.1"]) == 0
+    text = capsys.readouterr().out
+    assert "spoon" in text and "cup" not in text
+
+
+def test_cli_non_image_is_one_line(cli: Cli, tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "notes.png"
+    path.write_text("not a picture\n")
+    assert cli(["detect", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not an image" in err and str(path) in err
+    assert cli(["detect", str(tmp_path / "missing.jpg")]) == 1
+    assert "no such image file" in capsys.readouterr().err
+
+
+def test_tfjs_attribute_fix_of_the_conversion() -> None:
+    """The model.json fix the conversion relies on (DESIGN.md section 3), on hand-made nodes."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "convert" / "tfjs_fix.py"
+    spec = importlib.util.spec_from_file_location("tfjs_fix", path)
+    assert spec is not None and spec.loader is not None
+    fix = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fix)
+    nodes: list[dict[str, Any]] = [
+        {"op": "_FusedConv2D", "attr": {"T": {"type": "DT_FLOAT"}, "num_args": {"i": "2"}}},
+        {"op": "FusedDepthwiseConv2dNative", "attr": {"num_args": {"i": "1"}}},
+        {"op": "_FusedMatMul", "attr": {"T": {"type": "DT_FLOAT"}, "num_args": {"i": "1"},
+                                        "TArgs": {"list": {"type": ["DT_FLOAT"]}}}},
+        {"op": "TopKV2"},
+        {"op": "Conv2D", "attr": {}},
+    ]
+    assert fix.patch_nodes(nodes) == {"_FusedConv2D": 1, "FusedDepthwiseConv2dNative": 1,
+                                      "TopKV2": 1}
+    assert nodes[0]["attr"]["TArgs"] == {"list": {"type": ["DT_FLOAT", "DT_FLOAT"]}}
+    assert nodes[1]["attr"]["TArgs"] == {"list": {"type": ["DT_FLOAT"]}}
+    assert nodes[3]["attr"]["index_type"] == {"type": "DT_INT32"}
+    assert nodes[4]["attr"] == {}

@@ -1,0 +1,258 @@
+"""Skeleton tracking from RGB-D: MoveNet on a real photo (scikit-image's astronaut.png), depth
+lifting on synthetic depth, the One Euro filter on hand-computed cases, track ids, the CLI."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import models
+from drivers.joints import JOINT_SETS, adapt
+from drivers.types import Frame, Intrinsics
+from edge_app.pose import (
+    COCO17,
+    LiftOptions,
+    OneEuroFilter,
+    PoseEstimator2D,
+    PoseInputError,
+    PoseModelError,
+    SkeletonTracker,
+    TrackId,
+    lift,
+)
+
+data = pytest.importorskip("skimage.data")
+Cli = Callable[[Sequence[str]], int]
+
+# Regions of astronaut.png (512x512) read off the image by eye (x0, y0, x1, y1): her nose tip,
+# eyes, face, and each shoulder of the suit (her right shoulder is on the image's left).
+NOSE = (205, 105, 240, 140)
+RIGHT_EYE = (188, 85, 218, 110)
+LEFT_EYE = (230, 85, 262, 112)
+FACE = (155, 45, 300, 185)
+RIGHT_SHOULDER = (55, 215, 155, 305)
+LEFT_SHOULDER = (270, 225, 360, 315)
+K = Intrinsics(fx=500.0, fy=500.0, cx=255.5, cy=255.5, width=512, height=512)
+
+
+def inside(xy: Sequence[float], box: Sequence[float]) -> bool:
+    return box[0] <= xy[0] <= box[2] and box[1] <= xy[1] <= box[3]
+
+
+@pytest.fixture(scope="module")
+def astronaut() -> np.ndarray:
+    return np.ascontiguousarray(data.astronaut()[:, :, ::-1])
+
+
+@pytest.fixture(scope="module")
+def estimator() -> PoseEstimator2D:
+    return PoseEstimator2D().load()
+
+
+def test_astronaut_keypoints_land_on_her(estimator: PoseEstimator2D,
+                                         astronaut: np.ndarray) -> None:
+    (person,) = estimator.estimate(astronaut)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        estimator.estimate(astronaut)
+        times.append((time.perf_counter() - t0) * 1e3)
+    print(f"\nmovenet lightning on astronaut.png: median {np.median(times):.1f} ms per image")
+    kp = person.keypoints
+    assert tuple(kp) == JOINT_SETS["coco17"]
+    assert inside(kp["nose"], NOSE), kp["nose"]
+    assert inside(kp["right_eye"], RIGHT_EYE) and inside(kp["left_eye"], LEFT_EYE)
+    assert all(inside(kp[n], FACE) for n in COCO17[:5])
+    assert inside(kp["right_shoulder"], RIGHT_SHOULDER), kp["right_shoulder"]
+    assert inside(kp["left_shoulder"], LEFT_SHOULDER), kp["left_shoulder"]
+    assert min(kp[n][2] for n in ("nose", "left_eye", "right_eye", "left_shoulder")) > 0.4
+    assert 0.2 < person.score <= 1.0
+
+
+def test_keypoints_follow_the_image_geometry(estimator: PoseEstimator2D,
+                                             astronaut: np.ndarray) -> None:
+    """A padded, wider copy of the photo moves the keypoints by the padding, in pixels."""
+    wide = np.asarray(cv2.copyMakeBorder(astronaut, 40, 0, 160, 64, cv2.BORDER_CONSTANT,
+                                         value=(0, 0, 0)), np.uint8)
+    (a,) = estimator.estimate(astronaut)
+    (b,) = estimator.estimate(wide)
+    face = [0, 1, 2]  # nose and eyes: the sharpest keypoints
+    np.testing.assert_allclose(b.xy[face] - (160, 40), a.xy[face], atol=5.0)
+
+
+def test_bad_image_is_an_error(estimator: PoseEstimator2D) -> None:
+    with pytest.raises(PoseInputError, match="uint8"):
+        estimator.estimate(np.zeros((4, 4), np.uint8))
+
+
+def test_lifting_on_a_flat_plane_at_two_metres() -> None:
+    xy = np.array([[100.0, 50.0], [255.5, 255.5], [400.2, 300.7], [10.0, 500.0]], np.float32)
+    conf = np.array([0.9, 0.8, 0.5, 0.7], np.float32)
+    depth = np.full((512, 512), 2000, np.uint16)
+    joints, c = lift(xy, conf, depth, K)
+    assert joints.dtype == np.float32 and joints.shape == (4, 3)
+    np.testing.assert_array_equal(joints[:, 2], 2.0)
+    np.testing.assert_allclose(joints[:, 0], (xy[:, 0] - K.cx) * 2.0 / K.fx, rtol=1e-6)
+    np.testing.assert_allclose(joints[:, 1], (xy[:, 1] - K.cy) * 2.0 / K.fy, rtol=1e-6)
+    np.testing.assert_array_equal(c, conf)
+
+
+def test_lifting_holes_give_nan_and_honest_confidence() -> None:
+    xy = np.array([[100.0, 100.0], [300.0, 300.0], [200.0, 200.0], [-5.0, 10.0]], np.float32)
+    conf = np.full(4, 0.8, np.float32)
+    depth = np.full((512, 512), 2000, np.uint16)
+    depth[80:121, 80:121] = 0       # no depth at all around keypoint 0
+    depth[290:311, 300:311] = 0     # keypoint 1's 9x9 window: 4 of 9 columns valid
+    joints, c = lift(xy, conf, depth, K, LiftOptions(window_px=4))
+    assert np.isnan(joints[0]).all() and c[0] == 0.0
+    assert joints[1, 2] == pytest.approx(2.0)
+    assert c[1] == pytest.approx(0.8 * (36 / 81) / 0.5)  # 36 of 81 pixels valid, < 50 %
+    assert c[2] == pytest.approx(0.8)
+    assert np.isnan(joints[3]).all() and c[3] == 0.0  # outside the image
+
+
+def test_lifting_takes_the_foreground_at_a_depth_edge() -> None:
+    depth = np.full((512, 512), 3000, np.uint16)  # a wall at 3 m
+    depth[:, :256] = 1500                          # the body at 1.5 m on the left half
+    xy = np.array([[256.0, 200.0],   # window straddles the edge: foreground wins
+                   [100.0, 200.0], [150.0, 300.0],  # on the body
+                   [400.0, 200.0]], np.float32)     # fell off the body onto the wall
+    joints, c = lift(xy, np.full(4, 0.9, np.float32), depth, K)
+    assert joints[0, 2] == pytest.approx(1.5)
+    assert joints[1, 2] == pytest.approx(1.5) and joints[2, 2] == pytest.approx(1.5)
+    assert np.isnan(joints[3]).all() and c[3] == 0.0  # 1.5 m behind the body's median
+
+
+def test_one_euro_constant_input_stays_constant() -> None:
+    f = OneEuroFilter(min_cutoff_hz=1.0, beta=0.7)
+    x = np.array([[0.1, -0.2, 2.0], [0.3, 0.4, 1.9]])
+    for i in range(20):
+        np.testing.assert_array_equal(f(x, i / 30.0), x)
+
+
+def test_one_euro_step_is_smoothed_monotonically() -> None:
+    f = OneEuroFilter(min_cutoff_hz=1.0, beta=0.0)
+    dt = 1.0 / 30.0
+    f(np.zeros(3), 0.0)
+    out = [f(np.ones(3), (i + 1) * dt)[0] for i in range(60)]
+    # beta 0: a fixed low-pass, alpha = 1 / (1 + tau/dt), tau = 1 / (2 pi f_c)
+    alpha = 1.0 / (1.0 + (1.0 / (2.0 * math.pi)) / dt)
+    assert out[0] == pytest.approx(alpha)
+    assert out[1] == pytest.approx(alpha + (1 - alpha) * alpha)
+    assert all(0.0 < a < b <= 1.0 for a, b in itertools.pairwise(out))
+    assert out[-1] > 0.99
+    fast = OneEuroFilter(min_cutoff_hz=1.0, beta=5.0)
+    fast(np.zeros(1), 0.0)
+    assert fast(np.ones(1), dt)[0] > out[0]  # speed raises the cutoff: less lag
+
+
+def test_one_euro_nan_joint_restarts_fresh() -> None:
+    f = OneEuroFilter()
+    f(np.array([0.0, 0.0]), 0.0)
+    assert np.isnan(f(np.array([np.nan, 1.0]), 0.1)[0])
+    np.testing.assert_array_equal(f(np.array([5.0, 1.0]), 0.2)[0], 5.0)
+
+
+def test_track_id_is_stable_and_renews_after_a_loss() -> None:
+    t = TrackId(lost_timeout_ns=1_000_000_000)
+    ids = [t.seen(i * 33_000_000)[0] for i in range(10)]
+    assert ids == [1] * 10
+    t.missed(int(1.2e9))                      # gone 0.9 s: still the same person
+    assert t.seen(int(1.25e9)) == (1, False)
+    t.missed(int(2.5e9))                      # gone 1.25 s: lost
+    assert t.current is None
+    assert t.seen(int(2.6e9)) == (2, True)
+
+
+def test_tracker_on_rgbd_frames(astronaut: np.ndarray) -> None:
+    depth = np.full((512, 512), 2000, np.uint16)
+    tracker = SkeletonTracker(lost_timeout_ns=500_000_000)
+    black = np.zeros_like(astronaut)
+    t_ns = [0, 33_000_000, 66_000_000, 1_000_000_000, 1_033_000_000]
+    images = [astronaut, astronaut, astronaut, black, astronaut]
+    ids = []
+    for i, (t, img) in enumerate(zip(t_ns, images, strict=True)):
+        frame = Frame(seq=i, t_ns=t, t_host_ns=t, depth_mm=depth, color_bgr=img,
+                      depth_registered=True, intrinsics=K)
+        out = tracker(frame)
+        if img is black:
+            assert out.skeletons == ()
+            continue
+        (skel,) = out.skeletons
+        assert skel.joint_set == "coco17" and skel.joints_m.shape == (17, 3)
+        assert skel.joints_m.dtype == np.float32 and skel.confidence.dtype == np.float32
+        seen = skel.confidence > 0
+        np.testing.assert_allclose(skel.joints_m[seen, 2], 2.0, atol=1e-5)
+        ids.append(skel.track_id)
+    assert ids == [1, 1, 1, 2]  # the black frame and the 0.9 s gap end the first track
+    canonical = adapt(skel.joints_m, "coco17")
+    assert canonical.shape == (15, 3)
+
+
+def test_tracker_needs_registered_rgbd(astronaut: np.ndarray) -> None:
+    tracker = SkeletonTracker()
+    with pytest.raises(PoseInputError, match="no depth"):
+        tracker.track_frame(Frame(seq=7, t_ns=0, t_host_ns=0, color_bgr=astronaut, intrinsics=K))
+    depth = np.full((512, 512), 2000, np.uint16)
+    with pytest.raises(PoseInputError, match="not registered"):
+        tracker.track_frame(Frame(seq=8, t_ns=0, t_host_ns=0, color_bgr=astronaut,
+                                  depth_mm=depth, intrinsics=K))
+    small = np.zeros((240, 320), np.uint16)
+    with pytest.raises(PoseInputError, match="register depth"):
+        tracker.track_frame(Frame(seq=9, t_ns=0, t_host_ns=0, color_bgr=astronaut,
+                                  depth_mm=small, intrinsics=K, depth_registered=True))
+
+
+def test_cli_pose_json(cli: Cli, tmp_path: Path, astronaut: np.ndarray,
+                       capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "astronaut.png"
+    cv2.imwrite(str(path), astronaut)
+    assert cli(["pose", str(path), "--json"]) == 0
+    (person,) = json.loads(capsys.readouterr().out)
+    assert isinstance(person["score"], float)
+    assert list(person["keypoints"]) == list(COCO17)
+    x, y, c = person["keypoints"]["nose"]
+    assert inside((x, y), NOSE) and 0 < c <= 1
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"\x89PNG but not really")
+    assert cli(["pose", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not an image" in err
+
+
+def test_corrupted_pose_model_is_a_clear_error(tmp_path: Path,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = tmp_path / "models"
+    folder.mkdir()
+    shutil.copyfile(models.folder() / "manifest.json", folder / "manifest.json")
+    (folder / "movenet_lightning.onnx").write_bytes(b"\0" * 1000)
+    monkeypatch.setattr(models, "folder", lambda: folder)
+    with pytest.raises(PoseModelError, match=r"corrupted.*convert_pose\.py"):
+        PoseEstimator2D().load()
+
+
+def test_crop_region_follows_a_standing_person() -> None:
+    from edge_app.pose import Person2D
+    from edge_app.pose.tracker import crop_region
+
+    xy = np.zeros((17, 2), np.float32)
+    xy[:5] = (320, 100)                       # head
+    xy[[5, 6]] = [(300, 150), (340, 150)]     # shoulders
+    xy[[7, 8, 9, 10]] = [(290, 200), (350, 200), (285, 240), (355, 240)]
+    xy[[11, 12]] = [(305, 250), (335, 250)]   # hips: centre (320, 250)
+    xy[[13, 14, 15, 16]] = [(305, 320), (335, 320), (305, 390), (335, 390)]
+    person = Person2D(0.8, xy, np.full(17, 0.8, np.float32))
+    x0, y0, side = crop_region(person, 640, 480) or (0.0, 0.0, 0.0)
+    assert (x0 + side / 2, y0 + side / 2) == pytest.approx((320, 250))
+    assert side == pytest.approx(2 * 1.9 * 100)  # torso (hips to shoulders: 100 px) × 1.9
+    weak = Person2D(0.1, xy, np.zeros(17, np.float32))
+    assert crop_region(weak, 640, 480) is None  # no confident torso: look at the whole frame
