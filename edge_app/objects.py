@@ -137,3 +137,58 @@ def nearest(observations: Iterable[ObjectObservation], point_m: npt.ArrayLike
         if d < best_d:
             best, best_d = o, d
     return best, best_d
+
+
+def hand_regions(joints_m: npt.ArrayLike, joint_set: str, k: Intrinsics, size_m: float = 0.5,
+                 min_px: int = 96, hands: Sequence[str] = ("left_wrist", "right_wrist")
+                 ) -> list[tuple[int, int, int, int]]:
+    """Square pixel boxes (x0, y0, x1, y1) around the hands, ``size_m`` wide at the hand's depth
+    (at least ``min_px``), clipped to the image. Small objects in a hand are a few dozen pixels
+    in the full frame, below what a 416-input detector finds; a crop around the hand, scaled
+    up by the detector's resize, makes them large enough."""
+    from drivers.joints import joint_names
+
+    names = joint_names(joint_set)
+    j = np.asarray(joints_m, dtype=np.float64)
+    out = []
+    for hand in hands:
+        if hand not in names:
+            continue
+        p = j[names.index(hand)]
+        if not (np.all(np.isfinite(p)) and p[2] > 0.1):
+            continue
+        u, v = k.fx * p[0] / p[2] + k.cx, k.fy * p[1] / p[2] + k.cy
+        half = max(min_px, int(k.fx * size_m / p[2])) // 2
+        x0, y0 = int(max(0, u - half)), int(max(0, v - half))
+        x1, y1 = int(min(k.width, u + half)), int(min(k.height, v + half))
+        if x1 - x0 >= 16 and y1 - y0 >= 16:
+            out.append((x0, y0, x1, y1))
+    return out
+
+
+def detect_in_regions(detect: Any, color_bgr: npt.NDArray[np.uint8],
+                      regions: Sequence[tuple[int, int, int, int]]) -> list[Any]:
+    """Run ``detect(image) -> [Detection2D]`` on each region; boxes back in full-frame pixels.
+    Overlapping regions can report one object twice; the best-scoring of same-label boxes that
+    overlap by IoU > 0.5 is kept."""
+    from dataclasses import replace
+
+    found = []
+    for x0, y0, x1, y1 in regions:
+        for d in detect(np.ascontiguousarray(color_bgr[y0:y1, x0:x1])):
+            bx = d.box_xyxy
+            found.append(replace(d, box_xyxy=(bx[0] + x0, bx[1] + y0, bx[2] + x0, bx[3] + y0)))
+    found.sort(key=lambda d: -d.score)
+    kept: list[Any] = []
+    for d in found:
+        if all(k.label != d.label or _box_iou(k.box_xyxy, d.box_xyxy) <= 0.5 for k in kept):
+            kept.append(d)
+    return kept
+
+
+def _box_iou(a: Sequence[float], b: Sequence[float]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0

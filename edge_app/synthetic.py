@@ -1,0 +1,167 @@
+"""Semi-synthetic RGB-D captures: real skeleton motion (a dataset sequence) rendered into depth
+and color frames with real camera intrinsics, and a real photo of an object composited where
+the hand holds it. For tests and the README demo: the real detector must find the object, the
+contact must fire and the action must be recognised, all through the normal capture path.
+
+Rendering: the body is capsules along the skeleton's bones (painter's order, far to near) over
+a floor and a back wall; depth is registered to color (same intrinsics).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Literal
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.capture import CaptureWriter
+from drivers.joints import adapt, joint_names
+from drivers.types import Frame, Intrinsics, Skeleton
+from edge_app.errors import EdgeAppError
+
+# PrimeSense / Kinect v1 factory values for the 640x480 depth registered to color.
+KINECT_640 = Intrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
+BONES = (("head", "neck"), ("neck", "spine"), ("left_shoulder", "right_shoulder"),
+         ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
+         ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
+         ("left_hip", "right_hip"), ("spine", "left_hip"), ("spine", "right_hip"),
+         ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "right_knee"),
+         ("right_knee", "right_ankle"))
+RADIUS_M = {"head": 0.10, "spine": 0.14, "neck": 0.07}
+
+
+class SyntheticError(EdgeAppError, ValueError):
+    """The inputs of the generator are unusable (no such sequence, no image package)."""
+
+
+@dataclass(frozen=True)
+class Held:
+    """An object photo held in ``hand`` from frame ``start`` to ``end`` (inclusive)."""
+
+    image_bgr: npt.NDArray[np.uint8]  # a crop of the object, background included
+    size_m: float  # physical height of the crop
+    hand: str = "right_wrist"
+    start: int = 0
+    end: int = -1
+
+
+def coffee_cup() -> npt.NDArray[np.uint8]:
+    """The cup of scikit-image's bundled coffee.png (a real photo), as BGR."""
+    try:
+        from skimage import data
+    except ImportError:
+        raise SyntheticError("scikit-image is needed for the bundled photo: pip install "
+                             "scikit-image (it is in the [test] extra)") from None
+    rgb = data.coffee()
+    return np.ascontiguousarray(rgb[10:280, 150:440, ::-1])
+
+
+def _background(k: Intrinsics, camera_height_m: float, wall_m: float
+                ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
+    """Depth and color of a back wall at wall_m and a level floor camera_height_m below."""
+    v, _ = np.mgrid[0:k.height, 0:k.width].astype(np.float64)
+    ray_y = (v - k.cy) / k.fy  # y down
+    z_floor = np.where(ray_y > 1e-6, camera_height_m / np.maximum(ray_y, 1e-6), np.inf)
+    z = np.minimum(z_floor, wall_m)
+    depth = np.round(z * 1000).astype(np.uint16)
+    color = np.empty((k.height, k.width, 3), np.uint8)
+    floor = z_floor < wall_m
+    shade = np.clip(200 - 40 * ray_y, 0, 255).astype(np.uint8)
+    color[...] = np.stack([shade, shade - 10, shade - 25], axis=-1)[..., :3]
+    color[floor] = (90, 110, 140)
+    return depth, color
+
+
+def render(joints_m: npt.NDArray[np.float32], joint_set: str, k: Intrinsics,
+           bg_depth: npt.NDArray[np.uint16], bg_color: npt.NDArray[np.uint8]
+           ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
+    """One frame: body capsules drawn far to near into copies of the background."""
+    import cv2
+
+    names = joint_names("canonical15")
+    j = adapt(joints_m, joint_set, "canonical15")
+    depth, color = bg_depth.copy(), bg_color.copy()
+    blobs = []
+    for a, b in BONES:
+        pa, pb = j[names.index(a)], j[names.index(b)]
+        if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
+            continue
+        r = RADIUS_M.get(a, 0.05)
+        for t in np.linspace(0, 1, 8):
+            blobs.append((pa * (1 - t) + pb * t, r))
+    blobs.append((j[names.index("head")], RADIUS_M["head"]))
+    for p, r in sorted(blobs, key=lambda x: -float(x[0][2])):
+        if p[2] <= 0.2:
+            continue
+        u = round(k.fx * p[0] / p[2] + k.cx)
+        v = round(k.fy * p[1] / p[2] + k.cy)
+        rad = max(1, round(k.fx * r / p[2]))
+        cv2.circle(depth, (u, v), rad, int((p[2] - r * 0.5) * 1000), -1)
+        cv2.circle(color, (u, v), rad, (60, 90, 160), -1)
+    return depth, color
+
+
+def _paste(color: npt.NDArray[np.uint8], depth: npt.NDArray[np.uint16], obj: Held,
+           p: npt.NDArray[np.float32], k: Intrinsics) -> None:
+    import cv2
+
+    if not (np.all(np.isfinite(p)) and p[2] > 0.2):
+        return
+    h_px = max(4, round(k.fy * obj.size_m / p[2]))
+    w_px = max(4, round(h_px * obj.image_bgr.shape[1] / obj.image_bgr.shape[0]))
+    patch = cv2.resize(obj.image_bgr, (w_px, h_px), interpolation=cv2.INTER_AREA)
+    u = round(k.fx * p[0] / p[2] + k.cx) - w_px // 2
+    v = round(k.fy * p[1] / p[2] + k.cy) - h_px // 2
+    u0, v0 = max(0, u), max(0, v)
+    u1, v1 = min(color.shape[1], u + w_px), min(color.shape[0], v + h_px)
+    if u1 <= u0 or v1 <= v0:
+        return
+    color[v0:v1, u0:u1] = patch[v0 - v:v1 - v, u0 - u:u1 - u]
+    depth[v0:v1, u0:u1] = int((p[2] - 0.05) * 1000)  # the object is in front of the hand
+
+
+def frames(joints_m: npt.NDArray[np.float32], joint_set: str, fps: float, held: Held | None,
+           k: Intrinsics = KINECT_640, distance_m: float = 1.8, pre_s: float = 1.5,
+           post_s: float = 1.5, device_id: str = "synthetic") -> Iterator[Frame]:
+    """Frames of the sequence placed ``distance_m`` from the camera (its hip centre at the
+    first frame), with ``pre_s``/``post_s`` seconds of the first/last pose standing still."""
+    j = np.asarray(joints_m, dtype=np.float32)
+    first = adapt(j[:1], joint_set, "canonical15")[0]
+    hips = first[[9, 12]].mean(axis=0)
+    # hip centre straight ahead at distance_m; the body's vertical middle at the image centre
+    mid_y = (float(np.nanmin(first[:, 1])) + float(np.nanmax(first[:, 1]))) / 2
+    j = j - np.array([hips[0], mid_y, hips[2] - distance_m], dtype=np.float32)
+    n_pre, n_post = round(pre_s * fps), round(post_s * fps)
+    seq = np.concatenate([np.repeat(j[:1], n_pre, 0), j, np.repeat(j[-1:], n_post, 0)])
+    feet_y = float(np.nanmax(adapt(j, joint_set, "canonical15")[:, [11, 14], 1]))
+    bg_depth, bg_color = _background(k, camera_height_m=feet_y, wall_m=distance_m + 1.5)
+    hand = joint_names("canonical15").index(held.hand) if held else 0
+    end = (held.end if held and held.end >= 0 else len(j) - 1) if held else -1
+    conf = np.ones(j.shape[1], np.float32)
+    for i, pose in enumerate(seq):
+        depth, color = render(pose, joint_set, k, bg_depth, bg_color)
+        src = i - n_pre
+        if held is not None and held.start <= src <= end:
+            _paste(color, depth, held, adapt(pose, joint_set, "canonical15")[hand], k)
+        t_ns = round(i * 1e9 / fps)
+        yield Frame(seq=i, t_ns=t_ns, t_host_ns=t_ns, depth_mm=depth, color_bgr=color,
+                    depth_registered=True, intrinsics=k,
+                    skeletons=(Skeleton(0, joint_set, pose, conf),), device_id=device_id,
+                    source_kind="replay", meta={"synthetic": "1"})
+
+
+def write_capture(out: str | os.PathLike[str], joints_m: npt.NDArray[np.float32],
+                  joint_set: str, fps: float, held: Held | None,
+                  color_format: Literal["png", "jpeg"] = "jpeg",
+                  **options: float) -> int:
+    """Render and record; returns the number of frames written."""
+    n = 0
+    with CaptureWriter(Path(out), color_format=color_format) as w:
+        for f in frames(joints_m, joint_set, fps, held, **options):  # type: ignore[arg-type]
+            w.write_frame(f)
+            n += 1
+    return n
