@@ -77,7 +77,7 @@ def stream(work: Path, select: bool) -> dict[str, Any]:
     out: dict[str, Any] = {"selection": []}
     if select:
         fold_models = [(_model(samples, js, TRAIN - {s}, ds.fps), s) for s in sorted(TRAIN)]
-        for mc, mv, mr in itertools.product((0.1, 0.2, 0.3), (0.4, 0.8, 1.2, 2.0), (0.3, 0.6)):
+        for mc, mv, mr in itertools.product((0.1, 0.2, 0.3, 0.4), (0.4, 0.8, 1.2, 2.0), (0.3,)):
             res = [(spot_recording(ds, rec, partial(VotingSpotter, m, min_confidence=mc,
                                                     min_votes=mv, min_run=mr)), segs)
                    for m, held in fold_models for rec, segs in recs.items()

@@ -147,8 +147,8 @@ class VotingSpotter(RollingWindowSpotter):
     """
 
     def __init__(self, model: NBNNClassifier, stride_s: float = 0.5,
-                 min_confidence: float = 0.2, scales_s: tuple[float, ...] | None = None,
-                 fit: float = 1.6, min_frames: int = 5, min_votes: float = 0.8,
+                 min_confidence: float = 0.3, scales_s: tuple[float, ...] | None = None,
+                 fit: float = 1.6, min_frames: int = 5, min_votes: float = 1.2,
                  min_run: float = 0.3) -> None:
         super().__init__(model, stride_s, min_confidence, scales_s, fit, min_frames)
         self.min_votes = min_votes
