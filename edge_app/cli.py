@@ -22,6 +22,8 @@ _SUBCOMMANDS = (
     "edge_app.commands.config",
     "edge_app.commands.train",
     "edge_app.commands.evaluate",
+    "edge_app.commands.detect",
+    "edge_app.commands.pose",
     "edge_app.commands.evaluate_stream",
 )
 

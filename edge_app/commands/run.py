@@ -3,29 +3,45 @@
 from __future__ import annotations
 
 import argparse
-import time
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from drivers import create_source
 from drivers.errors import SourceNotFound
-from edge_app.errors import ModelFormatError
+from edge_app.config import Config
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.segmentation import Detection, RollingWindowSpotter
 
 DEFAULT_MODEL = "recogniser_everyday"
+
+
+def add_runtime_flags(p: argparse.ArgumentParser, top_level: bool = False) -> None:
+    """Flags shared by ``run`` and the ``--replay`` short form (SUPPRESS on the subcommand so it
+    does not overwrite a value given before it)."""
+    d: Any = None if top_level else argparse.SUPPRESS
+    p.add_argument("--config", metavar="FILE", default=d, help="YAML config (see "
+                   "config/edge-app.example.yaml)")
+    p.add_argument("--events", metavar="PATH", default=d,
+                   help="write events as JSONL to PATH ('-': stdout)")
+    p.add_argument("--stats", metavar="FILE", default=d,
+                   help="write run statistics as one JSON object at the end ('-': stdout)")
+    p.add_argument("--live", action="store_true", default=d,
+                   help="serve a Foxglove WebSocket live view (127.0.0.1:8765 by default)")
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("run", help="run the app on a frame source",
                        description="Run the perception loop on a source URI (replay:FILE, "
-                                   "dataset:DIR[#ID], ...).")
-    p.add_argument("--source", required=True, metavar="URI")
-    p.add_argument("--realtime", action="store_true", help="pace replayed frames")
+                                   "dataset:DIR[#ID], openni2:, oak:, ...).")
+    p.add_argument("--source", default=None, metavar="URI",
+                   help="frame source (default: source.uri of the config)")
+    p.add_argument("--realtime", action="store_true", default=argparse.SUPPRESS,
+                   help="pace replayed frames")
+    p.add_argument("--loop", action="store_true", default=argparse.SUPPRESS,
+                   help="loop a replayed capture")
     p.add_argument("--frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--model", default=None, metavar="MODEL",
                    help="recogniser model file (default: the shipped everyday model)")
+    add_runtime_flags(p)
     p.set_defaults(handler=run)
 
 
@@ -38,72 +54,65 @@ def sample_capture() -> Path:
     return path
 
 
+def _config(args: argparse.Namespace) -> Config:
+    from edge_app import config
+
+    path = getattr(args, "config", None)
+    return config.load(path) if path else Config()
+
+
 def replay_main(args: argparse.Namespace) -> int:
     path = Path(args.replay) if args.replay else sample_capture()
     if not path.exists():
         raise SourceNotFound(f"capture {path} does not exist; record one with 'edge-app record'")
-    return loop(f"replay:{path}", realtime=args.realtime, loop_forever=args.loop)
+    return loop(_config(args), f"replay:{path}", args, realtime=args.realtime,
+                loop_forever=args.loop)
 
 
 def run(args: argparse.Namespace) -> int:
-    return loop(args.source, realtime=args.realtime, max_frames=args.frames,
+    cfg = _config(args)
+    return loop(cfg, args.source, args, realtime=getattr(args, "realtime", None),
+                loop_forever=getattr(args, "loop", None), max_frames=args.frames,
                 model_path=args.model)
 
 
 def load_default_model() -> NBNNClassifier:
     """The shipped everyday-action recogniser, checksum verified."""
-    import models
+    from edge_app.runtime.build import load_model
 
-    try:
-        return NBNNClassifier.load(models.path(DEFAULT_MODEL))
-    except models.ModelsError as exc:
-        raise ModelFormatError(str(exc)) from None
+    return load_model(DEFAULT_MODEL)
 
 
-def _clock(t_ns: int) -> str:
-    s = t_ns / 1e9
-    return f"{int(s // 60):02d}:{s % 60:04.1f}"
+def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool | None = None,
+         loop_forever: bool | None = None, max_frames: int | None = None,
+         model_path: str | None = None) -> int:
+    """Frames → stages → events (printed, JSONL, MQTT), then a summary line."""
+    from edge_app.runtime.build import Overrides, build
+
+    ov = Overrides(uri=uri, realtime=realtime or None, loop=loop_forever or None,
+                   events=getattr(args, "events", None), stats=getattr(args, "stats", None),
+                   live=bool(getattr(args, "live", False)), max_frames=max_frames,
+                   model=model_path)
+    b = build(cfg, ov)
+    rt = b.runtime
+    rt.source.open()  # a file that is not a capture fails here, in one line, before any output
+    talk = b.console is not None
+    if talk:
+        print(f"replaying {b.uri} with model {b.model_name} ({len(b.model.classes_)} actions)",
+              flush=True)
+        for note in b.notes:
+            print(f"note: {note}", flush=True)
+    status = rt.run()
+    s = rt.stats
+    span = summary_span(s.stream_t0_ns, s.stream_t1_ns)
+    summary = s.summary()
+    if talk:
+        print(f"{s.frames} frames over {span:.1f} s of recording ({s.skeletons} skeletons), "
+              f"{s.events['action']} actions recognised, {s.events['alert']} alerts, "
+              f"{s.dropped} dropped, processed in {summary['wall_s']:.2f} s "
+              f"({summary['realtime_ratio']:.0f}× real time)", flush=True)
+    return status
 
 
-def loop(uri: str, realtime: bool = False, loop_forever: bool = False,
-         max_frames: int | None = None, model_path: str | None = None) -> int:
-    """Frames → rolling-window recognition → printed actions, then a summary line."""
-    options: dict[str, object] = {}
-    if uri.startswith("replay:"):
-        options = {"realtime": realtime, "loop": loop_forever}
-    elif uri.startswith("dataset:"):
-        options = {"realtime": realtime}
-    model = NBNNClassifier.load(model_path) if model_path else load_default_model()
-    spotter = RollingWindowSpotter(model)
-    source = create_source(uri, **options)
-    n = people = actions = 0
-    t_first: int | None = None
-    t_last = 0
-    started = time.monotonic()
-
-    def show(d: Detection) -> None:
-        nonlocal actions
-        actions += 1
-        t0 = t_first or 0
-        print(f"  {_clock(d.t_start_ns - t0)} – {_clock(d.t_end_ns - t0)}  {d.label:<14} "
-              f"(confidence {d.confidence:.2f}, frames {d.seq_start}-{d.seq_end})", flush=True)
-
-    with source:  # opening checks the file: a bad one fails here with one line
-        print(f"replaying {uri} with model {model_path or DEFAULT_MODEL} "
-              f"({len(model.classes_)} actions)", flush=True)
-        for frame in source.frames():
-            n += 1
-            people += len(frame.skeletons)
-            t_first = frame.t_ns if t_first is None else t_first
-            t_last = frame.t_ns
-            for d in spotter.push(frame):
-                show(d)
-            if max_frames is not None and n >= max_frames:
-                break
-        for d in spotter.finish():
-            show(d)
-    span = 0.0 if t_first is None else (t_last - t_first) / 1e9
-    wall = time.monotonic() - started
-    print(f"{n} frames over {span:.1f} s of recording ({people} skeletons), {actions} actions "
-          f"recognised, processed in {wall:.2f} s ({span / max(wall, 1e-9):.0f}× real time)")
-    return 0
+def summary_span(t0_ns: int | None, t1_ns: int | None) -> float:
+    return 0.0 if t0_ns is None or t1_ns is None else (t1_ns - t0_ns) / 1e9

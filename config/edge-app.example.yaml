@@ -1,0 +1,85 @@
+# edge-app configuration (validated at start; check with: edge-app config check FILE).
+# Every key is optional; the values shown are the defaults unless marked "example".
+
+source:
+  uri: "replay:"          # replay:PATH.mcap ("replay:" alone = shipped sample), openni2:[SERIAL], oak:[MXID], dataset:DIR[#ID]
+  realtime: false         # replay: pace frames to their recorded timestamps
+  loop: false             # replay: start again at the end
+  speed: 1.0              # replay with realtime: playback rate (2 = twice the recorded pace)
+  queue_size: 4           # capture → processing queue; when full the oldest frame is dropped (counted)
+
+models:
+  recogniser: recogniser_everyday   # a name in models/manifest.json, or a path to a .npz model
+  detector: null          # ONNX object detector (edge_app/detection), when available
+  pose: null              # pose model for tracking (edge_app/pose), when available
+
+calibration: null         # per-device calibration file (calibration/), e.g. /var/lib/edge-app/calibration/SERIAL.yaml
+
+tracking:
+  enabled: auto           # auto | on | off. auto: only if the model loads (health note otherwise); on: refuse to start without it
+  threads: 1              # ONNX Runtime threads for the pose model (frames with recorded skeletons skip it)
+detection:
+  enabled: auto           # auto | on | off
+  rate_hz: 10.0           # run the detector at most this often (it may not keep up with every frame)
+  classes: [cup, bottle, wine glass, bowl, refrigerator]
+  min_score: 0.4          # 0..1
+  threads: 1              # ONNX Runtime threads; the detector runs on its own thread beside the loop
+contact:
+  enabled: auto           # auto | on | off
+  distance_m: 0.10        # hand joint to object extent
+  min_duration_s: 0.3
+
+recognition:
+  stride_s: 0.5           # classify the rolling windows this often
+  min_confidence: 0.1     # 0..1, relative margin between the two best classes
+
+events:
+  console: true           # human-readable lines on stdout
+  heartbeat_s: 30.0       # health event every N seconds (sensor state, fps, drops, model versions)
+  jsonl:                  # example; omit for none. --events PATH overrides path
+    path: /var/log/edge-app/events.jsonl   # "-" = stdout
+    max_bytes: 52428800   # rotate to events.jsonl.1 ... at this size
+    keep: 5
+  mqtt:                   # example; omit for none
+    host: localhost
+    port: 1883
+    topic_prefix: edge-app            # topics: PREFIX/CLIENT/events/TYPE, PREFIX/CLIENT/status (retained online/offline)
+    client_id: robot-1
+    username: null
+    password: null                    # or password_file (not both)
+    password_file: null
+    tls: null                         # e.g. {ca_file: /etc/ssl/certs/ca.pem, cert_file: null, key_file: null, insecure: false}
+    keepalive_s: 30
+    outbox: /var/lib/edge-app/mqtt-outbox.sqlite   # events wait here while the broker is away
+    drain_timeout_s: 5.0              # at shutdown, wait this long for the outbox to empty
+
+monitor:                  # example rules; omit the section for none
+  state_file: /var/lib/edge-app/monitor-state.json   # survives restarts
+  rules:
+    - name: fridge_left_open
+      kind: counterpart               # counterpart | absent | trend
+      match: contact_start:refrigerator   # an action label, or TYPE:OBJECT
+      then: contact_end:refrigerator
+      within_s: 120
+    - name: no_drink
+      kind: absent
+      match: drink
+      within_s: 10800                 # 3 hours
+      between: ["08:00", "21:00"]     # only inside this daily window
+    - name: pill_not_taken
+      kind: absent
+      match: take_pill
+      within_s: 14400
+      between: ["08:00", "12:00"]
+    - name: searching_cupboards
+      kind: trend
+      match: open_cupboard
+      measure: duration               # count | duration
+      factor: 1.5                     # today vs the mean of the previous days
+      days: 7
+
+live:
+  enabled: false          # or --live
+  host: 127.0.0.1         # loopback only unless you mean otherwise
+  port: 8765
+  images: false           # privacy: camera images are never sent unless true

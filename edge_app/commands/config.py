@@ -1,0 +1,34 @@
+"""``edge-app config check FILE``: validate a config file the way the service does at start."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from typing import Any
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("config", help="check a config file",
+                       description="Validate a YAML config (see config/edge-app.example.yaml).")
+    csub = p.add_subparsers(dest="config_command", required=True)
+    c = csub.add_parser("check", help="validate FILE; exit 0 when the service would accept it")
+    c.add_argument("file", metavar="FILE")
+    c.add_argument("--json", action="store_true", help="print the effective config as JSON")
+    c.set_defaults(handler=check)
+
+
+def check(args: argparse.Namespace) -> int:
+    from edge_app import config
+
+    cfg = config.load(args.file)
+    if args.json:
+        print(json.dumps(asdict(cfg), indent=2))
+    else:
+        rules = len(cfg.monitor.rules) if cfg.monitor else 0
+        sinks = [n for n, on in (("console", cfg.events.console),
+                                 ("jsonl", cfg.events.jsonl is not None),
+                                 ("mqtt", cfg.events.mqtt is not None)) if on]
+        print(f"{args.file}: ok (source {cfg.source.uri}, sinks {', '.join(sinks) or 'none'}, "
+              f"{rules} monitor rules)")
+    return 0

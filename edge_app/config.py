@@ -1,0 +1,298 @@
+"""The app's one YAML config file, validated at start.
+
+Every section is a frozen dataclass; :func:`load` checks key names, types and allowed values and
+raises :class:`ConfigError` naming the key (``events.mqtt.port``), what is allowed and what came
+in. ``edge-app config check FILE`` runs the same validation. The documented example is
+``config/edge-app.example.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+import yaml
+
+from edge_app.errors import EdgeAppError
+
+
+class ConfigError(EdgeAppError, ValueError):
+    """The config file is missing, not YAML, or has a key or value that is not allowed."""
+
+
+Toggle = Literal["auto", "on", "off"]
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    uri: str = "replay:"  # "replay:" alone = the shipped sample
+    realtime: bool = False
+    loop: bool = False
+    speed: float = 1.0  # replay with realtime: playback rate (2 = twice the recorded pace)
+    queue_size: int = 4
+
+
+@dataclass(frozen=True)
+class ModelsConfig:
+    recogniser: str = "recogniser_everyday"  # a name in models/manifest.json or a .npz path
+    detector: str | None = None
+    pose: str | None = None
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    enabled: Toggle = "auto"  # auto: only when the source delivers no skeletons
+    threads: int = 1  # ONNX Runtime threads (2 cores: pose and detector one each)
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    enabled: Toggle = "auto"
+    rate_hz: float = 10.0
+    classes: tuple[str, ...] = ("cup", "bottle", "wine glass", "bowl", "refrigerator")
+    min_score: float = 0.4
+    threads: int = 1  # ONNX Runtime threads; runs on its own thread beside the loop
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    enabled: Toggle = "auto"
+    distance_m: float = 0.10
+    min_duration_s: float = 0.3
+
+
+@dataclass(frozen=True)
+class RecognitionConfig:
+    stride_s: float = 0.5
+    min_confidence: float = 0.1
+
+
+@dataclass(frozen=True)
+class JsonlConfig:
+    path: str = "events.jsonl"  # "-" = stdout
+    max_bytes: int = 50 * 2**20
+    keep: int = 5
+
+
+@dataclass(frozen=True)
+class TlsConfig:
+    ca_file: str | None = None
+    cert_file: str | None = None
+    key_file: str | None = None
+    insecure: bool = False
+
+
+@dataclass(frozen=True)
+class MqttConfig:
+    host: str = "localhost"
+    port: int = 1883
+    topic_prefix: str = "edge-app"
+    client_id: str = "edge-app"
+    username: str | None = None
+    password: str | None = None
+    password_file: str | None = None
+    tls: TlsConfig | None = None
+    keepalive_s: int = 30
+    outbox: str = "mqtt-outbox.sqlite"
+    drain_timeout_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class EventsConfig:
+    console: bool = True
+    jsonl: JsonlConfig | None = None
+    mqtt: MqttConfig | None = None
+    heartbeat_s: float = 30.0
+
+
+@dataclass(frozen=True)
+class RuleConfig:
+    name: str
+    kind: Literal["counterpart", "absent", "trend"]
+    # what the rule matches: an action label, or "<type>:<object>" e.g. "contact_start:fridge"
+    match: str = ""
+    then: str | None = None  # counterpart: the event that must follow
+    within_s: float | None = None  # counterpart / absent: allowed time
+    between: tuple[str, ...] | None = None  # absent: daily window ["HH:MM", "HH:MM"]
+    measure: Literal["count", "duration"] = "count"  # trend
+    factor: float = 1.5  # trend: today vs mean of the previous days
+    days: int = 7  # trend: how many previous days
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    state_file: str = "monitor-state.json"
+    rules: tuple[RuleConfig, ...] = ()
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+    images: bool = False  # privacy: no camera images leave the process unless enabled
+
+
+@dataclass(frozen=True)
+class Config:
+    source: SourceConfig = field(default_factory=SourceConfig)
+    models: ModelsConfig = field(default_factory=ModelsConfig)
+    calibration: str | None = None
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
+    recognition: RecognitionConfig = field(default_factory=RecognitionConfig)
+    events: EventsConfig = field(default_factory=EventsConfig)
+    monitor: MonitorConfig | None = None
+    live: LiveConfig = field(default_factory=LiveConfig)
+
+
+_POSITIVE = {"threads", "queue_size", "speed", "rate_hz", "max_bytes", "keep", "port",
+             "keepalive_s", "heartbeat_s", "stride_s", "distance_m", "within_s", "factor", "days",
+             "drain_timeout_s"}
+_UNIT = {"min_score", "min_confidence"}
+_HHMM = re.compile(r"^([01]\d|2[0-3]):[0-5]\d$")
+
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in get_args(tp))
+    if origin is tuple:
+        return f"a list of {_type_name(get_args(tp)[0])}"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {str: "a string", int: "an integer", float: "a number", bool: "true/false",
+            type(None): "null"}.get(tp, str(tp))
+
+
+def _convert(value: Any, tp: Any, key: str) -> Any:
+    origin = get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(value, a, key)
+            except ConfigError as exc:
+                errors.append(exc)
+        if len(errors) == 1:
+            raise errors[0]
+        raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
+    if origin is Literal:
+        if value not in get_args(tp):
+            raise ConfigError(f"{key}: {value!r} is not allowed; allowed values: "
+                              f"{', '.join(repr(a) for a in get_args(tp))}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        return tuple(_convert(v, get_args(tp)[0], f"{key}[{i}]") for i, v in enumerate(value))
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key)  # type: ignore[arg-type]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{key}: unsupported type {tp}")  # pragma: no cover
+
+
+def _build(cls: type[Any], obj: Any, prefix: str) -> Any:
+    where = prefix or "the top level"
+    if obj is None:
+        obj = {}
+    if not isinstance(obj, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {obj!r}")
+    hints = get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in obj if k not in names]
+    if unknown:
+        key = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
+        raise ConfigError(f"{key}: unknown key; allowed keys in {where}: {', '.join(names)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if f.name not in obj:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: required key is missing")
+            continue
+        value = _convert(obj[f.name], hints[f.name], key)
+        if f.name in _POSITIVE and isinstance(value, int | float) and value <= 0:
+            raise ConfigError(f"{key}: must be > 0, got {value!r}")
+        if f.name in _UNIT and isinstance(value, float) and not 0.0 <= value <= 1.0:
+            raise ConfigError(f"{key}: must be between 0 and 1, got {value!r}")
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def _check_rules(cfg: Config) -> None:
+    if cfg.monitor is None:
+        return
+    seen: set[str] = set()
+    for i, r in enumerate(cfg.monitor.rules):
+        key = f"monitor.rules[{i}]"
+        if r.name in seen:
+            raise ConfigError(f"{key}.name: rule name {r.name!r} is used twice")
+        seen.add(r.name)
+        if not r.match:
+            raise ConfigError(f"{key}.match: required (an action label or 'TYPE:OBJECT')")
+        if r.kind == "counterpart" and (r.then is None or r.within_s is None):
+            raise ConfigError(f"{key}: kind 'counterpart' needs 'then' and 'within_s'")
+        if r.kind == "absent" and r.within_s is None:
+            raise ConfigError(f"{key}.within_s: kind 'absent' needs 'within_s' (seconds)")
+        if r.between is not None and (len(r.between) != 2 or
+                                      not all(_HHMM.match(t) for t in r.between)):
+            raise ConfigError(f"{key}.between: expected two times ['HH:MM', 'HH:MM'], "
+                              f"got {list(r.between)!r}")
+
+
+def from_dict(obj: Any) -> Config:
+    cfg: Config = _build(Config, obj, "")
+    _check_rules(cfg)
+    m = cfg.events.mqtt
+    if m is not None and m.password is not None and m.password_file is not None:
+        raise ConfigError("events.mqtt: give either 'password' or 'password_file', not both")
+    return cfg
+
+
+def load(path: str | Path) -> Config:
+    """Read and validate ``path``; every problem is a :class:`ConfigError` naming file and key."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config file {p} cannot be read ({exc.strerror or exc}); copy "
+                          "config/edge-app.example.yaml and edit it") from None
+    try:
+        obj = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    try:
+        return from_dict(obj)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None

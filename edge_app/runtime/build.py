@@ -1,0 +1,214 @@
+"""Build a :class:`Runtime` from the config and command-line overrides: source, stages in order
+(tracking, detection, contact, recognition, monitor, live view), sinks."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers import create_source
+from drivers.source import FrameSource
+from drivers.types import Frame
+from edge_app.config import Config, ConfigError
+from edge_app.errors import EdgeAppError, ModelFormatError
+from edge_app.events.jsonl import ConsoleSink, JsonlSink
+from edge_app.events.schema import Sink
+from edge_app.notify import Notifier
+from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.runtime.loop import Runtime
+from edge_app.runtime.stages import MonitorStage, SegmentationStage, Stage, unavailable
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Overrides:
+    """What the command line says on top of the config file."""
+
+    uri: str | None = None
+    realtime: bool | None = None
+    loop: bool | None = None
+    events: str | None = None
+    stats: str | None = None
+    live: bool = False
+    max_frames: int | None = None
+    model: str | None = None
+    console: bool | None = None
+
+
+@dataclass
+class Built:
+    runtime: Runtime
+    uri: str
+    model_name: str
+    model: NBNNClassifier
+    console: ConsoleSink | None
+    notes: list[str] = field(default_factory=list)
+
+
+def load_model(name: str) -> NBNNClassifier:
+    """A model by manifest name (checksum verified) or by path to a ``.npz`` file."""
+    import models
+
+    if name.endswith(".npz") or "/" in name:
+        if not Path(name).is_file():
+            raise ModelFormatError(f"model file {name} does not exist; check models.recogniser "
+                                   "or --model")
+        return NBNNClassifier.load(name)
+    try:
+        return NBNNClassifier.load(models.path(name))
+    except models.ModelsError as exc:
+        raise ModelFormatError(f"models.recogniser: {exc}") from None
+
+
+def model_version(name: str) -> str:
+    """``name@sha256[:12]`` for a shipped model (what heartbeats report), else the name."""
+    import models
+
+    try:
+        return f"{name}@{models.entry(name)['sha256'][:12]}"
+    except (models.ModelsError, KeyError):
+        return name
+
+
+def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0) -> FrameSource:
+    options: dict[str, object] = {}
+    if uri.startswith("replay:"):
+        options = {"realtime": realtime, "loop": loop, "speed": speed}
+    elif uri.startswith("dataset:"):
+        options = {"realtime": realtime}
+    return create_source(uri, **options)
+
+
+def _optional_stages(cfg: Config, notes: list[str], calibration: Any = None) -> list[Stage]:
+    """Tracking, detection, contact (edge_app.pose, .detection, .contact) are built here, so a
+    model that fails is reported before any frame: 'on' refuses to start, 'auto' leaves the stage
+    out with a health note. Contact uses the detections and the calibration zones."""
+    stages: list[Stage] = []
+    for name, toggle in (("tracking", cfg.tracking.enabled), ("detection", cfg.detection.enabled),
+                         ("contact", cfg.contact.enabled)):
+        if toggle == "off":
+            continue
+        note = unavailable(name)
+        stage: Stage | None = None
+        if note is None:
+            try:
+                stage = _make_stage(name, cfg, calibration)
+            except EdgeAppError as exc:
+                note = f"{name}: not available ({exc})"
+            if stage is None and note is None:
+                note = f"{name}: not available (module present, not wired into the loop yet)"
+        if stage is not None:
+            stages.append(stage)
+            continue
+        assert note is not None
+        if toggle == "on":
+            raise ConfigError(f"{name}.enabled: 'on' but {note.split(': ', 1)[1]}; set it "
+                              "to 'auto' or 'off'")
+        notes.append(note)
+    return stages
+
+
+def _make_stage(name: str, cfg: Config, calibration: Any = None) -> Stage | None:
+    from edge_app.runtime.perception import DetectionStage, TrackingStage
+
+    if name == "tracking":
+        from edge_app.pose import PoseEstimator2D, SkeletonTracker
+
+        model = cfg.models.pose or "movenet_lightning"
+        est = PoseEstimator2D(model, threads=cfg.tracking.threads).load()
+        return TrackingStage(SkeletonTracker(est), model_version(model))
+    if name == "detection":
+        from edge_app.detection import ObjectDetector
+
+        model = cfg.models.detector or "nanodet"
+        det = ObjectDetector(model, classes=cfg.detection.classes,
+                             min_score=cfg.detection.min_score,
+                             threads=cfg.detection.threads).load()
+        return DetectionStage(det, model_version(model), cfg.detection.rate_hz)
+    if name == "contact":
+        from edge_app.contact import ContactDetector
+        from edge_app.objects import zone_observations
+        from edge_app.runtime.perception import ContactStage
+
+        c = cfg.contact
+        zones = zone_observations(calibration) if calibration is not None else []
+        return ContactStage(ContactDetector(enter_m=c.distance_m, exit_m=c.distance_m * 1.5,
+                                            min_duration_s=c.min_duration_s), zones)
+    return None
+
+
+def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built:
+    uri = ov.uri or cfg.source.uri
+    if uri == "replay:":
+        from edge_app.commands.run import sample_capture
+
+        uri = f"replay:{sample_capture()}"
+    realtime = cfg.source.realtime if ov.realtime is None else ov.realtime
+    loop = cfg.source.loop if ov.loop is None else ov.loop
+    notes: list[str] = []
+    cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
+    zones = ([{"name": z.name, "min_m": list(z.min_m), "max_m": list(z.max_m), "frame": z.frame}
+              for z in cal.zones] if cal is not None else [])
+    stages = _optional_stages(cfg, notes, cal)
+    model_name = ov.model or cfg.models.recogniser
+    model = load_model(model_name)
+    from edge_app.segmentation import RollingWindowSpotter
+
+    spotter = RollingWindowSpotter(model, stride_s=cfg.recognition.stride_s,
+                                   min_confidence=cfg.recognition.min_confidence)
+    stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem)))
+    if cfg.monitor is not None and cfg.monitor.rules:
+        from edge_app.monitor import ActivityMonitor
+
+        stages.append(MonitorStage(ActivityMonitor(cfg.monitor.rules,
+                                                   cfg.monitor.state_file).load()))
+    sinks: list[Sink] = []
+    console: ConsoleSink | None = None
+    events_path = ov.events or (cfg.events.jsonl.path if cfg.events.jsonl else None)
+    want_console = cfg.events.console if ov.console is None else ov.console
+    if want_console and events_path != "-":
+        console = ConsoleSink()
+        sinks.append(console)
+    if events_path is not None:
+        j = cfg.events.jsonl
+        sinks.append(JsonlSink(events_path, max_bytes=j.max_bytes if j else 50 * 2**20,
+                               keep=j.keep if j else 5))
+    if cfg.events.mqtt is not None:
+        from edge_app.events.mqtt import MqttSink
+
+        sinks.append(MqttSink(cfg.events.mqtt))
+    if ov.live or cfg.live.enabled:
+        from edge_app.live import LiveView
+
+        live = LiveView(cfg.live, zones)
+        stages.append(live)
+        sinks.append(live)
+    source = _source(uri, realtime, loop, cfg.source.speed)
+    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:"))
+
+    def first_frame(frame: Frame) -> None:
+        if console is not None:
+            console.t0_ns = frame.t_ns
+
+    rt = Runtime(source, stages, sinks, lossless=lossless, queue_size=cfg.source.queue_size,
+                 heartbeat_s=cfg.events.heartbeat_s, max_frames=ov.max_frames,
+                 stats_path=ov.stats, notifier=notifier, health_notes=notes,
+                 on_first_frame=first_frame)
+    return Built(rt, uri, model_name, model, console, notes)
+
+
+def _calibration(path: str, notes: list[str]) -> Any:
+    """Read the calibration file (a bad one refuses to start)."""
+    from calibration import schema
+    from calibration.errors import CalibrationError
+
+    try:
+        cal: Any = schema.load(path)
+    except CalibrationError as exc:  # its own error root; here it is a config problem
+        raise ConfigError(f"calibration: {exc}") from None
+    notes.append(f"calibration: {path} for device {cal.device_serial} "
+                 f"({len(cal.zones)} zones, {len(cal.tagged_objects)} tagged objects)")
+    return cal

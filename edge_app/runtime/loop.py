@@ -1,0 +1,262 @@
+"""The runtime loop. Capture runs on its own thread into a :class:`LatestQueue` (latest-wins for
+live and paced sources, so capture is never blocked; lossless back-pressure for as-fast-as-possible
+replay); the calling thread processes frames through the stages in order, sends events to every
+sink, emits heartbeats and pings the systemd watchdog (so a stuck loop is restarted)."""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import contextlib
+import json
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from drivers.source import FrameSource
+from drivers.types import Frame
+from edge_app.errors import EdgeAppError
+from edge_app.events.schema import Event, Sink
+from edge_app.notify import Notifier
+from edge_app.runtime.queue import LatestQueue
+from edge_app.runtime.stages import FrameContext, Stage
+from edge_app.runtime.stats import RunStats
+
+log = logging.getLogger(__name__)
+
+
+class RuntimeError_(EdgeAppError, RuntimeError):
+    """The loop could not run (source failed to open, a thread would not stop)."""
+
+
+class _Capture(threading.Thread):
+    """Owns the source's frame iterator; puts (frame, host monotonic ns) into the queue."""
+
+    def __init__(self, source: FrameSource, queue: LatestQueue[tuple[Frame, int]],
+                 lossless: bool) -> None:
+        super().__init__(name="capture", daemon=True)
+        self.source = source
+        self.queue = queue
+        self.lossless = lossless
+        self.stop_event = threading.Event()
+        self.error: BaseException | None = None
+        self.frames = 0
+
+    def run(self) -> None:
+        try:
+            for frame in self.source.frames():
+                if self.stop_event.is_set():
+                    break
+                self.queue.put((frame, time.monotonic_ns()), block=self.lossless,
+                               stop=self.stop_event)
+                self.frames += 1
+        except Exception as exc:  # the source died: reported as health, the loop winds down
+            self.error = exc
+            log.error("source %s failed: %s", getattr(self.source, "uri", "?"), exc)
+        finally:
+            self.queue.close()
+
+
+class Runtime:
+    """``Runtime(source, stages, sinks).run()`` → exit status. ``stop()`` is safe from a signal
+    handler or another thread; SIGTERM/SIGINT call it while :meth:`run` is active."""
+
+    def __init__(self, source: FrameSource, stages: Sequence[Stage], sinks: Sequence[Sink], *,
+                 lossless: bool = False, queue_size: int = 4, heartbeat_s: float = 30.0,
+                 max_frames: int | None = None, stats_path: str | None = None,
+                 notifier: Notifier | None = None, health_notes: Sequence[str] = (),
+                 on_first_frame: Callable[[Frame], None] | None = None,
+                 join_timeout_s: float = 3.0, stall_s: float = 5.0) -> None:
+        self.source = source
+        self.stages = list(stages)
+        self.sinks = list(sinks)
+        self.lossless = lossless
+        self.queue_size = queue_size
+        self.heartbeat_s = heartbeat_s
+        self.max_frames = max_frames
+        self.stats_path = stats_path
+        self.notifier = notifier or Notifier()
+        self.health_notes = list(health_notes)
+        self.on_first_frame = on_first_frame
+        self.join_timeout_s = join_timeout_s
+        self.stall_s = stall_s
+        self.stats = RunStats()
+        self.stop_event = threading.Event()
+        self.sink_errors: collections.Counter[str] = collections.Counter()
+        self.stage_errors: collections.Counter[str] = collections.Counter()
+        self._captured: collections.deque[tuple[int, int]] = collections.deque(maxlen=4096)
+        self._last_seq: int | None = None
+        self._last_frame: Frame | None = None
+        self.capture: _Capture | None = None
+
+    def stop(self, *_: object) -> None:
+        self.stop_event.set()
+
+    # -- events -------------------------------------------------------------------------------
+    def _emit(self, ev: Event) -> None:
+        self.stats.events[ev.type] += 1
+        if ev.type == "action" and ev.t_end_ns is not None:
+            cap = self._capture_time(ev.t_end_ns)
+            if cap is not None:
+                self.stats.latency_s.add((ev.t_mono_ns - cap) / 1e9)
+        for sink in self.sinks:
+            try:
+                sink.emit(ev)
+            except (EdgeAppError, OSError) as exc:  # one broken sink must not stop the others
+                self.sink_errors[sink.name] += 1
+                if self.sink_errors[sink.name] == 1:
+                    log.error("sink %s failed: %s", sink.name, exc)
+
+    def _capture_time(self, t_ns: int) -> int | None:
+        """Host time the frame at stream time ``t_ns`` (or the first after it) was captured."""
+        keys = [t for t, _ in self._captured]
+        i = bisect.bisect_left(keys, t_ns)
+        if i < len(keys):
+            return self._captured[i][1]
+        return None
+
+    def heartbeat(self, sensor: str) -> Event:
+        data: dict[str, Any] = {
+            "sensor": sensor, "fps": round(self.stats.current_fps(), 2),
+            "frames": self.stats.frames, "dropped": self.stats.dropped,
+            "seq_gaps": self.stats.seq_gaps, "stages": {s.name: s.info() for s in self.stages},
+            "sinks": [s.health() for s in self.sinks], "sink_errors": dict(self.sink_errors),
+            "stage_errors": dict(self.stage_errors),
+            "notes": self.health_notes,
+        }
+        f = self._last_frame
+        return Event.new("heartbeat", source=f.source_kind if f else "live",
+                         device_id=f.device_id if f else "", data=data)
+
+    # -- the loop -----------------------------------------------------------------------------
+    def run(self) -> int:
+        handlers: dict[signal.Signals, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                handlers[sig] = signal.signal(sig, self._on_signal)
+        try:
+            return self._run()
+        finally:
+            for sig, h in handlers.items():
+                signal.signal(sig, h)
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        log.info("signal %d: stopping", signum)
+        self.stop()
+
+    def _run(self) -> int:
+        opened: list[Sink] = []
+        try:
+            for sink in self.sinks:
+                sink.open()
+                opened.append(sink)
+            self.source.open()
+        except BaseException:  # refuse to start, closing whatever was opened halfway
+            for sink in opened:
+                with contextlib.suppress(Exception):
+                    sink.close()
+            raise
+        queue: LatestQueue[tuple[Frame, int]] = LatestQueue(self.queue_size)
+        self.capture = _Capture(self.source, queue, self.lossless)
+        self.capture.start()
+        next_beat = time.monotonic() + self.heartbeat_s
+        last_frame = time.monotonic()
+        status = 0
+        try:
+            while not self.stop_event.is_set():
+                self.notifier.watchdog()
+                item = queue.get(timeout=0.25)
+                if item is None and queue.closed and len(queue) == 0:
+                    break
+                if item is not None:
+                    self._process(*item)
+                    last_frame = time.monotonic()
+                    self.stats.captured = self.capture.frames
+                    self.stats.dropped = queue.dropped
+                if time.monotonic() >= next_beat:  # also while the source delivers nothing
+                    next_beat = time.monotonic() + self.heartbeat_s
+                    quiet_s = time.monotonic() - last_frame
+                    self._emit(self.heartbeat("ok" if quiet_s < self.stall_s else
+                                              f"stalled: no frame for {quiet_s:.0f} s"))
+                if self.max_frames is not None and self.stats.frames >= self.max_frames:
+                    break
+        finally:
+            status = self._shutdown(queue)
+        return status
+
+    def _process(self, frame: Frame, capture_ns: int) -> None:
+        t_loop = time.perf_counter()
+        if self._last_frame is None and self.on_first_frame is not None:
+            self.on_first_frame(frame)
+        if self._last_seq is not None and frame.seq > self._last_seq + 1:
+            self.stats.seq_gaps += frame.seq - self._last_seq - 1
+        self._last_seq = frame.seq
+        self._last_frame = frame
+        self._captured.append((frame.t_ns, capture_ns))
+        ctx = FrameContext(frame=frame, capture_ns=capture_ns, skeletons=frame.skeletons)
+        for stage in self.stages:
+            t = time.perf_counter()
+            try:
+                stage.process(ctx)
+            except EdgeAppError as exc:  # a bad frame for one stage: counted, reported, go on
+                self.stage_errors[stage.name] += 1
+                if self.stage_errors[stage.name] == 1:
+                    log.error("stage %s failed on frame %d: %s", stage.name, frame.seq, exc)
+                    self.health_notes.append(f"{stage.name}: {exc}")
+            self.stats.stage(stage.name, (time.perf_counter() - t) * 1e3)
+        self.stats.frame(frame.t_ns, len(ctx.skeletons))
+        for ev in ctx.events:
+            self.stats.loop_latency_s.add((ev.t_mono_ns - capture_ns) / 1e9)
+            self._emit(ev)
+        self.stats.loop_ms.add((time.perf_counter() - t_loop) * 1e3)
+        if not self.notifier.ready_sent:
+            self.notifier.ready(f"processing {getattr(self.source, 'uri', '')}")
+
+    def _shutdown(self, queue: LatestQueue[tuple[Frame, int]]) -> int:
+        self.notifier.stopping()
+        status = 0
+        cap = self.capture
+        if cap is not None:
+            cap.stop_event.set()
+            queue.close()
+            cap.join(self.join_timeout_s)
+            if cap.is_alive():
+                log.error("capture thread did not stop within %.1f s", self.join_timeout_s)
+            self.stats.captured = cap.frames
+            self.stats.dropped = queue.dropped
+        with contextlib.suppress(Exception):
+            self.source.close()
+        for stage in self.stages:  # pending detections become events before sinks close
+            for ev in stage.finish(None):
+                self._emit(ev)
+        sensor = "stopped"
+        if cap is not None and cap.error is not None:  # exit 1 so systemd restarts us
+            sensor = f"failed: {cap.error}"
+            self.health_notes.append(f"source: {cap.error}")
+            status = 1
+        self._emit(self.heartbeat(sensor))
+        for sink in self.sinks:
+            try:
+                sink.close()
+            except (EdgeAppError, OSError) as exc:
+                log.error("closing sink %s: %s", sink.name, exc)
+                status = 1
+        if self.stats_path:
+            self.write_stats(self.stats_path)
+        self.notifier.close()
+        return status
+
+    def write_stats(self, path: str) -> None:
+        summary = self.stats.summary()
+        summary["health_notes"] = self.health_notes
+        summary["stage_info"] = {s.name: s.info() for s in self.stages}
+        text = json.dumps(summary, indent=2) + "\n"
+        if path == "-":
+            print(text, end="")
+        else:
+            Path(path).write_text(text)

@@ -1,0 +1,215 @@
+"""Stages wrapping the perception modules: skeleton tracking (edge_app.pose) for sources without
+their own skeletons, and object detection (edge_app.detection) at a configurable rate."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from edge_app.errors import EdgeAppError
+from edge_app.events.schema import Event
+from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stats import _r, _Series
+
+
+class TrackingStage:
+    """Skeletons from color + registered depth when the frame carries none (a source's own
+    skeletons, e.g. NiTE or a replayed capture, are kept). Frames without color/depth are
+    counted, not fatal."""
+
+    name = "tracking"
+
+    def __init__(self, tracker: Any, model_name: str) -> None:
+        self.tracker = tracker
+        self.model_name = model_name
+        self.tracked = 0
+        self.skipped = 0
+        self.last_error: str | None = None
+
+    def process(self, ctx: FrameContext) -> None:
+        f = ctx.frame
+        if f.skeletons:
+            return
+        if f.color_bgr is None or f.depth_mm is None or f.intrinsics is None:
+            self.skipped += 1
+            return
+        try:
+            ctx.skeletons = self.tracker.track_frame(f)
+        except EdgeAppError as exc:  # one bad frame (shape mismatch...) must not stop the loop
+            self.skipped += 1
+            self.last_error = str(exc)
+            return
+        self.tracked += 1
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]:
+        return []
+
+    def info(self) -> dict[str, Any]:
+        return {"model": self.model_name, "tracked": self.tracked, "skipped": self.skipped,
+                "error": self.last_error}
+
+
+class DetectionStage:
+    """Object detection off the processing thread: a frame is handed to the detector's worker
+    when it is idle and at most ``rate_hz`` times a second (stream time); its result is picked
+    up by a later frame (so the loop keeps the camera's pace on two cores). An ``object_seen``
+    event is emitted when a class appears that was not seen in the last ``repeat_s`` seconds;
+    every frame's context carries the latest result."""
+
+    name = "detection"
+
+    def __init__(self, detector: Any, model_name: str, rate_hz: float,
+                 repeat_s: float = 30.0, join_timeout_s: float = 3.0) -> None:
+        self.detector = detector
+        self.model_name = model_name
+        self.period_ns = int(1e9 / rate_hz)
+        self.repeat_ns = int(repeat_s * 1e9)
+        self.join_timeout_s = join_timeout_s
+        self._next_ns: int | None = None
+        self._last: list[dict[str, Any]] = []
+        self._seen: dict[str, int] = {}
+        self._job: tuple[int, int, Any] | None = None
+        self._result: tuple[int, int, list[dict[str, Any]]] | None = None
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.runs = 0
+        self.no_color = 0
+        self.errors = 0
+        self.last_error: str | None = None
+        self.infer_ms = _Series()
+
+    def _worker(self) -> None:
+        while not self._stop.is_set():
+            with self._cond:
+                while self._job is None and not self._stop.is_set():
+                    self._cond.wait(0.2)
+                job = self._job
+            if job is None:
+                continue
+            t_ns, seq, img = job
+            t = time.perf_counter()
+            try:
+                dets = [d.to_json() for d in self.detector.detect(img)]
+            except EdgeAppError as exc:
+                self.errors += 1
+                self.last_error = str(exc)
+                dets = []
+            self.infer_ms.add((time.perf_counter() - t) * 1e3)
+            with self._cond:
+                self._result = (t_ns, seq, dets)
+                self._job = None
+                self.runs += 1
+
+    def process(self, ctx: FrameContext) -> None:
+        f = ctx.frame
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._worker, name="detection", daemon=True)
+            self._thread.start()
+        with self._cond:
+            result, self._result = self._result, None
+            if f.color_bgr is None:
+                self.no_color += 1
+            elif self._job is None and (self._next_ns is None or f.t_ns >= self._next_ns):
+                # keep the cadence: the next slot counts from this one, not from this frame
+                nxt = (self._next_ns or f.t_ns) + self.period_ns
+                self._next_ns = nxt if nxt > f.t_ns else f.t_ns + self.period_ns // 2
+                self._job = (f.t_ns, f.seq, f.color_bgr)
+                self._cond.notify()
+        if result is not None:
+            self._publish(ctx, *result)
+        ctx.objects = list(self._last)
+
+    def _publish(self, ctx: FrameContext | None, t_ns: int, seq: int,
+                 dets: list[dict[str, Any]]) -> list[Event]:
+        self._last = dets
+        out = []
+        for d in dets:
+            last = self._seen.get(d["label"])
+            if last is None or t_ns - last > self.repeat_ns:
+                fields: dict[str, Any] = dict(
+                    object=d["label"], confidence=d["score"], t_start_ns=t_ns, t_end_ns=t_ns,
+                    seq_start=seq, seq_end=seq, data={"box": d["box"], "model": self.model_name})
+                out.append(ctx.event("object_seen", **fields) if ctx is not None
+                           else Event.new("object_seen", **fields))
+            self._seen[d["label"]] = t_ns
+        return out
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]:
+        """Stop the worker (waiting for a detection in progress) and report its result."""
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(self.join_timeout_s)
+            if self._thread.is_alive():
+                logging.getLogger(__name__).error(
+                    "detection thread did not stop within %.1f s", self.join_timeout_s)
+        result, self._result = self._result, None
+        return self._publish(ctx, *result) if result is not None else []
+
+    def info(self) -> dict[str, Any]:
+        return {"model": self.model_name, "runs": self.runs, "frames_without_color": self.no_color,
+                "infer_mean_ms": _r(self.infer_ms.mean()),
+                "infer_p95_ms": _r(self.infer_ms.quantile(0.95)), "errors": self.errors,
+                "error": self.last_error}
+
+
+class ContactStage:
+    """Hand-object contact (edge_app.contact) between the first person's wrists and the objects
+    of this frame: detector boxes lifted with the registered depth (edge_app.objects.lift_box)
+    plus the calibration's static zones. Emits ``contact_start`` / ``contact_end``."""
+
+    name = "contact"
+
+    def __init__(self, detector: Any, zones: list[Any] | None = None) -> None:
+        self.detector = detector
+        self.zones = list(zones or [])
+        self.starts = 0
+        self.unplaced = 0
+        self._last_t: int | None = None
+
+    def _observations(self, ctx: FrameContext) -> list[Any]:
+        from edge_app.objects import lift_box
+
+        f = ctx.frame
+        obs = list(self.zones)
+        if ctx.objects and f.depth_mm is not None and f.intrinsics is not None and (
+                f.color_bgr is None or f.color_bgr.shape[:2] == f.depth_mm.shape):
+            for d in ctx.objects:
+                try:
+                    o = lift_box(d["label"], d["box"], f.depth_mm, f.intrinsics, d["score"])
+                except EdgeAppError:
+                    o = None
+                if o is None:
+                    self.unplaced += 1
+                else:
+                    obs.append(o)
+        return obs
+
+    def _emit(self, ctx: FrameContext | None, ev: Any, track: int | None) -> Event:
+        fields: dict[str, Any] = dict(
+            object=ev.object, track_id=track, t_start_ns=ev.t_ns, t_end_ns=ev.t_emit_ns,
+            data={"hand": ev.hand, "distance_m": round(float(ev.distance_m), 3)})
+        kind = "contact_start" if ev.kind == "start" else "contact_end"
+        if kind == "contact_start":
+            self.starts += 1
+        return ctx.event(kind, **fields) if ctx is not None else Event.new(kind, **fields)
+
+    def process(self, ctx: FrameContext) -> None:
+        s = ctx.skeletons[0] if ctx.skeletons else None
+        self._last_t = ctx.frame.t_ns
+        obs = self._observations(ctx)
+        for ev in self.detector.update(ctx.frame.t_ns, s.joints_m if s else None,
+                                       s.joint_set if s else "canonical15", obs):
+            self._emit(ctx, ev, s.track_id if s else None)
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]:
+        if self._last_t is None:
+            return []
+        return [self._emit(ctx, ev, None) for ev in self.detector.finish(self._last_t)]
+
+    def info(self) -> dict[str, Any]:
+        return {"zones": len(self.zones), "starts": self.starts, "unplaced_objects": self.unplaced}

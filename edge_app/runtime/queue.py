@@ -1,0 +1,65 @@
+"""A bounded latest-wins queue: ``put`` never blocks; when full, the oldest item is dropped."""
+
+from __future__ import annotations
+
+import collections
+import threading
+from typing import Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class LatestQueue(Generic[T]):
+    """Producer never waits (a camera cannot); the consumer gets items in order, and ``dropped``
+    counts what it never saw. ``close()`` wakes the consumer; ``get`` then returns None once
+    drained."""
+
+    def __init__(self, maxsize: int = 4) -> None:
+        if maxsize < 1:
+            raise ValueError(f"maxsize must be >= 1, got {maxsize}")
+        self._items: collections.deque[T] = collections.deque()
+        self._maxsize = maxsize
+        self._cond = threading.Condition()
+        self._closed = False
+        self.dropped = 0
+        self.put_count = 0
+
+    def put(self, item: T, block: bool = False, stop: threading.Event | None = None) -> None:
+        """Add ``item``. ``block``: wait for room instead of dropping (lossless replay); the
+        wait ends early when ``stop`` is set or the queue is closed."""
+        with self._cond:
+            while block and len(self._items) >= self._maxsize and not self._closed:
+                if stop is not None and stop.is_set():
+                    return
+                self._cond.wait(0.1)
+            if self._closed:
+                return  # the consumer is gone: nothing more is taken (and none is "dropped")
+            if len(self._items) >= self._maxsize:
+                self._items.popleft()
+                self.dropped += 1
+            self._items.append(item)
+            self.put_count += 1
+            self._cond.notify()
+
+    def get(self, timeout: float | None = None) -> T | None:
+        """The oldest item; None when closed and empty, or on timeout."""
+        with self._cond:
+            if not self._items and not self._closed:
+                self._cond.wait(timeout)
+            if self._items:
+                item = self._items.popleft()
+                self._cond.notify_all()
+                return item
+            return None
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __len__(self) -> int:
+        return len(self._items)

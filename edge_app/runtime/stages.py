@@ -1,0 +1,121 @@
+"""Processing stages. Each stage sees the frame context in order and may add detections, contacts
+or events to it; the loop times every stage. A stage that the config asks for but whose module is
+not installed is left out with a health note (never replaced by a fake)."""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from drivers.types import Frame, Skeleton
+from edge_app.events.schema import Event
+from edge_app.segmentation import Detection
+
+
+@dataclass
+class FrameContext:
+    """What flows between stages for one frame. ``capture_ns``: host monotonic time the capture
+    thread received the frame (latency is measured from it)."""
+
+    frame: Frame
+    capture_ns: int
+    skeletons: tuple[Skeleton, ...] = ()
+    objects: list[dict[str, Any]] = field(default_factory=list)
+    contacts: list[dict[str, Any]] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+
+    def event(self, type: str, **fields: Any) -> Event:
+        ev = Event.new(type, source=self.frame.source_kind, device_id=self.frame.device_id,
+                       **fields)
+        self.events.append(ev)
+        return ev
+
+
+class Stage(Protocol):
+    """One step of the loop. ``process`` runs per frame; ``finish`` once at the end (or on
+    SIGTERM) so pending results become events; ``info`` goes into heartbeats (model versions)."""
+
+    name: str
+
+    def process(self, ctx: FrameContext) -> None: ...
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]: ...
+
+    def info(self) -> dict[str, Any]: ...
+
+
+class SegmentationStage:
+    """Segmentation + recognition behind one interface: anything with ``push(frame)`` and
+    ``finish()`` yielding :class:`Detection` (today :class:`RollingWindowSpotter`)."""
+
+    name = "recognition"
+
+    def __init__(self, spotter: Any, model_name: str = "") -> None:
+        self.spotter = spotter
+        self.model_name = model_name
+
+    def _event(self, d: Detection, ctx: FrameContext | None, track: int | None) -> Event:
+        fields: dict[str, Any] = dict(label=d.label, confidence=round(d.confidence, 4),
+                                      t_start_ns=d.t_start_ns, t_end_ns=d.t_end_ns,
+                                      seq_start=d.seq_start, seq_end=d.seq_end, track_id=track,
+                                      data={"model": self.model_name})
+        if ctx is not None:
+            return ctx.event("action", **fields)
+        return Event.new("action", **fields)
+
+    def process(self, ctx: FrameContext) -> None:
+        frame = ctx.frame
+        if ctx.skeletons is not frame.skeletons:  # a tracker stage supplied them
+            from dataclasses import replace
+
+            frame = replace(frame, skeletons=ctx.skeletons)
+        track = ctx.skeletons[0].track_id if ctx.skeletons else None
+        for d in self.spotter.push(frame):
+            self._event(d, ctx, track)
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]:
+        return [self._event(d, ctx, None) for d in self.spotter.finish()]
+
+    def info(self) -> dict[str, Any]:
+        return {"model": self.model_name}
+
+
+class MonitorStage:
+    """Feeds the events produced so far for this frame to the activity monitor; its alerts are
+    events too. Clock checks (absent actions, overdue counterparts) run about once a second."""
+
+    name = "monitor"
+
+    def __init__(self, monitor: Any) -> None:
+        self.monitor = monitor
+
+    def process(self, ctx: FrameContext) -> None:
+        for ev in list(ctx.events):
+            for alert in self.monitor.observe(ev):
+                ctx.event("alert", **alert)
+        for alert in self.monitor.tick():
+            ctx.event("alert", **alert)
+
+    def finish(self, ctx: FrameContext | None) -> list[Event]:
+        self.monitor.save()
+        return []
+
+    def info(self) -> dict[str, Any]:
+        return {"rules": len(self.monitor.rules)}
+
+
+# Stages built by other parts of the project; present once their module exists.
+OPTIONAL_STAGES = {
+    "tracking": ("edge_app.pose", "skeleton tracking from color+depth"),
+    "detection": ("edge_app.detection", "ONNX object detection"),
+    "contact": ("edge_app.contact", "hand-object contact detection"),
+}
+
+
+def unavailable(stage: str) -> str | None:
+    """A health note when the module behind ``stage`` is not installed, else None."""
+    module, what = OPTIONAL_STAGES[stage]
+    if importlib.util.find_spec(module) is None:
+        return f"{stage}: not available ({what}: module {module} is not installed)"
+    return None

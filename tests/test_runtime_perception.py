@@ -1,0 +1,106 @@
+"""Tracking and detection stages with the real shipped models inside the loop: a real photo of
+a person gets a skeleton, a real photo of a cup an ``object_seen`` event; detection runs on its
+own thread at the configured rate."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import ListSource
+
+from drivers.types import Frame, Intrinsics
+from edge_app.config import from_dict
+from edge_app.events.jsonl import JsonlSink
+from edge_app.runtime import Runtime
+from edge_app.runtime.build import _optional_stages
+from edge_app.runtime.stages import Stage
+
+skimage_data = pytest.importorskip("skimage.data")
+cv2 = pytest.importorskip("cv2")
+
+
+def _frames(rgb: np.ndarray, n: int, fps: float = 30.0) -> list[Frame]:
+    bgr = cv2.cvtColor(cv2.resize(rgb, (640, 480)), cv2.COLOR_RGB2BGR)
+    depth = np.full((480, 640), 2000, np.uint16)
+    k = Intrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
+    return [Frame(seq=i, t_ns=int(i * 1e9 / fps), t_host_ns=0, depth_mm=depth, color_bgr=bgr,
+                  depth_registered=True, intrinsics=k, source_kind="replay")
+            for i in range(n)]
+
+
+def _stages(tmp_path: Path, **cfg: object) -> list[Stage]:
+    notes: list[str] = []
+    stages = _optional_stages(from_dict(cfg), notes)
+    if not stages:
+        pytest.skip(f"perception stages not available: {notes}")
+    return stages
+
+
+def test_detection_stage_reports_the_cup_at_its_rate(tmp_path: Path) -> None:
+    stages = _stages(tmp_path, tracking={"enabled": "off"}, contact={"enabled": "off"},
+                     detection={"enabled": "on", "rate_hz": 5.0, "min_score": 0.3})
+    out = tmp_path / "ev.jsonl"
+    rt = Runtime(ListSource(_frames(skimage_data.coffee(), 30)), stages, [JsonlSink(str(out))],
+                 lossless=True)
+    assert rt.run() == 0
+    evs = [json.loads(x) for x in out.read_text().splitlines()]
+    seen = [e for e in evs if e["type"] == "object_seen"]
+    assert [e["object"] for e in seen].count("cup") == 1  # once, not once per run
+    info = rt.heartbeat("ok").data["stages"]["detection"]
+    assert 1 <= info["runs"] <= 6  # 1 s of stream at 5 Hz (fewer if the detector is slower)
+    assert info["infer_mean_ms"] > 0
+
+
+def test_tracking_stage_gives_skeletons_to_later_stages(tmp_path: Path) -> None:
+    stages = _stages(tmp_path, tracking={"enabled": "on"}, detection={"enabled": "off"},
+                     contact={"enabled": "off"})
+    rt = Runtime(ListSource(_frames(skimage_data.astronaut(), 10)), stages, [], lossless=True)
+    assert rt.run() == 0
+    assert rt.stats.skeletons >= 8
+    assert rt.heartbeat("ok").data["stages"]["tracking"]["tracked"] == 10
+
+
+def test_contact_with_a_zone_gives_start_end_and_a_fridge_alert(tmp_path: Path) -> None:
+    """A wrist goes into the fridge-door zone and stays there: contact_start, and the monitor's
+    counterpart rule (no contact_end within the time) raises an alert; at the end of the stream
+    the contact ends."""
+    from drivers.types import Skeleton
+    from edge_app.config import RuleConfig
+    from edge_app.contact import ContactDetector
+    from edge_app.monitor import ActivityMonitor
+    from edge_app.objects import ObjectObservation
+    from edge_app.runtime.perception import ContactStage
+    from edge_app.runtime.stages import MonitorStage
+
+    fridge = ObjectObservation("refrigerator", np.array([0.5, 0.0, 2.0]), np.full(3, 0.2), "zone")
+    frames = []
+    for i in range(60):
+        j = np.tile(np.array([0.0, 0.0, 2.0], np.float32), (15, 1))
+        if i >= 10:
+            j[8] = [0.45, 0.0, 2.0]  # right wrist inside the zone
+        frames.append(Frame(seq=i, t_ns=int(i * 1e9 / 30), t_host_ns=0, skeletons=(
+            Skeleton(3, "canonical15", j.astype(np.float32), np.ones(15, np.float32)),)))
+    rule = RuleConfig(name="fridge_left_open", kind="counterpart",
+                      match="contact_start:refrigerator", then="contact_end:refrigerator",
+                      within_s=0.2)
+    clock = [1000.0]
+
+    def tick() -> float:
+        clock[0] += 0.02
+        return clock[0]
+
+    mon = ActivityMonitor([rule], str(tmp_path / "state.json"), clock=tick, tick_s=0).load()
+    out = tmp_path / "ev.jsonl"
+    stages: list[Stage] = [ContactStage(ContactDetector(min_duration_s=0.1), [fridge]),
+                           MonitorStage(mon)]
+    rt = Runtime(ListSource(frames), stages, [JsonlSink(str(out))], lossless=True)
+    assert rt.run() == 0
+    evs = [json.loads(x) for x in out.read_text().splitlines()]
+    types = [e["type"] for e in evs if e["type"] != "heartbeat"]
+    assert types == ["contact_start", "alert", "contact_end"]
+    start = evs[0]
+    assert start["object"] == "refrigerator" and start["track_id"] == 3
+    assert start["data"]["hand"] == "right_wrist"
