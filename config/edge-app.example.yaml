@@ -24,6 +24,8 @@ detection:
   classes: [cup, bottle, wine glass, bowl, refrigerator]
   min_score: 0.4          # 0..1
   threads: 1              # ONNX Runtime threads; the detector runs on its own thread beside the loop
+  regions: hands          # hands: crops around each tracked hand (small held objects become big enough); full: whole frame
+  hand_min_score: 0.15    # 0..1, threshold inside a hand crop (a cup in a hand is likelier than a cup anywhere)
 contact:
   enabled: auto           # auto | on | off
   distance_m: 0.10        # hand joint to object extent
@@ -31,7 +33,8 @@ contact:
 
 recognition:
   stride_s: 0.5           # classify the rolling windows this often
-  min_confidence: 0.1     # 0..1, relative margin between the two best classes
+  min_confidence: 0.3     # 0..1, relative margin between the two best classes a window needs to vote
+  min_votes: 1.2          # summed window confidence a frame needs to get a label (else background)
 
 events:
   console: true           # human-readable lines on stdout

@@ -57,6 +57,8 @@ class DetectionConfig:
     classes: tuple[str, ...] = ("cup", "bottle", "wine glass", "bowl", "refrigerator")
     min_score: float = 0.4
     threads: int = 1  # ONNX Runtime threads; runs on its own thread beside the loop
+    regions: Literal["hands", "full"] = "hands"  # crops around the hands (small held objects)
+    hand_min_score: float = 0.15  # threshold inside a hand crop: the hand is a strong prior
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,8 @@ class ContactConfig:
 @dataclass(frozen=True)
 class RecognitionConfig:
     stride_s: float = 0.5
-    min_confidence: float = 0.1
+    min_confidence: float = 0.3  # chosen by LOSO inside UTKinect's training subjects
+    min_votes: float = 1.2
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,7 @@ class Config:
 _POSITIVE = {"threads", "queue_size", "speed", "rate_hz", "max_bytes", "keep", "port",
              "keepalive_s", "heartbeat_s", "stride_s", "distance_m", "within_s", "factor", "days",
              "drain_timeout_s"}
-_UNIT = {"min_score", "min_confidence"}
+_UNIT = {"min_score", "min_confidence", "hand_min_score"}
 _HHMM = re.compile(r"^([01]\d|2[0-3]):[0-5]\d$")
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.joints import joint_names
+from drivers.joints import adapt, joint_names
 from edge_app.errors import UsageError
 from edge_app.objects import ObjectObservation
 
@@ -66,6 +66,9 @@ class ContactDetector:
     def update(self, t_ns: int, joints_m: np.ndarray | None, joint_set: str,
                observations: Iterable[ObjectObservation]) -> Iterator[ContactEvent]:
         obs = list(observations)
+        if joints_m is not None and joint_set != "canonical15":  # hands named alike everywhere
+            joints_m = adapt(joints_m, joint_set, "canonical15")
+            joint_set = "canonical15"
         names = joint_names(joint_set)
         seen: set[tuple[str, str]] = set()
         if joints_m is not None:

@@ -167,15 +167,19 @@ def hand_regions(joints_m: npt.ArrayLike, joint_set: str, k: Intrinsics, size_m:
 
 
 def detect_in_regions(detect: Any, color_bgr: npt.NDArray[np.uint8],
-                      regions: Sequence[tuple[int, int, int, int]]) -> list[Any]:
+                      regions: Sequence[tuple[int, int, int, int]], per_region: int = 1
+                      ) -> list[Any]:
     """Run ``detect(image) -> [Detection2D]`` on each region; boxes back in full-frame pixels.
-    Overlapping regions can report one object twice; the best-scoring of same-label boxes that
-    overlap by IoU > 0.5 is kept."""
+    A hand holds one thing at a time: only the ``per_region`` best detections of a region are
+    kept. Overlapping regions can report one object twice; the best-scoring of same-label boxes
+    that overlap by IoU > 0.5 is kept."""
     from dataclasses import replace
 
     found = []
     for x0, y0, x1, y1 in regions:
-        for d in detect(np.ascontiguousarray(color_bgr[y0:y1, x0:x1])):
+        best = sorted(detect(np.ascontiguousarray(color_bgr[y0:y1, x0:x1])),
+                      key=lambda d: -d.score)[:per_region]
+        for d in best:
             bx = d.box_xyxy
             found.append(replace(d, box_xyxy=(bx[0] + x0, bx[1] + y0, bx[2] + x0, bx[3] + y0)))
     found.sort(key=lambda d: -d.score)

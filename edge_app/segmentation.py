@@ -32,6 +32,7 @@ class Detection:
     seq_start: int
     seq_end: int
     t_emit_ns: int = 0  # stream time at which the detection became final (its event time)
+    object: str | None = None  # the touched object, for actions segmented by a contact
 
 
 def _iou(a: Detection, b: Detection) -> float:
@@ -155,13 +156,13 @@ class VotingSpotter(RollingWindowSpotter):
         self.min_run = min_run
         self._classes = [str(c) for c in model.classes_]
         self._votes: collections.OrderedDict[int, tuple[int, npt.NDArray[np.float64]]] = \
-            collections.OrderedDict()  # seq -> (t_ns, votes per class)
+            collections.OrderedDict()  # seq -> (t_ns, votes per class + window count last)
         self._run: tuple[str, int, int, int, int, float] | None = None  # label, t0, t1, s0, s1, c
 
     def push(self, frame: Frame) -> Iterator[Detection]:
         self._last_ns = frame.t_ns
         if frame.skeletons:
-            self._votes[frame.seq] = (frame.t_ns, np.zeros(len(self._classes)))
+            self._votes[frame.seq] = (frame.t_ns, np.zeros(len(self._classes) + 1))
         list(super().push(frame))  # windows are classified into self._pending
         self._cast_votes()
         while self._votes:
@@ -182,20 +183,23 @@ class VotingSpotter(RollingWindowSpotter):
             for seq in range(d.seq_start, d.seq_end + 1):
                 if seq in self._votes:
                     self._votes[seq][1][k] += d.confidence
+                    self._votes[seq][1][-1] += 1
         self._pending = []
 
     def _finalise(self, seq: int) -> Iterator[Detection]:
-        t_ns, votes = self._votes.pop(seq)
+        t_ns, tally = self._votes.pop(seq)
+        votes, windows = tally[:-1], max(1.0, float(tally[-1]))
         k = int(np.argmax(votes))
         label = self._classes[k] if votes[k] >= self.min_votes else None
+        mean_conf = float(votes[k]) / windows  # the frame's mean window confidence
         if self._run is not None and (label != self._run[0]):
             yield from self._close_run()
         if label is not None:
             if self._run is None:
-                self._run = (label, t_ns, t_ns, seq, seq, float(votes[k]))
+                self._run = (label, t_ns, t_ns, seq, seq, mean_conf)
             else:
                 r = self._run
-                self._run = (r[0], r[1], t_ns, r[3], seq, max(r[5], float(votes[k])))
+                self._run = (r[0], r[1], t_ns, r[3], seq, max(r[5], mean_conf))
 
     def _close_run(self) -> Iterator[Detection]:
         if self._run is None:
@@ -230,14 +234,36 @@ class ContactSegmenter:
         self._buf: collections.deque[tuple[int, int, npt.NDArray[np.float32]]] = \
             collections.deque()
         self._open: list[tuple[str, int, int]] = []  # object, t_start_ns, t_end_ns
+        self._done: collections.deque[tuple[str, int, int]] = collections.deque(maxlen=8)
 
     def knows(self, obj: str) -> bool:
         """Whether the model has actions with this object (else contacts are only events)."""
         return obj in self.length_ns and obj != "none"
 
     def contact_started(self, obj: str, t_ns: int) -> None:
-        if self.knows(obj) and not any(o == obj and s <= t_ns <= e for o, s, e in self._open):
-            self._open.append((obj, t_ns, t_ns + self.length_ns.get(obj, self.default_ns)))
+        """Open a candidate segment, unless one is already open: a person does one object
+        action at a time (a cup seen as a bowl for a moment is the same action). An object
+        the model has no action for still opens one (the onset is the information), of the
+        mean length of all object actions, classified without an object cue."""
+        if obj == "none":
+            return
+        if obj in self.length_ns:
+            length = self.length_ns[obj]
+        else:
+            known = [v for k, v in self.length_ns.items() if k != "none"]
+            length = int(np.mean(known)) if known else self.default_ns
+        end = t_ns + length
+        if any(s < end and t_ns < e for _, s, e in self._done):
+            return
+        clash = [c for c in self._open if c[1] < end and t_ns < c[2]]
+        if clash:
+            # one action at a time; a known object replaces a guess at an unknown one
+            old = clash[0]
+            if self.knows(obj) and not self.knows(old[0]):
+                start = min(old[1], t_ns)
+                self._open[self._open.index(old)] = (obj, start, start + length)
+            return
+        self._open.append((obj, t_ns, end))
 
     def push(self, frame: Frame) -> Iterator[Detection]:
         if frame.skeletons:
@@ -250,6 +276,7 @@ class ContactSegmenter:
             self._buf.popleft()
         due = [c for c in self._open if frame.t_ns >= c[2]]
         self._open = [c for c in self._open if frame.t_ns < c[2]]
+        self._done.extend(due)
         for obj, t0, t1 in due:
             det = self._classify(obj, t0, t1, frame.t_ns)
             if det is not None:
@@ -268,11 +295,12 @@ class ContactSegmenter:
         if len(rows) < 2:
             return None
         seg = np.stack([r[2] for r in rows])
+        cue = obj if self.knows(obj) else None
         try:
-            label, conf = self.model.predict_with_confidence([seg], [obj])
+            label, conf = self.model.predict_with_confidence([seg], [cue])
         except SegmentError:
             return None
         if conf[0] < self.min_confidence:
             return None
         return Detection(str(label[0]), rows[0][0], rows[-1][0], float(conf[0]), rows[0][1],
-                         rows[-1][1], t_emit_ns=now_ns)
+                         rows[-1][1], t_emit_ns=now_ns, object=obj if cue else None)

@@ -92,8 +92,9 @@ class Event:
             span = ""
             if self.t_start_ns is not None and self.t_end_ns is not None:
                 span = f"{_clock(self.t_start_ns - t0_ns)} – {_clock(self.t_end_ns - t0_ns)}  "
+            with_obj = f", with {self.object}" if self.object else ""
             return (f"  {span}{self.label:<14} (confidence {self.confidence or 0:.2f}, "
-                    f"frames {self.seq_start}-{self.seq_end})")
+                    f"frames {self.seq_start}-{self.seq_end}{with_obj})")
         if self.type == "alert":
             return f"  ALERT {self.label}: {self.data.get('message', '')}"
         if self.type == "heartbeat":

@@ -82,7 +82,8 @@ def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0) -> FrameSo
     return create_source(uri, **options)
 
 
-def _optional_stages(cfg: Config, notes: list[str], calibration: Any = None) -> list[Stage]:
+def _optional_stages(cfg: Config, notes: list[str], calibration: Any = None,
+                     lossless: bool = False) -> list[Stage]:
     """Tracking, detection, contact (edge_app.pose, .detection, .contact) are built here, so a
     model that fails is reported before any frame: 'on' refuses to start, 'auto' leaves the stage
     out with a health note. Contact uses the detections and the calibration zones."""
@@ -95,7 +96,7 @@ def _optional_stages(cfg: Config, notes: list[str], calibration: Any = None) -> 
         stage: Stage | None = None
         if note is None:
             try:
-                stage = _make_stage(name, cfg, calibration)
+                stage = _make_stage(name, cfg, calibration, lossless)
             except EdgeAppError as exc:
                 note = f"{name}: not available ({exc})"
             if stage is None and note is None:
@@ -111,7 +112,8 @@ def _optional_stages(cfg: Config, notes: list[str], calibration: Any = None) -> 
     return stages
 
 
-def _make_stage(name: str, cfg: Config, calibration: Any = None) -> Stage | None:
+def _make_stage(name: str, cfg: Config, calibration: Any = None, lossless: bool = False
+                ) -> Stage | None:
     from edge_app.runtime.perception import DetectionStage, TrackingStage
 
     if name == "tracking":
@@ -124,10 +126,14 @@ def _make_stage(name: str, cfg: Config, calibration: Any = None) -> Stage | None
         from edge_app.detection import ObjectDetector
 
         model = cfg.models.detector or "nanodet"
-        det = ObjectDetector(model, classes=cfg.detection.classes,
-                             min_score=cfg.detection.min_score,
-                             threads=cfg.detection.threads).load()
-        return DetectionStage(det, model_version(model), cfg.detection.rate_hz)
+        d = cfg.detection
+        det = ObjectDetector(model, classes=d.classes,
+                             min_score=min(d.min_score, d.hand_min_score)
+                             if d.regions == "hands" else d.min_score,
+                             threads=d.threads).load()
+        return DetectionStage(det, model_version(model), d.rate_hz, regions=d.regions,
+                              synchronous=lossless,
+                              full_min_score=d.min_score, hand_min_score=d.hand_min_score)
     if name == "contact":
         from edge_app.contact import ContactDetector
         from edge_app.objects import zone_observations
@@ -152,14 +158,19 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
     zones = ([{"name": z.name, "min_m": list(z.min_m), "max_m": list(z.max_m), "frame": z.frame}
               for z in cal.zones] if cal is not None else [])
-    stages = _optional_stages(cfg, notes, cal)
+    # replay as fast as possible: lose nothing, and run detection in step with the stream
+    # (in real time it runs beside the loop at rate_hz on the frames it can take)
+    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:"))
+    stages = _optional_stages(cfg, notes, cal, lossless)
     model_name = ov.model or cfg.models.recogniser
     model = load_model(model_name)
-    from edge_app.segmentation import RollingWindowSpotter
+    from edge_app.segmentation import ContactSegmenter, VotingSpotter
 
-    spotter = RollingWindowSpotter(model, stride_s=cfg.recognition.stride_s,
-                                   min_confidence=cfg.recognition.min_confidence)
-    stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem)))
+    spotter = VotingSpotter(model, stride_s=cfg.recognition.stride_s,
+                            min_confidence=cfg.recognition.min_confidence,
+                            min_votes=cfg.recognition.min_votes)
+    stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
+                                    contact_segmenter=ContactSegmenter(model)))
     if cfg.monitor is not None and cfg.monitor.rules:
         from edge_app.monitor import ActivityMonitor
 
@@ -187,7 +198,6 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
         stages.append(live)
         sinks.append(live)
     source = _source(uri, realtime, loop, cfg.source.speed)
-    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:"))
 
     def first_frame(frame: Frame) -> None:
         if console is not None:

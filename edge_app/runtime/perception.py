@@ -61,8 +61,14 @@ class DetectionStage:
     name = "detection"
 
     def __init__(self, detector: Any, model_name: str, rate_hz: float,
-                 repeat_s: float = 30.0, join_timeout_s: float = 3.0) -> None:
+                 repeat_s: float = 30.0, join_timeout_s: float = 3.0, regions: str = "full",
+                 full_min_score: float = 0.0, hand_min_score: float = 0.0,
+                 synchronous: bool = False) -> None:
+        self.synchronous = synchronous  # detect in the loop, in step with stream time
         self.detector = detector
+        self.regions = regions  # "hands": crops around the tracked hands when there are any
+        self.full_min_score = full_min_score
+        self.hand_min_score = hand_min_score
         self.model_name = model_name
         self.period_ns = int(1e9 / rate_hz)
         self.repeat_ns = int(repeat_s * 1e9)
@@ -70,7 +76,7 @@ class DetectionStage:
         self._next_ns: int | None = None
         self._last: list[dict[str, Any]] = []
         self._seen: dict[str, int] = {}
-        self._job: tuple[int, int, Any] | None = None
+        self._job: tuple[int, int, Any, list[tuple[int, int, int, int]]] | None = None
         self._result: tuple[int, int, list[dict[str, Any]]] | None = None
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -89,22 +95,43 @@ class DetectionStage:
                 job = self._job
             if job is None:
                 continue
-            t_ns, seq, img = job
-            t = time.perf_counter()
-            try:
-                dets = [d.to_json() for d in self.detector.detect(img)]
-            except EdgeAppError as exc:
-                self.errors += 1
-                self.last_error = str(exc)
-                dets = []
-            self.infer_ms.add((time.perf_counter() - t) * 1e3)
+            t_ns, seq, img, regions = job
+            dets = self._run(img, regions)
             with self._cond:
                 self._result = (t_ns, seq, dets)
                 self._job = None
-                self.runs += 1
+
+    def _run(self, img: Any, regions: list[tuple[int, int, int, int]]) -> list[dict[str, Any]]:
+        t = time.perf_counter()
+        try:
+            if regions:
+                from edge_app.objects import detect_in_regions
+
+                found = [d for d in detect_in_regions(self.detector.detect, img, regions)
+                         if d.score >= self.hand_min_score]
+            else:
+                found = [d for d in self.detector.detect(img) if d.score >= self.full_min_score]
+            dets = [d.to_json() for d in found]
+        except EdgeAppError as exc:
+            self.errors += 1
+            self.last_error = str(exc)
+            dets = []
+        self.infer_ms.add((time.perf_counter() - t) * 1e3)
+        self.runs += 1
+        return dets
 
     def process(self, ctx: FrameContext) -> None:
         f = ctx.frame
+        if self.synchronous:
+            if f.color_bgr is None:
+                self.no_color += 1
+            elif self._next_ns is None or f.t_ns >= self._next_ns:
+                self._next_ns = (self._next_ns or f.t_ns) + self.period_ns
+                if self._next_ns <= f.t_ns:
+                    self._next_ns = f.t_ns + self.period_ns
+                self._publish(ctx, f.t_ns, f.seq, self._run(f.color_bgr, self._hand_regions(ctx)))
+            ctx.objects = list(self._last)
+            return
         if self._thread is None:
             self._thread = threading.Thread(target=self._worker, name="detection", daemon=True)
             self._thread.start()
@@ -116,11 +143,27 @@ class DetectionStage:
                 # keep the cadence: the next slot counts from this one, not from this frame
                 nxt = (self._next_ns or f.t_ns) + self.period_ns
                 self._next_ns = nxt if nxt > f.t_ns else f.t_ns + self.period_ns // 2
-                self._job = (f.t_ns, f.seq, f.color_bgr)
+                self._job = (f.t_ns, f.seq, f.color_bgr, self._hand_regions(ctx))
                 self._cond.notify()
         if result is not None:
             self._publish(ctx, *result)
         ctx.objects = list(self._last)
+
+    def _hand_regions(self, ctx: FrameContext) -> list[tuple[int, int, int, int]]:
+        f = ctx.frame
+        if self.regions != "hands" or not ctx.skeletons or f.intrinsics is None:
+            return []
+        if f.color_bgr is None or f.color_bgr.shape[:2] != (f.intrinsics.height,
+                                                            f.intrinsics.width):
+            return []
+        from edge_app.objects import hand_regions
+
+        s = ctx.skeletons[0]
+        from drivers.joints import adapt
+
+        joints = (s.joints_m if s.joint_set == "canonical15"
+                  else adapt(s.joints_m, s.joint_set, "canonical15"))
+        return hand_regions(joints, "canonical15", f.intrinsics)
 
     def _publish(self, ctx: FrameContext | None, t_ns: int, seq: int,
                  dets: list[dict[str, Any]]) -> list[Event]:

@@ -51,15 +51,23 @@ class SegmentationStage:
 
     name = "recognition"
 
-    def __init__(self, spotter: Any, model_name: str = "") -> None:
+    def __init__(self, spotter: Any, model_name: str = "", contact_segmenter: Any = None
+                 ) -> None:
         self.spotter = spotter
         self.model_name = model_name
+        self.contact_segmenter = contact_segmenter  # object actions from contact onsets
+        self._contact_spans: list[tuple[int, int]] = []
 
-    def _event(self, d: Detection, ctx: FrameContext | None, track: int | None) -> Event:
+    def _event(self, d: Detection, ctx: FrameContext | None, track: int | None,
+               obj: str | None = None, by_contact: bool = False) -> Event:
         fields: dict[str, Any] = dict(label=d.label, confidence=round(d.confidence, 4),
                                       t_start_ns=d.t_start_ns, t_end_ns=d.t_end_ns,
                                       seq_start=d.seq_start, seq_end=d.seq_end, track_id=track,
-                                      data={"model": self.model_name})
+                                      data={"model": self.model_name,
+                                            "segmented_by": "contact" if by_contact
+                                            else "window"})
+        if obj is not None:
+            fields["object"] = obj
         if ctx is not None:
             return ctx.event("action", **fields)
         return Event.new("action", **fields)
@@ -71,11 +79,34 @@ class SegmentationStage:
 
             frame = replace(frame, skeletons=ctx.skeletons)
         track = ctx.skeletons[0].track_id if ctx.skeletons else None
+        cs = self.contact_segmenter
+        if cs is not None:
+            for ev in list(ctx.events):
+                if ev.type == "contact_start" and ev.object:
+                    cs.contact_started(ev.object, ev.t_start_ns or frame.t_ns)
+            for d in cs.push(frame):
+                self._event(d, ctx, track, self._object_of(d), by_contact=True)
         for d in self.spotter.push(frame):
-            self._event(d, ctx, track)
+            if not self._covered(d):
+                self._event(d, ctx, track)
+
+    def _object_of(self, d: Detection) -> str | None:
+        self._contact_spans.append((d.t_start_ns, d.t_end_ns))
+        return d.object
+
+    def _covered(self, d: Detection) -> bool:
+        """A window detection overlapping a contact-segmented action is the same action seen
+        without its object: the contact one (object-aware, better aligned) wins."""
+        return any(min(e, d.t_end_ns) - max(s, d.t_start_ns) > 0
+                   for s, e in self._contact_spans)
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
-        return [self._event(d, ctx, None) for d in self.spotter.finish()]
+        out = []
+        if self.contact_segmenter is not None:
+            out += [self._event(d, ctx, None, self._object_of(d), by_contact=True)
+                    for d in self.contact_segmenter.finish()]
+        return out + [self._event(d, ctx, None) for d in self.spotter.finish()
+                      if not self._covered(d)]
 
     def info(self) -> dict[str, Any]:
         return {"model": self.model_name}
