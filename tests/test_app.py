@@ -20,22 +20,33 @@ from edge_app.segmentation import RollingWindowSpotter
 Cli = Callable[[Sequence[str]], int]
 
 
-def test_replay_of_shipped_sample_recognises_actions(cli: Cli,
-                                                     capsys: pytest.CaptureFixture[str]) -> None:
+def test_replay_of_shipped_sample_shows_contact_and_drink(
+        cli: Cli, capsys: pytest.CaptureFixture[str]) -> None:
+    """The README's run command: the semi-synthetic drink capture (KARD subject 10, never in
+    the model's training data, a real cup photo in the hand) gives a cup contact and a drink."""
     assert cli(["--replay"]) == 0
+    out = capsys.readouterr().out
+    assert "224 frames" in out
+    assert "contact start: cup" in out
+    actions = [ln for ln in out.splitlines() if "(confidence" in ln]
+    assert len(actions) == 1 and " drink " in actions[0] and "with cup" in actions[0]
+
+
+def test_replay_of_the_utkinect_sample_recognises_its_actions(
+        cli: Cli, capsys: pytest.CaptureFixture[str]) -> None:
+    sample = sample_capture().with_name("sample_utkinect.mcap")
+    assert cli(["--replay", str(sample)]) == 0
     out = capsys.readouterr().out
     assert "949 frames" in out
     # UTKinect s10_e01 (a person the model never saw) walks, sits down and stands up first.
-    lines = [ln.split() for ln in out.splitlines() if ln.startswith("  ")]
-    labels = [ln[3] for ln in lines]
-    assert labels[0] == "walk"
-    assert "sit_down" in labels and "stand_up" in labels
+    labels = [ln.split()[3] for ln in out.splitlines() if "(confidence" in ln]
+    assert labels[:3] == ["walk", "sit_down", "stand_up"]
 
 
 def test_replay_of_cut_capture_warns_with_file_name(cli: Cli, tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     cut = tmp_path / "cut.mcap"
-    data = sample_capture().read_bytes()
+    data = sample_capture().with_name("sample_utkinect.mcap").read_bytes()
     cut.write_bytes(data[: len(data) // 2])
     assert cli(["--replay", str(cut)]) == 0
     captured = capsys.readouterr()
