@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-import models
 from edge_app.detection import nanodet
 from edge_app.detection.errors import DetectionInputError, DetectorModelError
+from edge_app.onnx_models import open_session
 
 # The COCO classes a home robot cares about (DESIGN.md section 3); what the config asks for.
 HOUSEHOLD_CLASSES: tuple[str, ...] = (
@@ -64,11 +64,7 @@ class ObjectDetector:
             raise DetectionInputError(f"threads={self.threads}: must be at least 1")
         if self.resize not in ("letterbox", "stretch"):
             raise DetectionInputError(f"resize={self.resize!r}: use 'letterbox' or 'stretch'")
-        try:
-            path = models.path(self.model)
-            info = models.entry(self.model)
-        except models.ArtifactError as exc:
-            raise DetectorModelError(str(exc)) from None
+        session, info, path = open_session(self.model, self.threads, DetectorModelError)
         self.class_names_: tuple[str, ...] = tuple(info["class_names"])
         wanted = self.class_names_ if self.classes is None else tuple(self.classes)
         unknown = [c for c in wanted if c not in self.class_names_]
@@ -79,20 +75,6 @@ class ObjectDetector:
         self.class_ids_ = np.array([self.class_names_.index(c) for c in wanted], np.intp)
         self.input_size_ = int(info["input_size"][0])
         self.outputs_ = {(o["role"], int(o["stride"])): o["name"] for o in info["outputs"]}
-        import onnxruntime as ort
-
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = self.threads
-        so.inter_op_num_threads = 1
-        so.log_severity_level = 3
-        # Idle ORT threads spin by default; on two cores shared with the processing loop (and
-        # the other model) spinning only steals CPU: measured 50 vs 65 CPU-ms per NanoDet run.
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # ORT raises its own untyped errors for a bad graph
-            raise DetectorModelError(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it "
-                                     f"with {info.get('built_by', 'its build script')}") from None
         self.input_name_ = session.get_inputs()[0].name
         self._names = [o.name for o in session.get_outputs()]
         missing = set(self.outputs_.values()) - set(self._names)

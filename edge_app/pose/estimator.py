@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-import models
 from drivers.joints import JOINT_SETS
+from edge_app.onnx_models import open_session
 from edge_app.pose.errors import PoseInputError, PoseModelError
 
 COCO17: tuple[str, ...] = JOINT_SETS["coco17"]
@@ -77,29 +77,11 @@ class PoseEstimator2D:
             raise PoseInputError(f"min_score={self.min_score}: must be in [0, 1]")
         if self.threads < 1:
             raise PoseInputError(f"threads={self.threads}: must be at least 1")
-        try:
-            path = models.path(self.model)
-            info = models.entry(self.model)
-        except models.ArtifactError as exc:
-            raise PoseModelError(str(exc)) from None
+        session, info, _ = open_session(self.model, self.threads, PoseModelError)
         if tuple(info.get("keypoints", ())) != COCO17:
             raise PoseModelError(f"model {self.model!r} does not give COCO-17 keypoints; "
                                  "use a MoveNet entry of models/manifest.json")
         self.input_size_ = int(info["input_size"][0])
-        import onnxruntime as ort
-
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = self.threads
-        so.inter_op_num_threads = 1
-        so.log_severity_level = 3
-        # Idle ORT threads spin by default; on two cores shared with the processing loop (and
-        # the other model) spinning only steals CPU: measured 50 vs 65 CPU-ms per NanoDet run.
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # ORT raises its own untyped errors for a bad graph
-            raise PoseModelError(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it with "
-                                 f"{info.get('built_by', 'its build script')}") from None
         self.input_name_ = session.get_inputs()[0].name
         self._session = session
         return self

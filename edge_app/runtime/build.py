@@ -202,6 +202,10 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     def first_frame(frame: Frame) -> None:
         if console is not None:
             console.t0_ns = frame.t_ns
+        if cal is not None and frame.device_id and frame.device_id != cal.device_serial:
+            raise ConfigError(f"calibration: {cfg.calibration} is for device "
+                              f"{cal.device_serial!r}, the camera is {frame.device_id!r}; "
+                              "calibrate this camera with edge-calibrate")
 
     rt = Runtime(source, stages, sinks, lossless=lossless, queue_size=cfg.source.queue_size,
                  heartbeat_s=cfg.events.heartbeat_s, max_frames=ov.max_frames,
