@@ -171,14 +171,21 @@ def detect_in_regions(detect: Any, color_bgr: npt.NDArray[np.uint8],
                       ) -> list[Any]:
     """Run ``detect(image) -> [Detection2D]`` on each region; boxes back in full-frame pixels.
     A hand holds one thing at a time: only the ``per_region`` best detections of a region are
-    kept. Overlapping regions can report one object twice; the best-scoring of same-label boxes
-    that overlap by IoU > 0.5 is kept."""
+    kept. A box cut by the crop's edge (not the image's) is a partial view and is dropped: the
+    other hand's crop, or the next frame, sees it whole. Overlapping regions can report one
+    object twice; the best-scoring of same-label boxes that overlap by IoU > 0.5 is kept."""
     from dataclasses import replace
 
+    h, w = color_bgr.shape[:2]
     found = []
     for x0, y0, x1, y1 in regions:
-        best = sorted(detect(np.ascontiguousarray(color_bgr[y0:y1, x0:x1])),
-                      key=lambda d: -d.score)[:per_region]
+        def whole(d: Any, x0: int = x0, y0: int = y0, x1: int = x1, y1: int = y1) -> bool:
+            bx = d.box_xyxy
+            return not ((x0 > 0 and bx[0] <= 1) or (y0 > 0 and bx[1] <= 1)
+                        or (x1 < w and bx[2] >= x1 - x0 - 2) or (y1 < h and bx[3] >= y1 - y0 - 2))
+
+        best = sorted((d for d in detect(np.ascontiguousarray(color_bgr[y0:y1, x0:x1]))
+                       if whole(d)), key=lambda d: -d.score)[:per_region]
         for d in best:
             bx = d.box_xyxy
             found.append(replace(d, box_xyxy=(bx[0] + x0, bx[1] + y0, bx[2] + x0, bx[3] + y0)))

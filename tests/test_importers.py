@@ -238,7 +238,8 @@ def test_destination_clearing(tmp_path: Path) -> None:
     import_kard(src, dest, progress=False)  # our dataset.json: stale segments.csv removed
     assert (dest / "mine.txt").exists() and not (dest / "segments.csv").exists()
     (dest / "dataset.json").unlink()  # as after a crash mid-import, next to a foreign file
-    with pytest.raises(ImportFormatError, match=r"holds joints, sequences.csv next to other"):
+    with pytest.raises(ImportFormatError,
+                       match=r"holds joints, objects.csv, sequences.csv next to other"):
         import_kard(src, dest, progress=False)
     (dest / "mine.txt").unlink()  # leftovers only: cleared and re-imported
     assert import_kard(src, dest, progress=False).sequences == 1

@@ -142,8 +142,10 @@ class Runtime:
         try:
             return self._run()
         finally:
+            # Every event is flushed by now and the process is about to exit: a late SIGTERM
+            # (systemd stopping us as we finish) must not turn a clean end into "killed".
             for sig, h in handlers.items():
-                signal.signal(sig, h)
+                signal.signal(sig, signal.SIG_IGN if h is signal.SIG_DFL else h)
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         log.info("signal %d: stopping", signum)
