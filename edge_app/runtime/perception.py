@@ -163,7 +163,13 @@ class DetectionStage:
 
         joints = (s.joints_m if s.joint_set == "canonical15"
                   else adapt(s.joints_m, s.joint_set, "canonical15"))
-        return hand_regions(joints, "canonical15", f.intrinsics)
+        regions = hand_regions(joints, "canonical15", f.intrinsics)
+        if len(regions) < 2:
+            return regions
+        # One crop per slot, the hands in turn: the detector keeps rate_hz (each hand is seen
+        # at rate_hz / 2) instead of halving its rate on two cores.
+        self._turn = getattr(self, "_turn", -1) + 1
+        return [regions[self._turn % len(regions)]]
 
     def _publish(self, ctx: FrameContext | None, t_ns: int, seq: int,
                  dets: list[dict[str, Any]]) -> list[Event]:
