@@ -79,6 +79,14 @@ def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0) -> FrameSo
         options = {"realtime": realtime, "loop": loop, "speed": speed}
     elif uri.startswith("dataset:"):
         options = {"realtime": realtime}
+    else:  # a live camera: survive stalls and unplugs (drivers/supervisor.py)
+        from drivers.supervised import SupervisedSource
+
+        def report(h: Any) -> None:
+            log.warning("sensor %s: %s%s", h.serial or uri, h.state,
+                        f" ({h.error})" if h.error else "")
+
+        return SupervisedSource(uri, on_health=report)
     return create_source(uri, **options)
 
 
