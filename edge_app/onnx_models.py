@@ -19,6 +19,17 @@ def open_session(name: str, threads: int, error: type[EdgeAppError]
         info = models.entry(name)
     except models.ArtifactError as exc:
         raise error(str(exc)) from None
+    try:
+        session = make_session(path, threads)
+    except Exception as exc:  # ORT raises its own untyped errors for a bad graph
+        raise error(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it with "
+                    f"{info.get('built_by', 'its build script')}") from None
+    return session, info, path
+
+
+def make_session(path: Path, threads: int) -> Any:
+    """A CPU onnxruntime.InferenceSession of the file at ``path`` with the shared-machine
+    settings (no checksum check: ``open_session`` is the way for shipped models)."""
     import onnxruntime as ort
 
     so = ort.SessionOptions()
@@ -28,9 +39,4 @@ def open_session(name: str, threads: int, error: type[EdgeAppError]
     # Idle ORT threads spin by default; on two cores shared with the processing loop (and the
     # other model) spinning only steals CPU: measured 50 vs 65 CPU-ms per NanoDet run.
     so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    try:
-        session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-    except Exception as exc:  # ORT raises its own untyped errors for a bad graph
-        raise error(f"{path}: ONNX Runtime cannot load it ({exc}); rebuild it with "
-                    f"{info.get('built_by', 'its build script')}") from None
-    return session, info, path
+    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])

@@ -16,6 +16,7 @@ import pytest
 
 import models
 from edge_app.detection import (
+    DEFAULT_MODEL,
     HOUSEHOLD_CLASSES,
     Detection2D,
     DetectionInputError,
@@ -113,6 +114,60 @@ def test_decode_on_a_hand_made_tensor() -> None:
     r = size / 800
     np.testing.assert_allclose(orig[0], [(cx - 24) / r, (cy - 24 - 104) / r,
                                          (cx + 24) / r, (cy + 24 - 104) / r], atol=1e-2)
+
+
+def test_preprocess_is_the_upstream_normalisation() -> None:
+    """The fast per-plane multiply-add gives NanoDet's (BGR - mean) / std, NCHW float32."""
+    image = bgr(data.astronaut())
+    for resize in ("letterbox", "stretch"):
+        x, m = nanodet.preprocess(image, 416, resize)
+        warped = cv2.warpAffine(image, m, (416, 416), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+        ref = ((warped.astype(np.float32) - nanodet.MEAN_BGR) / nanodet.STD_BGR
+               ).transpose(2, 0, 1)
+        assert x.shape == (1, 3, 416, 416) and x.dtype == np.float32 and x.flags.c_contiguous
+        np.testing.assert_allclose(x[0], ref, atol=1e-5)
+
+
+def test_decode_skips_the_sort_only_when_it_cannot_matter(detector: ObjectDetector) -> None:
+    """Below NMS_PRE candidates the top-k sort is skipped; the result is the same as sorting
+    first, also at a threshold low enough that more than NMS_PRE points pass."""
+    def reference(levels: Any, class_ids: np.ndarray, threshold: float) -> tuple[Any, ...]:
+        boxes, scores, cls = [], [], []
+        for stride, sc, reg in levels:
+            sc, pts = sc[:, class_ids], nanodet.anchor_points(416, stride)
+            keep = np.argsort(-sc.max(axis=1), kind="stable")[:nanodet.NMS_PRE]
+            sc, reg, pts = sc[keep], reg[keep], pts[keep]
+            rows, cols = np.nonzero(sc > threshold)
+            d = nanodet.dfl_distances(reg[rows], stride)
+            p = pts[rows]
+            boxes.append(np.concatenate([p - d[:, :2], p + d[:, 2:]], 1).clip(0, 416))
+            scores.append(sc[rows, cols])
+            cls.append(class_ids[cols])
+        b, s, c = (np.concatenate(boxes).astype(np.float32), np.concatenate(scores),
+                   np.concatenate(cls))
+        keep = nanodet.batched_nms(b, s, c, 0.6)[:nanodet.MAX_DETECTIONS]
+        return b[keep], s[keep], c[keep]
+
+    x, _ = nanodet.preprocess(bgr(data.coffee()), 416)
+    out = dict(zip(detector._names, detector._session.run(None, {detector.input_name_: x}),
+                   strict=True))
+    levels = [(s, out[detector.outputs_[("scores", s)]][0],
+               out[detector.outputs_[("boxes", s)]][0]) for s in (8, 16, 32)]
+    for threshold in (0.001, 0.05, 0.25):
+        for ids in (np.arange(80), detector.class_ids_):
+            got = nanodet.decode(levels, 416, ids, threshold)
+            want = reference(levels, ids, threshold)
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w)
+
+
+def test_default_model_is_shipped_and_from_file_agrees(detector: ObjectDetector) -> None:
+    path = models.path(DEFAULT_MODEL)  # checksum verified
+    assert detector.model == DEFAULT_MODEL
+    same = ObjectDetector.from_file(path, models.entry(DEFAULT_MODEL))
+    image = bgr(data.coffee())
+    assert same.detect(image) == detector.detect(image)
 
 
 def test_bad_inputs_are_specific_errors(detector: ObjectDetector) -> None:

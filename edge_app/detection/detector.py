@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,12 @@ import numpy.typing as npt
 
 from edge_app.detection import nanodet
 from edge_app.detection.errors import DetectionInputError, DetectorModelError
-from edge_app.onnx_models import open_session
+from edge_app.onnx_models import make_session, open_session
+
+# The shipped model the detector opens unless told otherwise: NanoDet-g fp32. (An INT8 build,
+# models/quantize_nanodet.py, is 2.3x faster but fails its agreement check with this model on
+# low-score detections, the cups in the hand crops among them; see models/nanodet.md.)
+DEFAULT_MODEL = "nanodet"
 
 # The COCO classes a home robot cares about (DESIGN.md section 3); what the config asks for.
 HOUSEHOLD_CLASSES: tuple[str, ...] = (
@@ -37,13 +43,15 @@ class Detection2D:
 class ObjectDetector:
     """NanoDet on ONNX Runtime. ``load()`` (or the first ``detect``) opens the verified model once.
 
+    model: manifest name (default DEFAULT_MODEL);
     classes: COCO names to report (default: HOUSEHOLD_CLASSES; None: all 80).
     min_score: report threshold; iou_threshold: per-class NMS; threads: ONNX Runtime intra-op
     threads; resize: "letterbox" (upstream NanoDet, keep_ratio) or "stretch".
     """
 
-    def __init__(self, model: str = "nanodet", *, classes: Sequence[str] | None = HOUSEHOLD_CLASSES,
-                 min_score: float = 0.25, iou_threshold: float = 0.6, threads: int = 2,
+    def __init__(self, model: str = DEFAULT_MODEL, *,
+                 classes: Sequence[str] | None = HOUSEHOLD_CLASSES, min_score: float = 0.25,
+                 iou_threshold: float = 0.6, threads: int = 2,
                  resize: nanodet.Resize = "letterbox") -> None:
         self.model = model
         self.classes = classes
@@ -58,13 +66,28 @@ class ObjectDetector:
         """Validate the options, verify and open the model; returns self."""
         if self._session is not None:
             return self
+        self._check_options()
+        session, info, path = open_session(self.model, self.threads, DetectorModelError)
+        return self._bind(session, info, path)
+
+    @classmethod
+    def from_file(cls, path: Path, info: dict[str, Any], **options: Any) -> ObjectDetector:
+        """A loaded detector on an ONNX file that is not (yet) in the manifest, described by the
+        manifest entry ``info`` of a model with the same interface (for the build scripts and
+        benchmarks; the checksum is not checked)."""
+        det = cls(str(path), **options)
+        det._check_options()
+        return det._bind(make_session(path, det.threads), info, path)
+
+    def _check_options(self) -> None:
         if not 0.0 <= self.min_score <= 1.0:
             raise DetectionInputError(f"min_score={self.min_score}: must be in [0, 1]")
         if self.threads < 1:
             raise DetectionInputError(f"threads={self.threads}: must be at least 1")
         if self.resize not in ("letterbox", "stretch"):
             raise DetectionInputError(f"resize={self.resize!r}: use 'letterbox' or 'stretch'")
-        session, info, path = open_session(self.model, self.threads, DetectorModelError)
+
+    def _bind(self, session: Any, info: dict[str, Any], path: Path) -> ObjectDetector:
         self.class_names_: tuple[str, ...] = tuple(info["class_names"])
         wanted = self.class_names_ if self.classes is None else tuple(self.classes)
         unknown = [c for c in wanted if c not in self.class_names_]

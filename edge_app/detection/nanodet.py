@@ -25,6 +25,11 @@ Resize = Literal["letterbox", "stretch"]
 
 MEAN_BGR = np.array([103.53, 116.28, 123.675], np.float32)
 STD_BGR = np.array([57.375, 57.12, 58.395], np.float32)
+# (x - mean) / std as one multiply-add per channel written straight into the NCHW planes
+# (OpenCV on each split channel: ~0.4 ms at 416 instead of ~5 ms for NumPy's float HWC
+# temporaries and the transposing copy).
+_SCALE = [float(v) for v in 1.0 / STD_BGR.astype(np.float64)]
+_SHIFT = [float(v) for v in -MEAN_BGR.astype(np.float64) / STD_BGR.astype(np.float64)]
 NMS_PRE = 1000
 MAX_DETECTIONS = 100
 
@@ -46,8 +51,10 @@ def preprocess(bgr: npt.NDArray[np.uint8], size: int, resize: Resize = "letterbo
     m = resize_matrix(w, h, size, resize)
     img = cv2.warpAffine(bgr, m, (size, size), flags=cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
-    x = (img.astype(np.float32) - MEAN_BGR) / STD_BGR
-    return np.ascontiguousarray(x.transpose(2, 0, 1)[None]), m
+    x = np.empty((1, 3, size, size), np.float32)
+    for c, plane in enumerate(cv2.split(img)):  # x = plane * scale + shift, as float32
+        cv2.addWeighted(plane, _SCALE[c], plane, 0.0, _SHIFT[c], dst=x[0, c], dtype=cv2.CV_32F)
+    return x, m
 
 
 def dfl_distances(reg: FloatArray, stride: int) -> FloatArray:
@@ -81,9 +88,15 @@ def decode(levels: Sequence[tuple[int, FloatArray, FloatArray]], size: int,
     for stride, cls, reg in levels:
         cls = cls[:, class_ids]
         pts = anchor_points(size, stride)
-        if cls.shape[0] > NMS_PRE:
-            keep = np.argsort(-cls.max(axis=1), kind="stable")[:NMS_PRE]
-            cls, reg, pts = cls[keep], reg[keep], pts[keep]
+        best = cls.max(axis=1) if cls.shape[1] else np.zeros(cls.shape[0], np.float32)
+        above = np.flatnonzero(best > score_threshold)
+        if above.size > NMS_PRE:
+            # Upstream keeps the NMS_PRE best points before thresholding; when no more than
+            # NMS_PRE points pass the threshold they are all among those, so the sort is needed
+            # only here.
+            above = np.sort(np.argsort(-best, kind="stable")[:NMS_PRE])
+            above = above[best[above] > score_threshold]
+        cls, reg, pts = cls[above], reg[above], pts[above]
         rows, cols = np.nonzero(cls > score_threshold)
         if rows.size == 0:
             continue

@@ -89,6 +89,14 @@ def convert_tfjs(model_json: Path, out: Path, work: Path) -> dict[str, int]:
     return patched
 
 
+def cleanup_onnx(src: Path, dst: Path) -> dict[str, int]:
+    """The exact graph clean-ups of ``onnx_cleanup.py`` (tool environment); returns the counts."""
+    py = ensure_env()
+    out = _run([str(py), str(HERE / "onnx_cleanup.py"), str(src), str(dst)], "onnx clean-up")
+    counts: dict[str, int] = json.loads(out.strip().splitlines()[-1])
+    return counts
+
+
 def command_line() -> str:
     """How the running conversion script was invoked, for the manifest."""
     script = Path(sys.argv[0]).resolve()
