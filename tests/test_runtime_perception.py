@@ -104,3 +104,38 @@ def test_contact_with_a_zone_gives_start_end_and_a_fridge_alert(tmp_path: Path) 
     start = evs[0]
     assert start["object"] == "refrigerator" and start["track_id"] == 3
     assert start["data"]["hand"] == "right_wrist"
+
+
+def test_aruco_tagged_pill_box_gives_a_contact_in_the_loop(tmp_path: Path) -> None:
+    """A pill box carrying ArUco marker 7 (the calibration's tagged objects) on a real color
+    image: the hand reaching it starts a contact named by the calibration file, posed from the
+    marker alone (no depth)."""
+    from drivers.types import Skeleton
+    from edge_app.contact import ContactDetector
+    from edge_app.runtime.perception import ContactStage
+
+    k = Intrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
+    side_m, z_m = 0.06, 1.0
+    px = round(side_m * k.fx / z_m)
+    marker = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 7, px)
+    img = np.full((480, 640, 3), 255, np.uint8)
+    u0, v0 = 420, 200
+    img[v0:v0 + px, u0:u0 + px] = marker[..., None]
+    box_centre = np.array([(u0 + px / 2 - k.cx) * z_m / k.fx, (v0 + px / 2 - k.cy) * z_m / k.fy,
+                           z_m], np.float32)
+    frames = []
+    for i in range(45):
+        j = np.tile(np.array([0.0, 0.0, 1.5], np.float32), (15, 1))
+        j[8] = box_centre if 10 <= i < 30 else [0.0, 0.2, 1.5]  # right wrist on the box
+        frames.append(Frame(seq=i, t_ns=int(i * 1e9 / 30), t_host_ns=0, color_bgr=img,
+                            intrinsics=k, source_kind="replay", skeletons=(
+                                Skeleton(1, "canonical15", j, np.ones(15, np.float32)),)))
+    stage = ContactStage(ContactDetector(min_duration_s=0.1), [], {7: ("pill_box", side_m)})
+    out = tmp_path / "ev.jsonl"
+    assert Runtime(ListSource(frames), [stage], [JsonlSink(str(out))], lossless=True).run() == 0
+    evs = [json.loads(x) for x in out.read_text().splitlines()]
+    got = [(e["type"], e["object"]) for e in evs if e["type"].startswith("contact")]
+    assert got == [("contact_start", "pill_box"), ("contact_end", "pill_box")]
+    assert stage.info()["markers_seen"] >= 4  # looked for every 0.1 s, not on every frame
+    assert stage.info()["markers_seen"] <= 16

@@ -208,23 +208,49 @@ class DetectionStage:
 
 class ContactStage:
     """Hand-object contact (edge_app.contact) between the first person's wrists and the objects
-    of this frame: detector boxes lifted with the registered depth (edge_app.objects.lift_box)
-    plus the calibration's static zones. Emits ``contact_start`` / ``contact_end``."""
+    of this frame: detector boxes lifted with the registered depth (edge_app.objects.lift_box),
+    ArUco-tagged objects of the calibration file (posed from the marker alone, looked for every
+    ``marker_every_s`` on the color image and kept until the next look) and its static zones.
+    Emits ``contact_start`` / ``contact_end``.
+
+    tags: marker id → (object name, marker side in metres); dictionary: the ArUco dictionary.
+    """
 
     name = "contact"
 
-    def __init__(self, detector: Any, zones: list[Any] | None = None) -> None:
+    def __init__(self, detector: Any, zones: list[Any] | None = None,
+                 tags: dict[int, tuple[str, float]] | None = None,
+                 dictionary: str = "DICT_4X4_50", marker_every_s: float = 0.1) -> None:
         self.detector = detector
         self.zones = list(zones or [])
+        self.tags = dict(tags or {})
+        self.dictionary = dictionary
+        self.marker_every_ns = int(marker_every_s * 1e9)
         self.starts = 0
         self.unplaced = 0
+        self.markers_seen = 0
         self._last_t: int | None = None
+        self._marker_t: int | None = None
+        self._markers: list[Any] = []
+
+    def _tagged(self, f: Any) -> list[Any]:
+        """The tagged objects in view (looked for at most every marker_every_s)."""
+        if not self.tags or f.color_bgr is None or f.intrinsics is None:
+            return []
+        if self._marker_t is None or f.t_ns - self._marker_t >= self.marker_every_ns:
+            from edge_app.objects import detect_markers
+
+            self._marker_t = f.t_ns
+            self._markers = detect_markers(f.color_bgr, f.intrinsics, self.tags,
+                                           self.dictionary)
+            self.markers_seen += len(self._markers)
+        return self._markers
 
     def _observations(self, ctx: FrameContext) -> list[Any]:
         from edge_app.objects import lift_box
 
         f = ctx.frame
-        obs = list(self.zones)
+        obs = list(self.zones) + self._tagged(f)
         if ctx.objects and f.depth_mm is not None and f.intrinsics is not None and (
                 f.color_bgr is None or f.color_bgr.shape[:2] == f.depth_mm.shape):
             for d in ctx.objects:
@@ -261,4 +287,5 @@ class ContactStage:
         return [self._emit(ctx, ev, None) for ev in self.detector.finish(self._last_t)]
 
     def info(self) -> dict[str, Any]:
-        return {"zones": len(self.zones), "starts": self.starts, "unplaced_objects": self.unplaced}
+        return {"zones": len(self.zones), "tags": len(self.tags), "starts": self.starts,
+                "unplaced_objects": self.unplaced, "markers_seen": self.markers_seen}
