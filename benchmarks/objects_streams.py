@@ -30,9 +30,11 @@ from drivers.skeleton_dataset import load
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.utkinect import import_utkinect
+from edge_app.proposal_training import Recording, train_spotting_model
+from edge_app.proposals import ProposalSpotter
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import run_protocol, splits
-from edge_app.recognition.stream_eval import recordings, score, spot_recording
+from edge_app.recognition.stream_eval import read_frames, recordings, score, spot_recording
 from edge_app.recognition.variants import make_classifier
 from edge_app.segmentation import VotingSpotter
 
@@ -92,7 +94,31 @@ def stream(work: Path, select: bool) -> dict[str, Any]:
     out["wall_s"] = time.perf_counter() - t0
     out["score"] = score(res, ds.fps).to_json()
     out["n_frames"] = sum(ds.joints(r).shape[0] for r in recs if subject[r] not in TRAIN)
+    # the proposal spotter, trained on the training subjects' recordings (inner LOSO)
+    frames = {r: read_frames(ds, r) for r in recs}
+    tr = [s for s in samples if s.subject in TRAIN]
+    train_recs = [Recording(subject[r], frames[r], [(g.label, g.start, g.end) for g in segs])
+                  for r, segs in recs.items() if subject[r] in TRAIN]
+    out["proposals"] = []
+    for wait in (0.3, 1.0):
+        t1 = time.perf_counter()
+        pm, inner = train_spotting_model(partial(make_classifier, "best", js), tr, train_recs,
+                                         ds.fps, wait_s=wait, progress=log)
+        t2 = time.perf_counter()
+        res = [(spot_recording(ds, rec, partial(ProposalSpotter, pm), frames[rec]), segs)
+               for rec, segs in recs.items() if subject[rec] not in TRAIN]
+        sc = score(res, ds.fps).to_json()
+        log(f"  proposals wait {wait}: F1 {sc['f1']:.3f}, latency {sc['latency_s']:.2f} s")
+        out["proposals"].append({"wait_s": wait, "score": sc, "inner": inner,
+                                 "threshold": pm.extra_["proposal_scorer"]["threshold"],
+                                 "train_s": t2 - t1, "wall_s": time.perf_counter() - t2})
     return out
+
+
+def _row(name: str, sc: dict[str, Any], wall_s: float) -> list[Any]:
+    return [name, f"{sc['f1']:.3f}", f"{sc['precision']:.3f}", f"{sc['recall']:.3f}",
+            f"{sc['latency_s']:.2f}", sc["f1_at_iou"]["0.1"], sc["f1_at_iou"]["0.3"],
+            sc["f1_at_iou"]["0.7"], sc["n_detections"], sc["n_ground_truth"], f"{wall_s:.1f}"]
 
 
 def main() -> int:
@@ -120,21 +146,32 @@ def main() -> int:
              "and noisy figures are optimistic by that choice.", "",
              table(["dataset", "samples", "none %", "oracle %", "noisy:0.2 %"], cue_rows), "",
              "### UTKinect continuous recordings, cross-subject (train 1,3,5,7,9)", "",
-             f"Frame-voting spotter (`edge_app.segmentation.VotingSpotter`, defaults {d}), "
-             "trained on the labelled segments of the training subjects, streamed frame by "
-             f"frame through the 10 test recordings ({st['n_frames']} frames, "
-             f"{st['wall_s']:.1f} s wall).", "",
-             table(["F1@0.5", "precision", "recall", "latency after action end (s)",
-                    "F1@0.1", "F1@0.3", "F1@0.7", "detections", "actions"],
-                   [[f"{sc['f1']:.3f}", f"{sc['precision']:.3f}", f"{sc['recall']:.3f}",
-                     f"{sc['latency_s']:.2f}", sc["f1_at_iou"]["0.1"], sc["f1_at_iou"]["0.3"],
-                     sc["f1_at_iou"]["0.7"], sc["n_detections"], sc["n_ground_truth"]]]), "",
+             "Each spotter is trained on the labelled segments (and, for the proposal "
+             "spotter, the continuous recordings) of the training subjects only and streamed "
+             f"frame by frame through the 10 test recordings ({st['n_frames']} frames). "
+             "Latency: mean seconds from a matched action's end to its event.", "",
+             table(["spotter", "F1@0.5", "precision", "recall", "latency (s)", "F1@0.1",
+                    "F1@0.3", "F1@0.7", "detections", "actions", "stream wall (s)"],
+                   [_row(f"voting {d}", sc, st["wall_s"])] +
+                   [_row(f"proposals, wait {p['wait_s']} s (threshold {p['threshold']})",
+                         p["score"], p["wall_s"]) for p in st["proposals"]]), "",
+             "Proposal spotter (`edge_app/proposals.py`, default of `edge-app evaluate-stream` "
+             "and of the shipped model): windows of 14 lengths ending every 0.25 s, scored by a "
+             "logistic regression on (margin, best distance, length/class duration, "
+             "background/best distance) trained by leave-one-subject-out inside the training "
+             "subjects, with a background class cut from their unlabelled stretches; emitted "
+             "wait_s after the window's end unless a known overlapping window scores higher. "
+             "Inner F1 by threshold (the chosen threshold maximises it): " +
+             "; ".join(f"wait {p['wait_s']}: " + ", ".join(f"{k} {v:.3f}" for k, v in
+                                                           p["inner"].items())
+                       for p in st["proposals"]) + ". Training took " +
+             ", ".join(f"{p['train_s']:.0f} s" for p in st["proposals"]) + ".", "",
              "Target F1@0.5 ≥ 0.8: **missed**. Classification of the labelled segments is "
              "not the problem (see the MSR/KARD figures); localisation is: most of each "
-             "recording is unlabelled movement between actions, and window boundaries rarely "
-             "reach IoU 0.5 (F1 is much higher at IoU 0.1-0.3). The latency is the longest "
-             "window plus a stride, the time until no later window can change a frame's vote.",
-             ""]
+             "recording is unlabelled movement between actions, and windows often reach the "
+             "right label without IoU 0.5 (F1 is higher at IoU 0.1-0.3). The proposal spotter "
+             "gains F1 and cuts the latency from the voting spotter's longest window + stride "
+             "to about wait_s; waiting longer lets a better-fitting later window win.", ""]
     if st["selection"]:
         lines += ["Spotter thresholds chosen by leave-one-subject-out inside the training "
                   "subjects (F1@0.5):", "",

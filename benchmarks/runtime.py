@@ -77,10 +77,12 @@ def run_loop(uri: str, realtime: bool, extra: dict[str, Any] | None = None,
 
 
 def rss_run(seconds: float) -> dict[str, Any]:
-    stats = Path(tempfile.mkdtemp()) / "stats.json"
+    tmp = Path(tempfile.mkdtemp())
+    stats = tmp / "stats.json"
+    errf = (tmp / "stderr.txt").open("w")  # a file, not a pipe: an hour of warnings cannot block
     proc = subprocess.Popen([sys.executable, "-m", "edge_app.cli", "--replay", "--loop",
                              "--stats", str(stats), "--events", os.devnull], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=errf, text=True)
     samples: list[tuple[float, float]] = []
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds and proc.poll() is None:
@@ -93,8 +95,10 @@ def rss_run(seconds: float) -> dict[str, Any]:
         time.sleep(2.0)
     proc.send_signal(signal.SIGTERM)
     t = time.monotonic()
-    _, err = proc.communicate(timeout=30)
+    proc.wait(timeout=30)
     stop_s = time.monotonic() - t
+    errf.close()
+    err = (tmp / "stderr.txt").read_text()
     s = json.loads(stats.read_text())
     after_warmup = [m for t_, m in samples if t_ >= 20] or [m for _, m in samples]
     return {"rc": proc.returncode, "stop_s": stop_s, "samples": samples,
@@ -104,6 +108,27 @@ def rss_run(seconds: float) -> dict[str, Any]:
 
 def stage_rows(s: dict[str, Any]) -> list[list[object]]:
     return [[name, v["mean_ms"], v["p95_ms"], v["n"]] for name, v in s["stages"].items()]
+
+
+def plot_rss(samples: list[tuple[float, float]], stream_s: float, out: Path) -> None:
+    """RSS over wall time of the looped replay (a figure people would rather look at)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    t = np.array([x for x, _ in samples]) / 60.0
+    ax.plot(t, [m for _, m in samples], lw=1)
+    ax.set_xlabel("wall time (min)")
+    ax.set_ylabel("RSS (MiB)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"edge-app --replay --loop: {stream_s / 3600:.2f} h of stream replayed")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    out.parent.mkdir(exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
 
 
 def main() -> int:
@@ -136,10 +161,15 @@ def main() -> int:
         log(f"as fast as possible: {fast['realtime_ratio']}x real time")
     lat = run_loop(f"replay:{sample_capture()}", True, speed=args.latency_speed)
     log(f"latency: {lat['event_latency_s']}")
+    utk = ROOT / "edge_app" / "data" / "sample_utkinect.mcap"
+    lat_w = run_loop(f"replay:{utk}", True, speed=args.latency_speed)
+    log(f"latency, window-spotted: {lat_w['event_latency_s']}")
     rss = rss_run(args.rss_s)
     log(f"rss: {rss['rss_start_mb']:.0f} -> {rss['rss_end_mb']:.0f} MiB, exit {rss['rc']}")
 
     rs = rss["stats"]
+    if not args.no_write:
+        plot_rss(rss["samples"], rs["stream_s"], ROOT / "benchmarks" / "figures" / "rss.png")
     load_end = os.getloadavg()
     md = [
         "## Runtime loop (issue 6)",
@@ -184,9 +214,9 @@ def main() -> int:
         f"### 3. Event latency (shipped sample, --realtime, speed {args.latency_speed})",
         "",
         "From the host time the frame at an action's segment end was captured to the action "
-        "event being emitted. Most of it is the rolling-window spotter (edge_app/segmentation.py) "
-        "holding a detection until no later window can beat it (its horizon: the longest window "
-        "plus one stride); the loop's own part is the second figure.",
+        "event being emitted. The sample's drink is segmented by the hand-cup contact (its "
+        "event follows the end of the contact segment); the loop's own part is the second "
+        "figure.",
         "",
         table(["figure", "value"], [
             ["action events", lat["event_latency_s"]["n"]],
@@ -198,6 +228,19 @@ def main() -> int:
              f"{lat['stages']['recognition']['p95_ms']} ms"],
             ["dropped", lat["dropped"]]]),
         "",
+        "Object-free actions (proposal spotter, `recognition.wait_s` = 0.3 s after a window's "
+        "end): the shipped UTKinect sample (`edge_app/data/sample_utkinect.mcap`, subject 10, "
+        "skeletons at 7.5 Hz, so an event waits for the first frame ≥ 0.3 s after the "
+        "window's end: up to 0.43 s), same command:",
+        "",
+        table(["figure", "value"], [
+            ["action events", lat_w["event_latency_s"]["n"]],
+            ["latency p50", f"{lat_w['event_latency_s']['p50']} s"],
+            ["latency p95", f"{lat_w['event_latency_s']['p95']} s"],
+            ["recognition stage mean / p95", f"{lat_w['stages']['recognition']['mean_ms']} / "
+             f"{lat_w['stages']['recognition']['p95_ms']} ms"],
+            ["dropped", lat_w["dropped"]]]),
+        "",
         f"### 4. Memory over a looped replay ({args.rss_s:.0f} s wall, scaled down from an hour)",
         "",
         table(["figure", "value"], [
@@ -207,6 +250,8 @@ def main() -> int:
             ["RSS at the end", f"{rss['rss_end_mb']:.0f} MiB"],
             ["RSS max", f"{rss['rss_max_mb']:.0f} MiB"],
             ["SIGTERM → exit", f"{rss['stop_s']:.1f} s, exit status {rss['rc']}"]]),
+        "",
+        "![RSS over the looped replay](figures/rss.png)",
         "",
     ]
     text = "\n".join(md)

@@ -32,6 +32,10 @@ contact:
   min_duration_s: 0.3
 
 recognition:
+  # The shipped model carries a proposal scorer (multi-scale windows scored as whole actions,
+  # trained on continuous recordings): an action is reported wait_s after its end.
+  wait_s: 0.3             # seconds; more waits for a better-fitting window (fewer split actions)
+  # Models without a proposal scorer use frame voting over rolling windows:
   stride_s: 0.5           # classify the rolling windows this often
   min_confidence: 0.3     # 0..1, relative margin between the two best classes a window needs to vote
   min_votes: 1.2          # summed window confidence a frame needs to get a label (else background)

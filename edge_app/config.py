@@ -70,6 +70,9 @@ class ContactConfig:
 
 @dataclass(frozen=True)
 class RecognitionConfig:
+    # the proposal spotter (used when the model carries a trained proposal scorer)
+    wait_s: float | None = None  # delay after a candidate's end (None: the scorer's, 0.3 s)
+    # the voting spotter (models without a proposal scorer)
     stride_s: float = 0.5
     min_confidence: float = 0.3  # chosen by LOSO inside UTKinect's training subjects
     min_votes: float = 1.2
@@ -158,6 +161,7 @@ class Config:
 _POSITIVE = {"threads", "queue_size", "speed", "rate_hz", "max_bytes", "keep", "port",
              "keepalive_s", "heartbeat_s", "stride_s", "distance_m", "within_s", "factor", "days",
              "drain_timeout_s"}
+_NON_NEGATIVE = {"wait_s"}
 _UNIT = {"min_score", "min_confidence", "hand_min_score"}
 _HHMM = re.compile(r"^([01]\d|2[0-3]):[0-5]\d$")
 
@@ -245,6 +249,8 @@ def _build(cls: type[Any], obj: Any, prefix: str) -> Any:
         value = _convert(obj[f.name], hints[f.name], key)
         if f.name in _POSITIVE and isinstance(value, int | float) and value <= 0:
             raise ConfigError(f"{key}: must be > 0, got {value!r}")
+        if f.name in _NON_NEGATIVE and isinstance(value, int | float) and value < 0:
+            raise ConfigError(f"{key}: must be ≥ 0, got {value!r}")
         if f.name in _UNIT and isinstance(value, float) and not 0.0 <= value <= 1.0:
             raise ConfigError(f"{key}: must be between 0 and 1, got {value!r}")
         kwargs[f.name] = value

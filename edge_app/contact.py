@@ -39,6 +39,7 @@ class _Pair:
     last_seen_ns: int = 0
     start_ns: int = 0
     min_d: float = field(default=float("inf"))
+    from_detector: bool = False  # the object's name comes from the detector (may flicker)
 
 
 class ContactDetector:
@@ -63,6 +64,34 @@ class ContactDetector:
         """(hand, object) pairs in contact now."""
         return [k for k, p in self._pairs.items() if p.active]
 
+    def held_identity(self, joints_m: np.ndarray, joint_set: str,
+                      observations: Iterable[ObjectObservation]) -> list[ObjectObservation]:
+        """Observations with the detector's name of a held object kept: a detection within
+        ``exit_m`` of a hand that is in contact with a detected object not seen under its own
+        name in this frame takes that object's name (the detector calling the held cup a bowl
+        for a few frames must not end one contact and start another). Markers and zones
+        keep their names."""
+        obs = list(observations)
+        held = [(h, o) for h, o in self.active if self._pairs[(h, o)].from_detector]
+        if not held:
+            return obs
+        if joint_set != "canonical15":
+            joints_m = adapt(joints_m, joint_set, "canonical15")
+        names = joint_names("canonical15")
+        seen = {o.name for o in obs if o.source == "detector"}
+        out = []
+        for o in obs:
+            if o.source == "detector" and o.name not in {name for _, name in held}:
+                for hand, name in held:
+                    p = joints_m[names.index(hand)]
+                    if name not in seen and np.all(np.isfinite(p)) and \
+                            float(o.distance_m(p)) <= self.exit_m:
+                        o = ObjectObservation(name, o.centre_m, o.half_extent_m, o.source,
+                                              o.score)
+                        break
+            out.append(o)
+        return out
+
     def update(self, t_ns: int, joints_m: np.ndarray | None, joint_set: str,
                observations: Iterable[ObjectObservation]) -> Iterator[ContactEvent]:
         obs = list(observations)
@@ -81,7 +110,8 @@ class ContactDetector:
                 for o in obs:
                     key = (hand, o.name)
                     seen.add(key)
-                    yield from self._step(key, t_ns, float(o.distance_m(p)))
+                    yield from self._step(key, t_ns, float(o.distance_m(p)),
+                                          o.source == "detector")
         for key, pair in list(self._pairs.items()):
             if key not in seen and pair.active and t_ns - pair.last_seen_ns > self.lost_ns:
                 pair.active = False
@@ -94,8 +124,10 @@ class ContactDetector:
                 pair.active = False
                 yield ContactEvent("end", key[0], key[1], pair.last_near_ns, t_ns, pair.min_d)
 
-    def _step(self, key: tuple[str, str], t_ns: int, d: float) -> Iterator[ContactEvent]:
+    def _step(self, key: tuple[str, str], t_ns: int, d: float, from_detector: bool = False
+              ) -> Iterator[ContactEvent]:
         pair = self._pairs.setdefault(key, _Pair())
+        pair.from_detector = from_detector
         pair.last_seen_ns = t_ns
         if d <= self.enter_m:
             pair.far_since_ns = None

@@ -265,6 +265,10 @@ class ContactSegmenter:
             return
         self._open.append((obj, t_ns, end))
 
+    def covers(self, t0_ns: int, t1_ns: int) -> bool:
+        """Whether a candidate segment still open overlaps [t0_ns, t1_ns]."""
+        return any(s < t1_ns and t0_ns < e for _, s, e in self._open)
+
     def push(self, frame: Frame) -> Iterator[Detection]:
         if frame.skeletons:
             s = frame.skeletons[0]

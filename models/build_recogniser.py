@@ -17,23 +17,34 @@ import sys
 import tempfile
 from collections import Counter
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from drivers.skeleton_dataset import Segment, load  # noqa: E402
 from edge_app import __version__  # noqa: E402
 from edge_app.datasets.florence3d import import_florence3d  # noqa: E402
 from edge_app.datasets.kard import import_kard  # noqa: E402
 from edge_app.datasets.utkinect import import_utkinect  # noqa: E402
+from edge_app.proposal_training import (  # noqa: E402
+    Recording,
+    background_chunks,
+    train_spotting_model,
+)
+from edge_app.proposals import BACKGROUND, ProposalSpotter  # noqa: E402
 from edge_app.recognition.data import load_training_samples  # noqa: E402
 from edge_app.recognition.evaluation import Sample, confusion_matrix  # noqa: E402
+from edge_app.recognition.stream_eval import read_frames, recordings, score  # noqa: E402
 from edge_app.recognition.variants import BEST, make_classifier  # noqa: E402
 
 NAME = "recogniser_everyday"
 HELD_OUT = "10"
+UTK_FPS = 7.5  # UTKinect's nominal rate (frame numbers step by 4 at 30 Hz)
 # dataset label -> everyday label (None: not an everyday action for the robot; left out)
 LABELS: dict[str, dict[str, str | None]] = {
     "KARD": {"drink": "drink", "phone_call": "phone_call", "sit_down": "sit_down",
@@ -57,6 +68,8 @@ def main() -> int:
     samples: list[Sample] = []
     identity = []
     durations: dict[str, list[float]] = {}
+    recs: list[Recording] = []
+    rates: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, fn, src in (("KARD", import_kard, args.shared / "KARD"),
                               ("Florence3D", import_florence3d, args.shared / "Florence3D"),
@@ -67,6 +80,7 @@ def main() -> int:
             got, _, ident = load_training_samples([dest], "canonical15",
                                                           prefix_subjects=False)
             fps = json.loads((dest / "dataset.json").read_text())["fps"]
+            rates[name] = float(fps)
             kept = 0
             for s in got:
                 label = LABELS[name].get(s.label)
@@ -78,11 +92,27 @@ def main() -> int:
                 kept += 1
             identity.append({**ident[0], "key": name, "path": f"../shared/datasets/{name}",
                              "n_used": kept, "label_map": LABELS[name]})
+            recs += _recordings(dest, name)
     train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
     test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
+    # The proposal spotter: a background class from the unlabelled stretches of the training
+    # subjects' continuous recordings (UTKinect), and its window scorer trained on them.
+    train_recs = [r for r in recs if r.subject.split(":")[1] != HELD_OUT]
+    print(f"training the proposal spotter on {len(train_recs)} continuous recordings",
+          file=sys.stderr)
+    model, inner_f1 = train_spotting_model(
+        partial(make_classifier, BEST, "canonical15"), train, train_recs,
+        lambda s: rates[s.id.split("/")[0]],
+        progress=lambda m: print(f"  {m}", file=sys.stderr))
+    # refit with the object annotations (the spotter's training ignores objects)
+    extra = model.extra_
     model = make_classifier(BEST, "canonical15")
-    model.fit([s.joints for s in train], [s.label for s in train],
-              [s.object for s in train])
+    bg = [c for r in train_recs
+          for c in background_chunks(r, float(np.median(list(
+              extra["train_durations_s"].values()))), min(extra["train_durations_s"].values()),
+              "canonical15")]
+    model.fit([s.joints for s in train] + bg, [s.label for s in train] + [BACKGROUND] * len(bg),
+              [s.object for s in train] + [None] * len(bg))
     pred = model.predict([s.joints for s in test])  # no object cue: the movement alone
     truth = [s.label for s in test]
     acc = float(np.mean(pred == np.array(truth)))
@@ -91,7 +121,10 @@ def main() -> int:
                                 if s.id.startswith(n + "/")])) for n in names}
     labels = [str(c) for c in model.classes_]
     model.extra_ = {"train_durations_s": {k: float(np.mean(v)) for k, v in durations.items()},
-                    "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each"}
+                    "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each",
+                    "proposal_scorer": extra["proposal_scorer"],
+                    "proposal_inner_f1": inner_f1, "n_background": len(bg)}
+    stream = _held_out_stream(model, [r for r in recs if r.subject.split(":")[1] == HELD_OUT])
     training = {"datasets": identity, "held_out": f"subject {HELD_OUT} of every dataset",
                 "n_train": len(train), "n_test": len(test),
                 "train_counts": dict(sorted(Counter(s.label for s in train).items()))}
@@ -110,6 +143,7 @@ def main() -> int:
         "held_out_accuracy": round(acc, 4),
         "held_out_accuracy_per_dataset": {k: round(v, 4) for k, v in per_ds.items()},
         "n_train": len(train), "n_test": len(test),
+        "held_out_stream": stream,
     })
     cm = confusion_matrix(truth, [str(p) for p in pred], labels)
     print(f"{NAME}: {len(labels)} classes, {len(train)} training / {len(test)} held-out samples")
@@ -118,8 +152,37 @@ def main() -> int:
     width = max(len(x) for x in labels)
     for lab, row in zip(labels, cm, strict=True):
         print(f"  {lab:>{width}} " + " ".join(f"{v:2d}" for v in row))
+    print(f"held-out continuous recordings (UTKinect subject {HELD_OUT}, proposal spotter): "
+          f"F1@0.5 {stream['f1']:.2f} (P {stream['precision']:.2f}, R {stream['recall']:.2f}), "
+          f"latency after the action's end {stream['latency_s']:.2f} s")
     print(f"wrote {args.out} and its models/manifest.json entry")
     return 0
+
+
+def _recordings(root: Path, name: str) -> list[Recording]:
+    """The continuous recordings of a dataset (UTKinect's), labels mapped to the everyday
+    vocabulary (an action left out keeps its own name so it is never background)."""
+    ds = load(root)
+    subject = {s.id: s.subject for s in ds.sequences}
+    out = []
+    for rec_id, segs in (recordings(ds).items() if ds.segments else []):
+        out.append(Recording(f"{name}:{subject[rec_id]}", read_frames(ds, rec_id),
+                             [(LABELS[name].get(g.label) or g.label, g.start, g.end)
+                              for g in segs]))
+    return out
+
+
+def _held_out_stream(model: Any, recs: list[Recording]) -> dict[str, float]:
+    """The shipped spotter on the held-out subject's continuous recordings."""
+    results = []
+    for r in recs:
+        sp = ProposalSpotter(model)
+        dets = [d for f in r.frames for d in sp.push(f)] + list(sp.finish())
+        results.append((dets, [Segment(r.subject, lab, a, b) for lab, a, b in r.segments]))
+    sc = score(results, UTK_FPS)
+    return {"f1": round(sc.f1, 4), "precision": round(sc.precision, 4),
+            "recall": round(sc.recall, 4), "latency_s": round(sc.latency_s, 3),
+            "n_actions": sc.n_ground_truth, "n_detections": sc.n_detections}
 
 
 if __name__ == "__main__":

@@ -107,3 +107,28 @@ def test_aruco_tag_pose_from_a_rendered_marker() -> None:
     assert detect_markers(img, K, {}) == []  # unknown ids are ignored
     with pytest.raises(ObjectError, match="dictionary"):
         detect_markers(img, K, {7: ("x", 0.1)}, dictionary="DICT_NOPE")
+
+
+
+def test_held_cup_seen_as_a_bowl_stays_one_contact() -> None:
+    """The detector calls the held cup "bowl" for a few frames: held_identity keeps the name,
+    so there is one cup contact and no bowl contact; a zone named like an object keeps its
+    name, and a bowl away from the hand stays a bowl."""
+    det = ContactDetector(enter_m=0.10, exit_m=0.15, min_duration_s=0.2, release_s=0.2)
+    hand = _hand_at(0.0)
+
+    def seen(name: str, x: float = 0.0, source: str = "detector") -> ObjectObservation:
+        return ObjectObservation(name, np.array([x, 0.0, 1.0]), np.full(3, 0.04), source)
+
+    labels = ["cup"] * 4 + ["bowl"] * 3 + ["cup"] * 3
+    events = []
+    for i, name in enumerate(labels):
+        obs = det.held_identity(hand, "canonical15", [seen(name), seen("bowl", 0.6)])
+        if i == 5:
+            zone = seen("bowl", 0.0, "zone")
+            assert [o.name for o in det.held_identity(hand, "canonical15", [zone])] == ["bowl"]
+            assert [o.name for o in obs] == ["cup", "bowl"]
+        events += [(e.kind, e.object) for e in det.update(int(i * 1e8), hand, "canonical15",
+                                                          obs)]
+    events += [(e.kind, e.object) for e in det.finish(int(11e8))]
+    assert events == [("start", "cup"), ("end", "cup")]

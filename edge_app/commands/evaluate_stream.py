@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -14,9 +15,17 @@ import numpy as np
 from tqdm import tqdm
 
 from drivers.skeleton_dataset import load
+from edge_app.proposal_training import Recording, train_spotting_model
+from edge_app.proposals import ProposalSpotter
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import splits
-from edge_app.recognition.stream_eval import recordings, score, spot_recording
+from edge_app.recognition.stream_eval import (
+    Spotter,
+    read_frames,
+    recordings,
+    score,
+    spot_recording,
+)
 from edge_app.recognition.variants import make_classifier, variant_config
 from edge_app.segmentation import RollingWindowSpotter, VotingSpotter
 
@@ -33,9 +42,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--iou", type=float, default=0.5, help="IoU threshold θ (default 0.5)")
     p.add_argument("--min-confidence", type=float, default=None,
                    help="rejection threshold of the spotter (default: the spotter's)")
-    p.add_argument("--stride", type=float, default=0.5, help="seconds between windows")
-    p.add_argument("--spotter", choices=("voting", "windows"), default="voting",
-                   help="frame voting (default) or merged windows")
+    p.add_argument("--stride", type=float, default=None,
+                   help="seconds between windows (default 0.25 for proposals, 0.5 otherwise)")
+    p.add_argument("--spotter", choices=("proposals", "voting", "windows"), default="proposals",
+                   help="scored multi-scale proposals trained on the training subjects' "
+                        "recordings (default), frame voting, or merged windows")
+    p.add_argument("--wait", type=float, default=0.3, metavar="S",
+                   help="proposals: seconds after a candidate's end before it may be emitted "
+                        "(the latency after a segment's end; default 0.3)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(handler=run)
@@ -51,23 +65,43 @@ def run(args: argparse.Namespace) -> int:
     bar = tqdm(total=len(recs), disable=args.no_progress or not sys.stderr.isatty(),
                unit="recording", desc="evaluate-stream")
     results = []
+    if args.stride is None:
+        args.stride = 0.25 if args.spotter == "proposals" else 0.5
     spot_opts: dict[str, Any] = {"stride_s": args.stride}
     if args.min_confidence is not None:
         spot_opts["min_confidence"] = args.min_confidence
+    frames = ({rec: read_frames(ds, rec) for rec in recs} if args.spotter == "proposals"
+              else {})
+    inner: list[dict[str, float]] = []
+    thresholds: list[float] = []
     for train, test in folds:
         tr = [samples[i] for i in train]
         test_subjects = {samples[i].subject for i in test}
-        model = make_classifier(args.variant, joint_set)
-        model.fit([s.joints for s in tr], [s.label for s in tr])
-        durations: dict[str, list[float]] = {}
-        for s in tr:
-            durations.setdefault(s.label, []).append(s.joints.shape[0] / ds.fps)
-        model.extra_ = {"train_durations_s": {k: float(np.mean(v)) for k, v in durations.items()}}
+        make: Callable[[], Spotter]
+        if args.spotter == "proposals":
+            model, f1s = train_spotting_model(
+                partial(make_classifier, args.variant, joint_set), tr,
+                [Recording(subject_of[r], frames[r], [(g.label, g.start, g.end) for g in segs])
+                 for r, segs in recs.items() if subject_of[r] not in test_subjects],
+                ds.fps, stride_s=args.stride, wait_s=args.wait,
+                progress=lambda m: bar.set_postfix_str(m))
+            inner.append(f1s)
+            thresholds.append(model.extra_["proposal_scorer"]["threshold"])
+            make = partial(ProposalSpotter, model, threshold=args.min_confidence)
+        else:
+            model = make_classifier(args.variant, joint_set)
+            model.fit([s.joints for s in tr], [s.label for s in tr])
+            durations: dict[str, list[float]] = {}
+            for s in tr:
+                durations.setdefault(s.label, []).append(s.joints.shape[0] / ds.fps)
+            model.extra_ = {"train_durations_s": {k: float(np.mean(v))
+                                                  for k, v in durations.items()}}
+            cls = VotingSpotter if args.spotter == "voting" else RollingWindowSpotter
+            make = partial(cls, model, **spot_opts)
         for rec, segs in recs.items():
             if subject_of[rec] not in test_subjects:
                 continue
-            cls = VotingSpotter if args.spotter == "voting" else RollingWindowSpotter
-            dets = spot_recording(ds, rec, partial(cls, model, **spot_opts))
+            dets = spot_recording(ds, rec, make, frames.get(rec))
             results.append((dets, segs))
             bar.update(1)
     bar.close()
@@ -79,8 +113,13 @@ def run(args: argparse.Namespace) -> int:
           f"action's end {sc.latency_s:.2f} s; F1 at IoU " +
           ", ".join(f"{k}: {v:.2f}" for k, v in sc.per_iou.items()))
     if args.json:
+        opts: dict[str, Any] = {"variant": args.variant, "iou": args.iou,
+                                "spotter": args.spotter, **spot_opts}
+        if args.spotter == "proposals":
+            opts["wait_s"] = args.wait
+            opts["inner_f1_by_threshold"] = inner
+            opts["threshold_by_fold"] = thresholds
         doc = {"dataset": identity[0]["name"], "protocol": args.protocol,
-               "options": {"variant": args.variant, "iou": args.iou, **spot_opts},
-               **sc.to_json()}
+               "options": opts, **sc.to_json()}
         Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
     return 0

@@ -98,7 +98,8 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
     rt.source.open()  # a file that is not a capture fails here, in one line, before any output
     talk = b.console is not None
     if talk:
-        print(f"replaying {b.uri} with model {b.model_name} ({len(b.model.classes_)} actions)",
+        n_actions = sum(not str(c).startswith("_") for c in b.model.classes_)
+        print(f"replaying {b.uri} with model {b.model_name} ({n_actions} actions)",
               flush=True)
         for note in b.notes:
             print(f"note: {note}", flush=True)

@@ -251,17 +251,27 @@ class NBNNClassifier:
                            for d in descs]).astype(np.float32)
         return self.apply_objects(scores, objects)
 
+    def _actions(self) -> npt.NDArray[np.intp]:
+        """Columns of the real actions: a class named "_…" (the spotter's ``_background``)
+        is scored but never predicted."""
+        return np.array([i for i, c in enumerate(self.classes_) if not str(c).startswith("_")],
+                        np.intp)
+
     def predict(self, segments: Sequence[npt.ArrayLike],
                 objects: Sequence[str | None] | None = None) -> npt.NDArray[np.str_]:
         self._check_fitted()
-        return self.classes_[np.argmin(self.decision_scores(segments, objects), axis=1)]
+        act = self._actions()
+        scores = self.decision_scores(segments, objects)[:, act]
+        return self.classes_[act[np.argmin(scores, axis=1)]]
 
     def predict_with_confidence(self, segments: Sequence[npt.ArrayLike],
                                 objects: Sequence[str | None] | None = None
                                 ) -> tuple[npt.NDArray[np.str_], FloatArray]:
-        """Labels and confidence = (d2 − d1) / d2 in [0, 1], d1 ≤ d2 the two best distances."""
-        scores = self.decision_scores(segments, objects)
-        return self.classes_[np.argmin(scores, axis=1)], margin_confidence(scores)
+        """Labels and confidence = (d2 − d1) / d2 in [0, 1], d1 ≤ d2 the two best action
+        distances."""
+        act = self._actions()
+        scores = self.decision_scores(segments, objects)[:, act]
+        return self.classes_[act[np.argmin(scores, axis=1)]], margin_confidence(scores)
 
 
     # -- persistence ------------------------------------------------------------------------

@@ -9,16 +9,25 @@ event (the stream time at which it became final).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from drivers.registry import create_source
 from drivers.skeleton_dataset import Segment, SkeletonDataset
+from drivers.types import Frame
 from edge_app.errors import UsageError
-from edge_app.segmentation import Detection, RollingWindowSpotter
+from edge_app.segmentation import Detection
+
+
+class Spotter(Protocol):
+    """What every spotter offers: frames in, final detections out."""
+
+    def push(self, frame: Frame) -> Iterator[Detection]: ...
+
+    def finish(self) -> Iterator[Detection]: ...
 
 
 @dataclass
@@ -64,14 +73,20 @@ def match(dets: Sequence[tuple[str, int, int, float]], truth: Sequence[tuple[str
     return pairs
 
 
-def spot_recording(ds: SkeletonDataset, seq_id: str,
-                   make_spotter: Callable[[], RollingWindowSpotter]) -> list[Detection]:
-    """Stream one recording frame by frame through a fresh spotter (the live code path)."""
+def read_frames(ds: SkeletonDataset, seq_id: str) -> list[Frame]:
+    """Every frame of one recording, as the dataset source replays it."""
+    with create_source(f"dataset:{ds.root}#{seq_id}") as src:
+        return list(src.frames())
+
+
+def spot_recording(ds: SkeletonDataset, seq_id: str, make_spotter: Callable[[], Spotter],
+                   frames: Sequence[Frame] | None = None) -> list[Detection]:
+    """Stream one recording frame by frame through a fresh spotter (the live code path);
+    ``frames``: the recording's frames when already read."""
     spotter = make_spotter()
     out: list[Detection] = []
-    with create_source(f"dataset:{ds.root}#{seq_id}") as src:
-        for frame in src.frames():
-            out.extend(spotter.push(frame))
+    for frame in (read_frames(ds, seq_id) if frames is None else frames):
+        out.extend(spotter.push(frame))
     out.extend(spotter.finish())
     return out
 

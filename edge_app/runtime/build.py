@@ -149,8 +149,12 @@ def _make_stage(name: str, cfg: Config, calibration: Any = None, lossless: bool 
 
         c = cfg.contact
         zones = zone_observations(calibration) if calibration is not None else []
+        tags = ({t.marker_id: (t.name, t.size_m) for t in calibration.tagged_objects}
+                if calibration is not None else {})
         return ContactStage(ContactDetector(enter_m=c.distance_m, exit_m=c.distance_m * 1.5,
-                                            min_duration_s=c.min_duration_s), zones)
+                                            min_duration_s=c.min_duration_s), zones, tags,
+                            calibration.aruco_dictionary if calibration is not None
+                            else "DICT_4X4_50")
     return None
 
 
@@ -172,11 +176,16 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     stages = _optional_stages(cfg, notes, cal, lossless)
     model_name = ov.model or cfg.models.recogniser
     model = load_model(model_name)
+    from edge_app.proposals import ProposalSpotter
     from edge_app.segmentation import ContactSegmenter, VotingSpotter
 
-    spotter = VotingSpotter(model, stride_s=cfg.recognition.stride_s,
-                            min_confidence=cfg.recognition.min_confidence,
-                            min_votes=cfg.recognition.min_votes)
+    spotter: ProposalSpotter | VotingSpotter
+    if "proposal_scorer" in (getattr(model, "extra_", {}) or {}):
+        spotter = ProposalSpotter(model, wait_s=cfg.recognition.wait_s)
+    else:
+        spotter = VotingSpotter(model, stride_s=cfg.recognition.stride_s,
+                                min_confidence=cfg.recognition.min_confidence,
+                                min_votes=cfg.recognition.min_votes)
     stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
                                     contact_segmenter=ContactSegmenter(model)))
     if cfg.monitor is not None and cfg.monitor.rules:

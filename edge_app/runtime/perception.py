@@ -277,6 +277,8 @@ class ContactStage:
         s = ctx.skeletons[0] if ctx.skeletons else None
         self._last_t = ctx.frame.t_ns
         obs = self._observations(ctx)
+        if s is not None:  # a held cup seen as a bowl for a moment stays the cup
+            obs = self.detector.held_identity(s.joints_m, s.joint_set, obs)
         for ev in self.detector.update(ctx.frame.t_ns, s.joints_m if s else None,
                                        s.joint_set if s else "canonical15", obs):
             self._emit(ctx, ev, s.track_id if s else None)

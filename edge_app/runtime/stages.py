@@ -97,6 +97,9 @@ class SegmentationStage:
     def _covered(self, d: Detection) -> bool:
         """A window detection overlapping a contact-segmented action is the same action seen
         without its object: the contact one (object-aware, better aligned) wins."""
+        cs = self.contact_segmenter
+        if cs is not None and cs.covers(d.t_start_ns, d.t_end_ns):
+            return True  # a contact segment still open over it will be classified with its object
         return any(min(e, d.t_end_ns) - max(s, d.t_start_ns) > 0
                    for s, e in self._contact_spans)
 
