@@ -14,6 +14,7 @@ whole ``detect`` (letterbox/stretch, normalisation, ONNX Runtime, DFL decode, NM
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -67,6 +68,7 @@ def main() -> int:
     ap.add_argument("--candidate", type=Path, help="also time this unshipped model file")
     ap.add_argument("--reps", type=int, default=60)
     args = ap.parse_args()
+    load_start = os.getloadavg()
     from skimage import data
 
     img = np.ascontiguousarray(data.coffee()[..., ::-1])
@@ -90,6 +92,8 @@ def main() -> int:
                 log(f"  {rows[-1]}")
     text = "\n".join([
         "## Object detector (`benchmarks/detector.py`)", "", stamp("python benchmarks/detector.py"),
+        "- load average (1/5/15 min) at start: " + ", ".join(f"{x:.1f}" for x in load_start) +
+        " (other work on this shared machine inflates the times)",
         "", f"NanoDet-g 416 (models/{DEFAULT_MODEL}.onnx, fp32, ONNX Runtime intra-op spinning "
         "off as in the loop), per image on scikit-image's coffee.png (600×400): ONNX Runtime "
         "alone and the whole pipeline (resize, normalisation, ONNX Runtime, DFL decode, NMS), "
