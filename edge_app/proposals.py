@@ -208,7 +208,9 @@ class Windows:
 
 
 class CandidateMaker:
-    """Frames in, every stride the windows ending at the newest frame out (with their scores)."""
+    """Frames in, the windows ending at the newest frame out (with their scores): each length
+    once per stride, the lengths' turns staggered over the stride so that the work is spread
+    over its frames instead of landing on one."""
 
     def __init__(self, model: NBNNClassifier, lengths_s: Sequence[float], stride_s: float,
                  min_frames: int = 5, trim: bool = True) -> None:
@@ -219,11 +221,11 @@ class CandidateMaker:
         self.min_frames = min_frames
         self._buf: collections.deque[tuple[int, int, npt.NDArray[np.float32]]] = \
             collections.deque()
-        self._next_ns: int | None = None
+        self._due_ns: list[int] | None = None  # per length: when it is next classified
 
     def push(self, frame: Frame) -> Windows | None:
-        """The windows ending at this frame, or None between strides (or when no window has
-        enough frames, or the person is still in all of them)."""
+        """The windows due at this frame, or None (none due, none with enough frames, or the
+        person still in all of them)."""
         if frame.skeletons:
             s = frame.skeletons[0]
             joints = (s.joints_m if s.joint_set == self.model.joint_set
@@ -231,17 +233,21 @@ class CandidateMaker:
             self._buf.append((frame.t_ns, frame.seq, joints))
         while self._buf and frame.t_ns - self._buf[0][0] > max(self.lengths_ns):
             self._buf.popleft()
-        if self._next_ns is None:
-            self._next_ns = frame.t_ns + self.stride_ns
-        if frame.t_ns < self._next_ns or not self._buf:
+        n = len(self.lengths_ns)
+        if self._due_ns is None:
+            self._due_ns = [frame.t_ns + self.stride_ns * (i + 1) // n for i in range(n)]
+        due = [w for i, w in enumerate(self.lengths_ns) if frame.t_ns >= self._due_ns[i]]
+        for i in range(n):
+            if frame.t_ns >= self._due_ns[i]:
+                self._due_ns[i] = frame.t_ns + self.stride_ns
+        if not due or not self._buf:
             return None
-        self._next_ns = frame.t_ns + self.stride_ns
         times = np.array([b[0] for b in self._buf], np.int64)
         speed = smoothed_speed(np.stack([b[2] for b in self._buf]), times)
         spans: list[tuple[int, int, int, int]] = []
         segs: list[npt.NDArray[np.float32]] = []
         motion: list[tuple[float, float, float]] = []
-        for w in self.lengths_ns:
+        for w in due:
             idx = np.flatnonzero(times >= frame.t_ns - w)
             if idx.size < self.min_frames or frame.t_ns - times[idx[0]] < 0.8 * w:
                 continue
