@@ -34,7 +34,7 @@ contact:
 recognition:
   # The shipped model carries a proposal scorer (multi-scale windows scored as whole actions,
   # trained on continuous recordings): an action is reported wait_s after its end.
-  wait_s: 0.3             # seconds; more waits for a better-fitting window (fewer split actions)
+  wait_s: 1.0             # seconds (chosen by inner LOSO F1 on UTKinect: 1.0 beat 0.3); less is faster, misses more
   # Models without a proposal scorer use frame voting over rolling windows:
   stride_s: 0.5           # classify the rolling windows this often
   min_confidence: 0.3     # 0..1, relative margin between the two best classes a window needs to vote

@@ -71,7 +71,7 @@ class ContactConfig:
 @dataclass(frozen=True)
 class RecognitionConfig:
     # the proposal spotter (used when the model carries a trained proposal scorer)
-    wait_s: float | None = None  # delay after a candidate's end (None: the scorer's, 0.3 s)
+    wait_s: float | None = None  # delay after a candidate's end (None: the scorer's, 1.0 s)
     # the voting spotter (models without a proposal scorer)
     stride_s: float = 0.5
     min_confidence: float = 0.3  # chosen by LOSO inside UTKinect's training subjects

@@ -143,7 +143,7 @@ def simulate(spans: Sequence[tuple[int, int, int, int]], labels: Sequence[str],
 
 def train_spotting_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
                          recs: Sequence[Recording], fps: Fps, *, stride_s: float = 0.25,
-                         wait_s: float = 0.3, progress: Callable[[str], None] | None = None
+                         wait_s: float = 1.0, progress: Callable[[str], None] | None = None
                          ) -> tuple[NBNNClassifier, dict[str, float]]:
     """The final model with its scorer in ``extra_["proposal_scorer"]``, and the inner F1 at
     each candidate threshold. Needs recordings of at least two training subjects."""

@@ -48,7 +48,7 @@ class ProposalScorer:
     threshold: float
     lengths_s: tuple[float, ...]
     stride_s: float = 0.25
-    wait_s: float = 0.3
+    wait_s: float = 1.0
 
     def __post_init__(self) -> None:
         if len(self.coef) != N_FEATURES:
@@ -74,7 +74,7 @@ class ProposalScorer:
     def from_json(cls, d: dict[str, Any]) -> ProposalScorer:
         return cls(tuple(float(v) for v in d["coef"]), float(d["intercept"]),
                    float(d["threshold"]), tuple(float(v) for v in d["lengths_s"]),
-                   float(d.get("stride_s", 0.25)), float(d.get("wait_s", 0.3)))
+                   float(d.get("stride_s", 0.25)), float(d.get("wait_s", 1.0)))
 
 
 def window_lengths_s(durations_s: dict[str, float], n: int = 14) -> tuple[float, ...]:

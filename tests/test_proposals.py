@@ -177,5 +177,5 @@ def test_evaluate_stream_on_utkinect_writes_its_json(
         assert 0.0 <= doc[key] <= 1.0
     assert doc["n_ground_truth"] == 99  # even subjects' recordings (s10_e02 carry unlabelled)
     assert doc["f1"] > 0.45  # the voting spotter's 0.51 is the figure to beat (RESULTS.md)
-    assert doc["latency_s"] < 1.0  # reported wait_s (0.3 s) after a window's end
+    assert doc["latency_s"] < 2.0  # wait_s (1.0 s) after a window's end, not 5-7 s
     assert doc["options"]["spotter"] == "proposals"

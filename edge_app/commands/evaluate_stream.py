@@ -47,9 +47,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--spotter", choices=("proposals", "voting", "windows"), default="proposals",
                    help="scored multi-scale proposals trained on the training subjects' "
                         "recordings (default), frame voting, or merged windows")
-    p.add_argument("--wait", type=float, default=0.3, metavar="S",
+    p.add_argument("--wait", type=float, default=1.0, metavar="S",
                    help="proposals: seconds after a candidate's end before it may be emitted "
-                        "(the latency after a segment's end; default 0.3)")
+                        "(the latency after a segment's end; default 1.0)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(handler=run)

@@ -111,7 +111,7 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
         print(f"{s.frames} frames over {span:.1f} s of recording ({s.skeletons} skeletons), "
               f"{s.events['action']} actions recognised, {s.events['alert']} alerts, "
               f"{s.dropped} dropped, processed in {summary['wall_s']:.2f} s "
-              f"({summary['realtime_ratio']:.0f}× real time)", flush=True)
+              f"({summary['realtime_ratio']:.2g}× real time)", flush=True)
     return status
 
 
