@@ -163,6 +163,9 @@ def main() -> int:
     log(f"latency: {lat['event_latency_s']}")
     utk = ROOT / "edge_app" / "data" / "sample_utkinect.mcap"
     lat_w = run_loop(f"replay:{utk}", True, speed=args.latency_speed)
+    from edge_app.commands.run import load_default_model
+
+    wait_s = load_default_model().extra_["proposal_scorer"]["wait_s"]
     log(f"latency, window-spotted: {lat_w['event_latency_s']}")
     rss = rss_run(args.rss_s)
     log(f"rss: {rss['rss_start_mb']:.0f} -> {rss['rss_end_mb']:.0f} MiB, exit {rss['rc']}")
@@ -228,10 +231,10 @@ def main() -> int:
              f"{lat['stages']['recognition']['p95_ms']} ms"],
             ["dropped", lat["dropped"]]]),
         "",
-        "Object-free actions (proposal spotter, `recognition.wait_s` = 0.3 s after a window's "
-        "end): the shipped UTKinect sample (`edge_app/data/sample_utkinect.mcap`, subject 10, "
-        "skeletons at 7.5 Hz, so an event waits for the first frame ≥ 0.3 s after the "
-        "window's end: up to 0.43 s), same command:",
+        f"Object-free actions (proposal spotter, `recognition.wait_s` = {wait_s} s after a "
+        "window's end, by design): the shipped UTKinect sample "
+        "(`edge_app/data/sample_utkinect.mcap`, subject 10, skeletons at 7.5 Hz, so an event "
+        f"waits for the first frame ≥ {wait_s} s after the window's end), same command:",
         "",
         table(["figure", "value"], [
             ["action events", lat_w["event_latency_s"]["n"]],

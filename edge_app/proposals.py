@@ -315,7 +315,8 @@ class ProposalSpotter:
     """
 
     def __init__(self, model: NBNNClassifier, scorer: ProposalScorer | None = None, *,
-                 wait_s: float | None = None, threshold: float | None = None) -> None:
+                 wait_s: float | None = None, threshold: float | None = None,
+                 stride_s: float | None = None) -> None:
         extra = getattr(model, "extra_", {}) or {}
         if scorer is None:
             if "proposal_scorer" not in extra:
@@ -333,7 +334,10 @@ class ProposalSpotter:
         if wait < 0:
             raise SegmentError(f"wait_s={wait}: must be ≥ 0 (seconds after a candidate's end)")
         self._classes = [str(c) for c in model.classes_]
-        self._maker = CandidateMaker(model, scorer.lengths_s, scorer.stride_s)
+        stride = scorer.stride_s if stride_s is None else stride_s
+        if stride <= 0:
+            raise SegmentError(f"stride_s={stride}: must be > 0")
+        self._maker = CandidateMaker(model, scorer.lengths_s, stride)
         self._emitter = Emitter(int(wait * 1e9))
         self._last_ns = 0
 

@@ -181,7 +181,8 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
 
     spotter: ProposalSpotter | VotingSpotter
     if "proposal_scorer" in (getattr(model, "extra_", {}) or {}):
-        spotter = ProposalSpotter(model, wait_s=cfg.recognition.wait_s)
+        spotter = ProposalSpotter(model, wait_s=cfg.recognition.wait_s,
+                                  stride_s=cfg.recognition.proposal_stride_s)
     else:
         spotter = VotingSpotter(model, stride_s=cfg.recognition.stride_s,
                                 min_confidence=cfg.recognition.min_confidence,
