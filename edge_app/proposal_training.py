@@ -91,15 +91,17 @@ def mean_durations_s(samples: Sequence[Sample], fps: Fps) -> dict[str, float]:
 
 def fit_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
               recs: Sequence[Recording], fps: Fps) -> NBNNClassifier:
-    """NBNN on the samples plus a background class from the recordings' unlabelled stretches;
-    ``extra_["train_durations_s"]`` holds the mean duration of each action."""
+    """NBNN on the samples (with their object annotations) plus a background class from the
+    recordings' unlabelled stretches; ``extra_`` holds each action's mean duration and the
+    number of background chunks."""
     mean_s = mean_durations_s(samples, fps)
     chunk_s = float(np.median(list(mean_s.values())))
     model = make_model()
     bg = [c for r in recs
           for c in background_chunks(r, chunk_s, min(mean_s.values()), model.joint_set)]
-    model.fit([s.joints for s in samples] + bg, [s.label for s in samples] + [BACKGROUND] * len(bg))
-    model.extra_ = {"train_durations_s": mean_s}
+    model.fit([s.joints for s in samples] + bg, [s.label for s in samples] + [BACKGROUND] * len(bg),
+              [s.object for s in samples] + [None] * len(bg))
+    model.extra_ = {"train_durations_s": mean_s, "n_background": len(bg)}
     return model
 
 

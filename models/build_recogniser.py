@@ -33,10 +33,9 @@ from edge_app.datasets.kard import import_kard  # noqa: E402
 from edge_app.datasets.utkinect import import_utkinect  # noqa: E402
 from edge_app.proposal_training import (  # noqa: E402
     Recording,
-    background_chunks,
     train_spotting_model,
 )
-from edge_app.proposals import BACKGROUND, ProposalSpotter  # noqa: E402
+from edge_app.proposals import ProposalSpotter  # noqa: E402
 from edge_app.recognition.data import load_training_samples  # noqa: E402
 from edge_app.recognition.evaluation import Sample, confusion_matrix  # noqa: E402
 from edge_app.recognition.stream_eval import read_frames, recordings, score  # noqa: E402
@@ -104,15 +103,7 @@ def main() -> int:
         partial(make_classifier, BEST, "canonical15"), train, train_recs,
         lambda s: rates[s.id.split("/")[0]],
         progress=lambda m: print(f"  {m}", file=sys.stderr))
-    # refit with the object annotations (the spotter's training ignores objects)
     extra = model.extra_
-    model = make_classifier(BEST, "canonical15")
-    bg = [c for r in train_recs
-          for c in background_chunks(r, float(np.median(list(
-              extra["train_durations_s"].values()))), min(extra["train_durations_s"].values()),
-              "canonical15")]
-    model.fit([s.joints for s in train] + bg, [s.label for s in train] + [BACKGROUND] * len(bg),
-              [s.object for s in train] + [None] * len(bg))
     pred = model.predict([s.joints for s in test])  # no object cue: the movement alone
     truth = [s.label for s in test]
     acc = float(np.mean(pred == np.array(truth)))
@@ -123,7 +114,7 @@ def main() -> int:
     model.extra_ = {"train_durations_s": {k: float(np.mean(v)) for k, v in durations.items()},
                     "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each",
                     "proposal_scorer": extra["proposal_scorer"],
-                    "proposal_inner_f1": inner_f1, "n_background": len(bg)}
+                    "proposal_inner_f1": inner_f1, "n_background": extra["n_background"]}
     stream = _held_out_stream(model, [r for r in recs if r.subject.split(":")[1] == HELD_OUT])
     training = {"datasets": identity, "held_out": f"subject {HELD_OUT} of every dataset",
                 "n_train": len(train), "n_test": len(test),
