@@ -35,6 +35,8 @@ recognition:
   # The shipped model carries a proposal scorer (multi-scale windows scored as whole actions,
   # trained on continuous recordings): an action is reported wait_s after its end.
   wait_s: 1.0             # seconds (chosen by inner LOSO F1 on UTKinect: 1.0 beat 0.3); less is faster, misses more
+  proposal_stride_s: 0.25 # each window length is searched this often
+  blas_threads: 1         # OpenBLAS threads for the searches; recognition runs on its own thread, 1 leaves the other core to tracking
   # Models without a proposal scorer use frame voting over rolling windows:
   stride_s: 0.5           # classify the rolling windows this often
   min_confidence: 0.3     # 0..1, relative margin between the two best classes a window needs to vote

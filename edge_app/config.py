@@ -73,6 +73,7 @@ class RecognitionConfig:
     # the proposal spotter (used when the model carries a trained proposal scorer)
     wait_s: float | None = None  # delay after a candidate's end (None: the scorer's, 1.0 s)
     proposal_stride_s: float | None = None  # each window length every … s (None: 0.25 s)
+    blas_threads: int = 1  # OpenBLAS threads for the window searches (1: the other core tracks)
     # the voting spotter (models without a proposal scorer)
     stride_s: float = 0.5
     min_confidence: float = 0.3  # chosen by LOSO inside UTKinect's training subjects
@@ -159,9 +160,9 @@ class Config:
     live: LiveConfig = field(default_factory=LiveConfig)
 
 
-_POSITIVE = {"threads", "queue_size", "speed", "rate_hz", "max_bytes", "keep", "port",
-             "keepalive_s", "heartbeat_s", "stride_s", "distance_m", "within_s", "factor", "days",
-             "drain_timeout_s", "proposal_stride_s"}
+_POSITIVE = {"threads", "blas_threads", "queue_size", "speed", "rate_hz", "max_bytes", "keep",
+             "port", "keepalive_s", "heartbeat_s", "stride_s", "distance_m", "within_s", "factor",
+             "days", "drain_timeout_s", "proposal_stride_s"}
 _NON_NEGATIVE = {"wait_s"}
 _UNIT = {"min_score", "min_confidence", "hand_min_score"}
 _HHMM = re.compile(r"^([01]\d|2[0-3]):[0-5]\d$")

@@ -35,6 +35,8 @@ def test_empty_file_gives_defaults(tmp_path: Path) -> None:
     ("sorce: {}", r"sorce: unknown key; allowed keys in the top level: source, models"),
     ("source: {uri: 3}", r"source.uri: expected a string, got 3"),
     ("source: {queue_size: 0}", r"source.queue_size: must be > 0, got 0"),
+    ("recognition: {blas_threads: 0}", r"recognition.blas_threads: must be > 0, got 0"),
+    ("recognition: {wait_s: -1}", r"recognition.wait_s: must be ≥ 0, got -1"),
     ("tracking: {enabled: maybe}", r"tracking.enabled: 'maybe' is not allowed; allowed values: "
                                    r"'auto', 'on', 'off'"),
     ("detection: {min_score: 2}", r"detection.min_score: must be between 0 and 1"),

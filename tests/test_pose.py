@@ -132,6 +132,49 @@ def test_lifting_takes_the_foreground_at_a_depth_edge() -> None:
     assert np.isnan(joints[3]).all() and c[3] == 0.0  # 1.5 m behind the body's median
 
 
+def _depths_reference(xy: np.ndarray, depth: np.ndarray, opts: LiftOptions
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """keypoint_depths_m written the plain way: one window at a time, numpy's percentile and
+    median (the vectorised version must give the same numbers)."""
+    h, w = depth.shape
+    k = opts.window_px
+    z = np.full(len(xy), np.nan, np.float32)
+    frac = np.zeros(len(xy), np.float32)
+    for j, (x, y) in enumerate(xy):
+        if not (np.isfinite(x) and np.isfinite(y)):
+            continue
+        u, v = round(float(x)), round(float(y))
+        if not (0 <= u < w and 0 <= v < h):
+            continue
+        win = depth[max(v - k, 0):v + k + 1, max(u - k, 0):u + k + 1]
+        valid = win[win > 0].astype(np.float32)
+        frac[j] = valid.size / float((2 * k + 1) ** 2)
+        if valid.size:
+            near = np.percentile(valid, 10.0)
+            z[j] = np.median(valid[valid <= near + opts.edge_mm]) / 1000.0
+    return z, frac
+
+
+def test_lifting_windows_match_the_one_at_a_time_reference() -> None:
+    from edge_app.pose.lifting import keypoint_depths_m
+
+    rng = np.random.default_rng(3)
+    for trial in range(400):
+        depth = rng.integers(400, 4000, (40, 60)).astype(np.uint16)
+        if trial % 2:  # a depth edge with holes
+            depth[:, :30] = rng.integers(800, 900, (40, 30))
+            depth[rng.random(depth.shape) < 0.3] = 0
+        xy = rng.uniform(-8, 68, (17, 2)).astype(np.float32)  # some off the image
+        xy[rng.random(17) < 0.1] = np.nan
+        half = rng.random(17) < 0.2
+        xy[half] = np.floor(xy[half]) + 0.5  # ties round to even, as round() does
+        opts = LiftOptions(window_px=int(rng.integers(1, 6)))
+        z, frac = keypoint_depths_m(xy, depth, opts)
+        z_ref, frac_ref = _depths_reference(xy, depth, opts)
+        np.testing.assert_array_equal(frac, frac_ref)
+        np.testing.assert_array_equal(z, z_ref)  # NaN in the same places, same values
+
+
 def test_one_euro_constant_input_stays_constant() -> None:
     f = OneEuroFilter(min_cutoff_hz=1.0, beta=0.7)
     x = np.array([[0.1, -0.2, 2.0], [0.3, 0.4, 1.9]])

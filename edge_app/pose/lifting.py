@@ -37,24 +37,47 @@ class LiftOptions:
 
 def keypoint_depths_m(xy: F32, depth_mm: npt.NDArray[np.uint16], opts: LiftOptions
                       ) -> tuple[F32, F32]:
-    """(J,) depth in metres (NaN: none) and (J,) fraction of valid pixels in each window."""
+    """(J,) depth in metres (NaN: none) and (J,) fraction of valid pixels in each window.
+
+    All windows at once: each (2k+1)² window's depths sorted (invalid ones last), the 10th
+    percentile interpolated as numpy's "linear" method does, and the median of the nearest
+    surface taken from the sorted prefix within ``edge_mm`` of it."""
     h, w = depth_mm.shape
     k = opts.window_px
-    z = np.full(len(xy), np.nan, np.float32)
-    frac = np.zeros(len(xy), np.float32)
-    for j, (x, y) in enumerate(xy):
-        if not (np.isfinite(x) and np.isfinite(y)):
-            continue
-        u, v = round(float(x)), round(float(y))
-        if not (0 <= u < w and 0 <= v < h):
-            continue
-        win = depth_mm[max(v - k, 0):v + k + 1, max(u - k, 0):u + k + 1]
-        valid = win[win > 0].astype(np.float32)
-        frac[j] = valid.size / float((2 * k + 1) ** 2)
-        if valid.size == 0:
-            continue
-        near = np.percentile(valid, 10.0)
-        z[j] = np.median(valid[valid <= near + opts.edge_mm]) / 1000.0
+    side = 2 * k + 1
+    pts = np.asarray(xy, np.float64).reshape(-1, 2)
+    j = len(pts)
+    z = np.full(j, np.nan, np.float32)
+    frac = np.zeros(j, np.float32)
+    ok = np.isfinite(pts).all(axis=1)
+    u = np.zeros(j, np.int64)
+    v = np.zeros(j, np.int64)
+    u[ok], v[ok] = np.round(pts[ok, 0]), np.round(pts[ok, 1])  # round half to even, as round()
+    ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    if not ok.any():
+        return z, frac
+    off = np.arange(-k, k + 1)
+    uu = u[ok, None, None] + off[None, None, :]  # (n, 1, side)
+    vv = v[ok, None, None] + off[None, :, None]  # (n, side, 1)
+    inside = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+    win = depth_mm[np.clip(vv, 0, h - 1), np.clip(uu, 0, w - 1)].astype(np.float32)
+    win[~inside | (win <= 0)] = np.nan  # outside the image or no depth
+    vals = np.sort(win.reshape(win.shape[0], side * side), axis=1)  # NaN last
+    n = np.isfinite(vals).sum(axis=1)
+    frac[ok] = n / float(side * side)
+    rows = np.flatnonzero(n > 0)
+    if rows.size == 0:
+        return z, frac
+    vals, n = vals[rows], n[rows]
+    pos = 0.1 * (n - 1)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, n - 1)
+    r = np.arange(rows.size)
+    a, b, t = vals[r, lo].astype(np.float64), vals[r, hi].astype(np.float64), pos - lo
+    near = np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)
+    m = (vals <= (near + opts.edge_mm)[:, None]).sum(axis=1)  # a sorted prefix (NaN: False)
+    med = (vals[r, (m - 1) // 2].astype(np.float64) + vals[r, m // 2]) / 2.0
+    z[np.flatnonzero(ok)[rows]] = med / 1000.0
     return z, frac
 
 

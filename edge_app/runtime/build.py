@@ -228,7 +228,7 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     rt = Runtime(source, stages, sinks, lossless=lossless, queue_size=cfg.source.queue_size,
                  heartbeat_s=cfg.events.heartbeat_s, max_frames=ov.max_frames,
                  stats_path=ov.stats, notifier=notifier, health_notes=notes,
-                 on_first_frame=first_frame)
+                 on_first_frame=first_frame, blas_threads=cfg.recognition.blas_threads)
     return Built(rt, uri, model_name, model, console, notes)
 
 

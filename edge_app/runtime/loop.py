@@ -1,7 +1,9 @@
 """The runtime loop. Capture runs on its own thread into a :class:`LatestQueue` (latest-wins for
 live and paced sources, so capture is never blocked; lossless back-pressure for as-fast-as-possible
 replay); the calling thread processes frames through the stages in order, sends events to every
-sink, emits heartbeats and pings the systemd watchdog (so a stuck loop is restarted)."""
+sink, emits heartbeats and pings the systemd watchdog (so a stuck loop is restarted). Stages
+marked ``deferred`` (recognition, the monitor) run in order on their own thread
+(:mod:`edge_app.runtime.deferred`); their events come back to the calling thread."""
 
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from drivers.types import Frame
 from edge_app.errors import EdgeAppError
 from edge_app.events.schema import Event, Sink
 from edge_app.notify import Notifier
+from edge_app.runtime.deferred import DeferredStages, Done
 from edge_app.runtime.queue import LatestQueue
 from edge_app.runtime.stages import FrameContext, Stage
 from edge_app.runtime.stats import RunStats
@@ -71,9 +74,15 @@ class Runtime:
                  max_frames: int | None = None, stats_path: str | None = None,
                  notifier: Notifier | None = None, health_notes: Sequence[str] = (),
                  on_first_frame: Callable[[Frame], None] | None = None,
-                 join_timeout_s: float = 3.0, stall_s: float = 5.0) -> None:
+                 join_timeout_s: float = 3.0, stall_s: float = 5.0,
+                 drain_timeout_s: float = 10.0, blas_threads: int | None = 1) -> None:
         self.source = source
         self.stages = list(stages)
+        self.inline = [s for s in self.stages if not getattr(s, "deferred", False)]
+        self.deferred_stages = [s for s in self.stages if getattr(s, "deferred", False)]
+        self.drain_timeout_s = drain_timeout_s
+        self.blas_threads = blas_threads
+        self.deferred: DeferredStages | None = None
         self.sinks = list(sinks)
         self.lossless = lossless
         self.queue_size = queue_size
@@ -102,8 +111,8 @@ class Runtime:
         self.stats.events[ev.type] += 1
         if ev.type == "action" and ev.t_end_ns is not None:
             cap = self._capture_time(ev.t_end_ns)
-            if cap is not None:
-                self.stats.latency_s.add((ev.t_mono_ns - cap) / 1e9)
+            if cap is not None:  # to the moment the sinks get it (not when it was made)
+                self.stats.latency_s.add((time.monotonic_ns() - cap) / 1e9)
         for sink in self.sinks:
             try:
                 sink.emit(ev)
@@ -126,6 +135,7 @@ class Runtime:
             "frames": self.stats.frames, "dropped": self.stats.dropped,
             "seq_gaps": self.stats.seq_gaps, "stages": {s.name: s.info() for s in self.stages},
             "sinks": [s.health() for s in self.sinks], "sink_errors": dict(self.sink_errors),
+            "recognition_backlog": self.deferred.inbox.qsize() if self.deferred else 0,
             "stage_errors": dict(self.stage_errors),
             "notes": self.health_notes,
         }
@@ -140,7 +150,12 @@ class Runtime:
             for sig in (signal.SIGTERM, signal.SIGINT):
                 handlers[sig] = signal.signal(sig, self._on_signal)
         try:
-            return self._run()
+            # OpenBLAS's own threads fight tracking and the detector for the two cores (measured:
+            # 1 thread dropped fewer frames); the limit is process-wide, restored after the run.
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(self.blas_threads, user_api="blas"):
+                return self._run()
         finally:
             # Every event is flushed by now and the process is about to exit: a late SIGTERM
             # (systemd stopping us as we finish) must not turn a clean end into "killed".
@@ -164,6 +179,9 @@ class Runtime:
                     sink.close()
             raise
         queue: LatestQueue[tuple[Frame, int]] = LatestQueue(self.queue_size)
+        if self.deferred_stages:
+            self.deferred = DeferredStages(self.deferred_stages, wake=queue.wake)
+            self.deferred.start()
         self.capture = _Capture(self.source, queue, self.lossless)
         self.capture.start()
         next_beat = time.monotonic() + self.heartbeat_s
@@ -180,6 +198,7 @@ class Runtime:
                     last_frame = time.monotonic()
                     self.stats.captured = self.capture.frames
                     self.stats.dropped = queue.dropped
+                self._drain()
                 if time.monotonic() >= next_beat:  # also while the source delivers nothing
                     next_beat = time.monotonic() + self.heartbeat_s
                     quiet_s = time.monotonic() - last_frame
@@ -201,23 +220,47 @@ class Runtime:
         self._last_frame = frame
         self._captured.append((frame.t_ns, capture_ns))
         ctx = FrameContext(frame=frame, capture_ns=capture_ns, skeletons=frame.skeletons)
-        for stage in self.stages:
+        stages = self.inline if self.deferred is not None else self.stages
+        for stage in stages:
             t = time.perf_counter()
             try:
                 stage.process(ctx)
             except EdgeAppError as exc:  # a bad frame for one stage: counted, reported, go on
-                self.stage_errors[stage.name] += 1
-                if self.stage_errors[stage.name] == 1:
-                    log.error("stage %s failed on frame %d: %s", stage.name, frame.seq, exc)
-                    self.health_notes.append(f"{stage.name}: {exc}")
+                self._stage_error(stage.name, frame.seq, exc)
             self.stats.stage(stage.name, (time.perf_counter() - t) * 1e3)
         self.stats.frame(frame.t_ns, len(ctx.skeletons))
-        for ev in ctx.events:
-            self.stats.loop_latency_s.add((ev.t_mono_ns - capture_ns) / 1e9)
-            self._emit(ev)
+        self._emit_all(ctx.events, capture_ns)
+        if self.deferred is not None:
+            self.deferred.submit(ctx, self.stop_event)
         self.stats.loop_ms.add((time.perf_counter() - t_loop) * 1e3)
         if not self.notifier.ready_sent:
             self.notifier.ready(f"processing {getattr(self.source, 'uri', '')}")
+
+    def _stage_error(self, name: str, seq: int, exc: EdgeAppError) -> None:
+        self.stage_errors[name] += 1
+        if self.stage_errors[name] == 1:
+            log.error("stage %s failed on frame %d: %s", name, seq, exc)
+            self.health_notes.append(f"{name}: {exc}")
+
+    def _emit_all(self, events: list[Event], capture_ns: int) -> None:
+        now = time.monotonic_ns()
+        for ev in events:
+            self.stats.loop_latency_s.add((now - capture_ns) / 1e9)
+            self._emit(ev)
+
+    def _drain(self) -> None:
+        """Emit what the deferred stages finished (in frame order) and count their times."""
+        if self.deferred is None:
+            return
+        for done in self.deferred.results():
+            self._apply(done)
+
+    def _apply(self, done: Done) -> None:
+        for name, ms in done.timings_ms:
+            self.stats.stage(name, ms)
+        for name, exc in done.errors:
+            self._stage_error(name, done.seq, exc)
+        self._emit_all(done.events, done.capture_ns)
 
     def _shutdown(self, queue: LatestQueue[tuple[Frame, int]]) -> int:
         self.notifier.stopping()
@@ -233,6 +276,14 @@ class Runtime:
             self.stats.dropped = queue.dropped
         with contextlib.suppress(Exception):
             self.source.close()
+        if self.deferred is not None:  # the backlog becomes events before the sinks close
+            if not self.deferred.close(self.drain_timeout_s):
+                log.error("recognition thread did not finish its backlog within %.1f s",
+                          self.drain_timeout_s)
+                status = 1
+            with contextlib.suppress(BaseException):
+                for done in self.deferred.results():
+                    self._apply(done)
         for stage in self.stages:  # pending detections become events before sinks close
             for ev in stage.finish(None):
                 self._emit(ev)

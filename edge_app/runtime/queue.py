@@ -21,6 +21,7 @@ class LatestQueue(Generic[T]):
         self._maxsize = maxsize
         self._cond = threading.Condition()
         self._closed = False
+        self._woken = False
         self.dropped = 0
         self.put_count = 0
 
@@ -42,15 +43,23 @@ class LatestQueue(Generic[T]):
             self._cond.notify()
 
     def get(self, timeout: float | None = None) -> T | None:
-        """The oldest item; None when closed and empty, or on timeout."""
+        """The oldest item; None when closed and empty, on timeout, or after :meth:`wake`."""
         with self._cond:
-            if not self._items and not self._closed:
+            if not self._items and not self._closed and not self._woken:
                 self._cond.wait(timeout)
+            self._woken = False
             if self._items:
                 item = self._items.popleft()
                 self._cond.notify_all()
                 return item
             return None
+
+    def wake(self) -> None:
+        """Make a waiting (or the next) ``get`` return at once, with an item or None: another
+        thread has results for the consumer."""
+        with self._cond:
+            self._woken = True
+            self._cond.notify_all()
 
     def close(self) -> None:
         with self._cond:

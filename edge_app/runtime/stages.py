@@ -50,6 +50,7 @@ class SegmentationStage:
     ``finish()`` yielding :class:`Detection` (today :class:`RollingWindowSpotter`)."""
 
     name = "recognition"
+    deferred = True  # runs on the loop's recognition thread (edge_app.runtime.deferred)
 
     def __init__(self, spotter: Any, model_name: str = "", contact_segmenter: Any = None
                  ) -> None:
@@ -120,6 +121,7 @@ class MonitorStage:
     events too. Clock checks (absent actions, overdue counterparts) run about once a second."""
 
     name = "monitor"
+    deferred = True  # after recognition, on its thread: it must see the actions
 
     def __init__(self, monitor: Any) -> None:
         self.monitor = monitor

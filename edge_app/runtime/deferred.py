@@ -1,0 +1,132 @@
+"""The stages that only need skeletons and events (segmentation + recognition, the activity
+monitor) on a thread of their own, so that a slow window search never makes tracking miss a
+camera frame. Frames reach it in order and none is skipped (its inbox blocks when full: the
+processing thread then waits, and the capture queue drops, as it would without this thread).
+Events go back to the processing thread, which alone talks to the sinks."""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+from edge_app.errors import EdgeAppError
+from edge_app.events.schema import Event
+from edge_app.runtime.stages import FrameContext, Stage
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class Done:
+    """One frame's results: the events its deferred stages added, (stage, ms) timings and
+    (stage, error) for stage errors to count."""
+
+    seq: int
+    capture_ns: int  # host monotonic time the frame was captured
+    events: list[Event]
+    timings_ms: list[tuple[str, float]]
+    errors: list[tuple[str, EdgeAppError]]
+
+
+class DeferredStages(threading.Thread):
+    """``submit(ctx)`` after the processing thread's own stages; ``results()`` returns what is
+    done (call it from the processing thread); ``close()`` finishes the backlog and stops.
+
+    maxsize: frames waiting at most (~2 s at 30 fps); wake: called when results are ready."""
+
+    def __init__(self, stages: Sequence[Stage], maxsize: int = 64,
+                 wake: Callable[[], None] | None = None) -> None:
+        super().__init__(name="recognition", daemon=True)
+        self.stages = list(stages)
+        self.inbox: queue.Queue[tuple[FrameContext, int] | None] = queue.Queue(maxsize)
+        self._done: collections.deque[Done] = collections.deque()
+        self._wake = wake or (lambda: None)
+        self.stop_event = threading.Event()  # set: give up the backlog (a thread that hangs)
+        self.error: BaseException | None = None
+        self.backlog_max = 0
+
+    @staticmethod
+    def slim(ctx: FrameContext) -> FrameContext:
+        """What the deferred stages see: the frame without its images (the backlog must not
+        hold megabytes per frame), the skeletons, objects, contacts and events so far."""
+        frame = dataclasses.replace(ctx.frame, color_bgr=None, depth_mm=None,
+                                    skeletons=ctx.skeletons)
+        return FrameContext(frame=frame, capture_ns=ctx.capture_ns, skeletons=ctx.skeletons,
+                            objects=list(ctx.objects), contacts=list(ctx.contacts),
+                            events=list(ctx.events))
+
+    def submit(self, ctx: FrameContext, stop: threading.Event | None = None) -> None:
+        """Queue one frame (waits while the inbox is full). A thread that died re-raises its
+        error here, as the stage would have raised in the loop."""
+        item = (self.slim(ctx), len(ctx.events))
+        while True:
+            self._check()
+            try:
+                self.inbox.put(item, timeout=0.25)
+                break
+            except queue.Full:
+                if stop is not None and stop.is_set():
+                    return
+        self.backlog_max = max(self.backlog_max, self.inbox.qsize())
+
+    def _check(self) -> None:
+        if self.error is not None:
+            raise self.error
+        if not self.is_alive():
+            raise RuntimeError("the recognition thread is not running")
+
+    def results(self) -> list[Done]:
+        out = []
+        while self._done:
+            out.append(self._done.popleft())
+        if self.error is not None and not out:
+            raise self.error
+        return out
+
+    def run(self) -> None:
+        try:
+            while not self.stop_event.is_set():
+                item = self.inbox.get()
+                if item is None:
+                    break
+                self._done.append(self._process(*item))
+                self._wake()
+        except BaseException as exc:  # not a per-frame stage error: the loop re-raises it
+            self.error = exc
+            log.error("recognition thread failed: %r", exc)
+            self._wake()
+
+    def _process(self, ctx: FrameContext, n_before: int) -> Done:
+        timings, errors = [], []
+        for stage in self.stages:
+            t = time.perf_counter()
+            try:
+                stage.process(ctx)
+            except EdgeAppError as exc:
+                errors.append((stage.name, exc))
+            timings.append((stage.name, (time.perf_counter() - t) * 1e3))
+        return Done(ctx.frame.seq, ctx.capture_ns, ctx.events[n_before:], timings, errors)
+
+    def close(self, timeout_s: float) -> bool:
+        """Process the backlog, then stop; False when it did not finish within ``timeout_s``
+        (the thread is then told to give up and its late results are lost to the caller)."""
+        if not self.is_alive():
+            return self.error is None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.inbox.put(None, timeout=0.1)
+                break
+            except queue.Full:
+                if time.monotonic() > deadline or not self.is_alive():
+                    break
+        self.join(max(0.0, deadline - time.monotonic()))
+        if self.is_alive():
+            self.stop_event.set()
+            return False
+        return True
