@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -69,8 +70,11 @@ def run_loop(uri: str, realtime: bool, extra: dict[str, Any] | None = None,
     cfg = from_dict({"source": source, "events": {"console": False, "heartbeat_s": 5.0},
                      **extra})
     b = build(cfg, Overrides(uri=uri, realtime=realtime, console=False))
+    r0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
     assert b.runtime.run() == 0
+    r1, wall = resource.getrusage(resource.RUSAGE_SELF), time.monotonic() - t0
     s = b.runtime.stats.summary()
+    s["cpu_cores"] = round((r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime) / wall, 2)
     s["health_notes"] = b.notes
     s["stage_info"] = {st.name: st.info() for st in b.runtime.stages}
     return s
@@ -187,18 +191,22 @@ def main() -> int:
         "",
         f"{args.seconds:.0f} s capture (scikit-image astronaut on a 2 m depth plane, JPEG color, "
         "no recorded skeletons); the capture queue is latest-wins (`source.queue_size`; the "
-        "default is 4 frames). Detection runs on its own thread; its inference time is not in "
-        "the loop's stage time.",
+        "default is 4 frames). Detection runs on its own thread, and so do recognition and the "
+        "monitor (the recognition thread): their times are not in the processing thread's; "
+        "OpenBLAS is held to `recognition.blas_threads` = 1. Replay itself costs ~6 ms of CPU "
+        "per frame here (JSON + base64 depth, JPEG, zstd; a live camera hands over arrays). "
+        "CPU: the process's user + system time over the run's wall time (2 cores = 2.0).",
         "",
         table(["queue", "processed / captured", "dropped", "fps", "detector Hz (runs)",
-               "detector ms mean / p95", "loop latency p95 s", "target 30 fps, <= 1 % dropped"],
+               "detector ms mean / p95", "loop latency p95 s", "CPU cores",
+               "target 30 fps, <= 1 % dropped"],
               [[q, f"{r['frames']} / {r['captured']}",
                 f"{r['dropped']} ({100 * (r['drop_ratio'] or 0):.2f} %)", r["fps"],
                 f"{r['stage_info']['detection']['runs'] / max(r['stream_s'], 1e-9):.1f} "
                 f"({r['stage_info']['detection']['runs']})",
                 f"{r['stage_info']['detection']['infer_mean_ms']} / "
                 f"{r['stage_info']['detection']['infer_p95_ms']}",
-                r["loop_latency_s"]["p95"],
+                r["loop_latency_s"]["p95"], r["cpu_cores"],
                 "met" if (r["drop_ratio"] or 0) <= 0.01 and r["fps"] >= 29.5 else "NOT met"]
                for q, r in runs.items()]),
         "",
