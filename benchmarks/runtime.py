@@ -7,9 +7,9 @@
 3. Event latency on the shipped sample replayed in real time: from the capture of the frame
    that ends an action's segment to the action event (p50/p95).
 4. Memory: the shipped sample looped as fast as possible in a subprocess (`edge-app --replay
-   --loop`), RSS sampled from /proc; the hour is scaled down (see --rss-s).
+   --loop`), RSS sampled from /proc for --rss-s wall seconds (3600: an hour).
 
-    .venv/bin/python benchmarks/runtime.py [--seconds 20] [--rss-s 300] [--no-write]
+    .venv/bin/python benchmarks/runtime.py [--seconds 20] [--rss-s 3600] [--repeat 3] [--no-write]
 """
 
 from __future__ import annotations
@@ -110,6 +110,11 @@ def rss_run(seconds: float) -> dict[str, Any]:
             "rss_max_mb": max(m for _, m in samples), "stats": s, "stderr": err[-500:]}
 
 
+def met(r: dict[str, Any]) -> bool:
+    """The issue's target: the camera's 30 fps kept with at most 1 % of frames dropped."""
+    return bool((r["drop_ratio"] or 0) <= 0.01 and r["fps"] >= 29.5)
+
+
 def stage_rows(s: dict[str, Any]) -> list[list[object]]:
     return [[name, v["mean_ms"], v["p95_ms"], v["n"]] for name, v in s["stages"].items()]
 
@@ -143,6 +148,8 @@ def main() -> int:
                     help="replay speed for the latency run (1 = real time)")
     ap.add_argument("--queues", type=lambda t: [int(x) for x in t.split(",")], default=[4, 8],
                     help="capture queue sizes to try for the realtime run (first = default)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="realtime runs per queue size (the machine is shared: show the spread)")
     ap.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
     args = ap.parse_args()
     command = "python benchmarks/runtime.py " + " ".join(sys.argv[1:])
@@ -154,13 +161,14 @@ def main() -> int:
         cap = Path(tmp) / "bench640.mcap"
         n = make_capture(cap, args.seconds)
         log(f"capture: {n} frames 640x480 ({cap.stat().st_size / 2**20:.0f} MiB)")
-        runs = {}
-        for q in args.queues:
-            runs[q] = run_loop(f"replay:{cap}", True,
-                               {**perception, "source": {"queue_size": q}})
-            log(f"realtime, queue {q}: {runs[q]['fps']} fps, dropped {runs[q]['dropped']}/"
-                f"{runs[q]['captured']}")
-        rt = runs[args.queues[0]]
+        runs: list[tuple[int, dict[str, Any]]] = []
+        for rep in range(args.repeat):  # interleaved, so a busy minute hits every queue size
+            for q in args.queues:
+                r = run_loop(f"replay:{cap}", True, {**perception, "source": {"queue_size": q}})
+                runs.append((q, r))
+                log(f"realtime {rep + 1}/{args.repeat}, queue {q}: {r['fps']} fps, dropped "
+                    f"{r['dropped']}/{r['captured']}")
+        rt = runs[0][1]
         fast = run_loop(f"replay:{cap}", False, perception)
         log(f"as fast as possible: {fast['realtime_ratio']}x real time")
     lat = run_loop(f"replay:{sample_capture()}", True, speed=args.latency_speed)
@@ -207,10 +215,13 @@ def main() -> int:
                 f"{r['stage_info']['detection']['infer_mean_ms']} / "
                 f"{r['stage_info']['detection']['infer_p95_ms']}",
                 r["loop_latency_s"]["p95"], r["cpu_cores"],
-                "met" if (r["drop_ratio"] or 0) <= 0.01 and r["fps"] >= 29.5 else "NOT met"]
-               for q, r in runs.items()]),
+                "met" if met(r) else "NOT met"]
+               for q, r in runs]),
         "",
-        f"Stage times, queue {args.queues[0]}:",
+        f"Target met in {sum(met(r) for q, r in runs if q == args.queues[0])} of {args.repeat} "
+        f"runs with the default queue ({args.queues[0]}).",
+        "",
+        f"Stage times, queue {args.queues[0]}, first run:",
         "",
         table(["stage", "mean ms", "p95 ms", "n"], stage_rows(rt)),
         "",
@@ -252,7 +263,8 @@ def main() -> int:
              f"{lat_w['stages']['recognition']['p95_ms']} ms"],
             ["dropped", lat_w["dropped"]]]),
         "",
-        f"### 4. Memory over a looped replay ({args.rss_s:.0f} s wall, scaled down from an hour)",
+        f"### 4. Memory over a looped replay ({args.rss_s:.0f} s wall"
+        f"{'' if args.rss_s >= 3600 else ', scaled down from an hour'})",
         "",
         table(["figure", "value"], [
             ["stream time replayed", f"{rs['stream_s']:.0f} s ({rs['frames']} frames, "
