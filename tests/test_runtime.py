@@ -35,6 +35,20 @@ def test_latest_queue_drops_oldest_and_never_blocks_the_producer() -> None:
         LatestQueue(0)
 
 
+def test_latest_queue_wake_ends_a_wait_without_an_item() -> None:
+    q: LatestQueue[int] = LatestQueue(2)
+    threading.Timer(0.05, q.wake).start()
+    t = time.monotonic()
+    assert q.get(timeout=5.0) is None
+    assert time.monotonic() - t < 2.0  # woken, not timed out
+    q.wake()  # a wake with nobody waiting makes the next get return at once, once
+    assert q.get(timeout=5.0) is None
+    q.put(1)
+    q.wake()
+    assert q.get(timeout=5.0) == 1  # an item waiting is returned, wake or not
+    assert q.get(timeout=0.01) is None
+
+
 def test_latest_queue_lossless_mode_waits_for_room() -> None:
     q: LatestQueue[int] = LatestQueue(2)
     done = threading.Event()
