@@ -277,7 +277,8 @@ class Runtime:
         with contextlib.suppress(Exception):
             self.source.close()
         if self.deferred is not None:  # the backlog becomes events before the sinks close
-            if not self.deferred.close(self.drain_timeout_s):
+            finished = self.deferred.close(self.drain_timeout_s)
+            if not finished and self.deferred.error is None:  # (a crash was logged already)
                 log.error("recognition thread did not finish its backlog within %.1f s",
                           self.drain_timeout_s)
                 status = 1
