@@ -160,3 +160,44 @@ def test_results_keep_frame_order_and_events_are_not_repeated() -> None:
     done = d.results()
     assert [x.seq for x in done] == list(range(30))
     assert all([e.type for e in x.events] == ["action"] for x in done)  # not the inline one
+
+
+def test_a_hung_recogniser_stops_the_watchdog_pings(tmp_path: Path) -> None:
+    """The claim systemd's restart rests on: once the hung thread's backlog is full, the
+    processing thread waits and pings no more (WATCHDOG=1 every 0.1 s until then)."""
+    import os
+    import socket
+
+    from edge_app.notify import Notifier
+
+    release = threading.Event()
+
+    class Hung(Deferred):
+        def process(self, ctx: FrameContext) -> None:
+            release.wait(30.0)
+
+    path = tmp_path / "notify.sock"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.settimeout(0.05)
+    notifier = Notifier({"NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "200000",
+                         "WATCHDOG_PID": str(os.getpid())})
+    src = PacedSource(make_frames(600, skeletons=1, color=False, depth=False), 1 / 200)
+    rt = Runtime(src, [Hung("recognition")], [], notifier=notifier, drain_timeout_s=0.2)
+    th = threading.Thread(target=rt.run)
+    th.start()
+    pings: list[float] = []
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.5:
+        try:
+            if sock.recv(1024) == b"WATCHDOG=1":
+                pings.append(time.monotonic() - t0)
+        except TimeoutError:
+            pass
+    rt.stop()
+    release.set()
+    th.join(10.0)
+    sock.close()
+    assert not th.is_alive()
+    assert pings and pings[0] < 0.5  # pinging while the backlog fills (64 frames, 0.3 s)
+    assert pings[-1] < 1.5  # then silence: systemd would restart the service
