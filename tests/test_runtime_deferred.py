@@ -87,6 +87,7 @@ def test_deferred_stages_see_every_frame_in_order_off_the_processing_thread(
         "contact": n, "recognition": n, "monitor": n}
     assert s["stages"]["recognition"]["mean_ms"] >= 2.0  # its sleep is in its own timing
     assert s["event_latency_s"]["n"] == n // 5  # finish() actions carry no end time
+    assert 0 <= s["recognition_backlog_max"] <= 64
 
 
 def test_a_deferred_stage_error_is_counted_and_a_bug_stops_the_loop_keeping_events(

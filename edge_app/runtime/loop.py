@@ -309,6 +309,9 @@ class Runtime:
         summary = self.stats.summary()
         summary["health_notes"] = self.health_notes
         summary["stage_info"] = {s.name: s.info() for s in self.stages}
+        # how far the recognition thread fell behind at worst (frames; 64 = the processing
+        # thread had to wait for it)
+        summary["recognition_backlog_max"] = self.deferred.backlog_max if self.deferred else 0
         text = json.dumps(summary, indent=2) + "\n"
         if path == "-":
             print(text, end="")
