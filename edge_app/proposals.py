@@ -243,7 +243,8 @@ class CandidateMaker:
         if not due or not self._buf:
             return None
         times = np.array([b[0] for b in self._buf], np.int64)
-        speed = smoothed_speed(np.stack([b[2] for b in self._buf]), times)
+        buf_joints = np.stack([b[2] for b in self._buf])  # (T, J, 3), once for all windows
+        speed = smoothed_speed(buf_joints, times)
         spans: list[tuple[int, int, int, int]] = []
         segs: list[npt.NDArray[np.float32]] = []
         motion: list[tuple[float, float, float]] = []
@@ -256,7 +257,7 @@ class CandidateMaker:
                 span = (int(times[idx[0]]), int(times[idx[-1]]))
                 if any(sp[:2] == span for sp in spans):
                     continue  # another length trimmed to the same window
-            seg = np.stack([self._buf[i][2] for i in idx])
+            seg = buf_joints[idx]
             mo = motion_stats(seg)
             if mo[0] < MIN_EXTENT_M:
                 continue

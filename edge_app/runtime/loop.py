@@ -220,8 +220,7 @@ class Runtime:
         self._last_frame = frame
         self._captured.append((frame.t_ns, capture_ns))
         ctx = FrameContext(frame=frame, capture_ns=capture_ns, skeletons=frame.skeletons)
-        stages = self.inline if self.deferred is not None else self.stages
-        for stage in stages:
+        for stage in self.inline:  # the deferred ones get the frame from submit() below
             t = time.perf_counter()
             try:
                 stage.process(ctx)
@@ -282,9 +281,8 @@ class Runtime:
                 log.error("recognition thread did not finish its backlog within %.1f s",
                           self.drain_timeout_s)
                 status = 1
-            with contextlib.suppress(BaseException):
-                for done in self.deferred.results():
-                    self._apply(done)
+            with contextlib.suppress(BaseException):  # a crash was raised and logged already
+                self._drain()
         for stage in self.stages:  # pending detections become events before sinks close
             for ev in stage.finish(None):
                 self._emit(ev)
