@@ -78,8 +78,7 @@ class Runtime:
                  drain_timeout_s: float = 10.0, blas_threads: int | None = 1) -> None:
         self.source = source
         self.stages = list(stages)
-        self.inline = [s for s in self.stages if not getattr(s, "deferred", False)]
-        self.deferred_stages = [s for s in self.stages if getattr(s, "deferred", False)]
+        self.inline: list[Stage] = []  # split from self.stages when run() starts
         self.drain_timeout_s = drain_timeout_s
         self.blas_threads = blas_threads
         self.deferred: DeferredStages | None = None
@@ -179,8 +178,10 @@ class Runtime:
                     sink.close()
             raise
         queue: LatestQueue[tuple[Frame, int]] = LatestQueue(self.queue_size)
-        if self.deferred_stages:
-            self.deferred = DeferredStages(self.deferred_stages, wake=queue.wake)
+        self.inline = [s for s in self.stages if not getattr(s, "deferred", False)]
+        deferred = [s for s in self.stages if getattr(s, "deferred", False)]
+        if deferred:
+            self.deferred = DeferredStages(deferred, wake=queue.wake)
             self.deferred.start()
         self.capture = _Capture(self.source, queue, self.lossless)
         self.capture.start()
