@@ -60,7 +60,7 @@ events:
     tls: null                         # e.g. {ca_file: /etc/ssl/certs/ca.pem, cert_file: null, key_file: null, insecure: false}
     keepalive_s: 30
     outbox: /var/lib/edge-app/mqtt-outbox.sqlite   # events wait here while the broker is away
-    drain_timeout_s: 5.0              # at shutdown, wait this long for the outbox to empty
+    drain_timeout_s: 5.0              # at shutdown, wait this long for the outbox to empty (also while reconnecting)
 
 monitor:                  # example rules; omit the section for none
   state_file: /var/lib/edge-app/monitor-state.json   # survives restarts

@@ -90,7 +90,9 @@ class Subscriber:
                              clean_session=False)
         if auth:
             self.c.username_pw_set(auth["username"], auth["password"])
+        self.subscribed = threading.Event()  # set on SUBACK: from then on nothing is missed
         self.c.on_connect = lambda c, u, f, rc, p=None: c.subscribe(topic, qos=1)
+        self.c.on_subscribe = lambda c, u, mid, rcs, p=None: self.subscribed.set()
         self.c.on_message = self._on_message
         self.c.reconnect_delay_set(1, 2)
         self.c.connect_async("127.0.0.1", port, keepalive=5)
@@ -127,7 +129,7 @@ def _cfg(tmp_path: Path, port: int, **kw: object) -> MqttConfig:
 
 def test_broker_restart_mid_run_loses_nothing(broker: Broker, tmp_path: Path) -> None:
     sub = Subscriber(broker.port)
-    assert sub.wait(lambda: sub.c.is_connected(), 5)
+    assert sub.subscribed.wait(5)
     sink = MqttSink(_cfg(tmp_path, broker.port))
     sink.open()
     sent: list[str] = []
@@ -160,6 +162,33 @@ def test_broker_restart_mid_run_loses_nothing(broker: Broker, tmp_path: Path) ->
     assert status[0] == "online" and status[-1] == "offline"
 
 
+def test_close_while_the_broker_restarts_still_delivers(broker: Broker, tmp_path: Path) -> None:
+    """SIGTERM can arrive while paho is between reconnect attempts: close() waits for the
+    broker (up to drain_timeout_s) rather than leaving the events for the next start."""
+    sub = Subscriber(broker.port)
+    assert sub.subscribed.wait(5)
+    sink = MqttSink(_cfg(tmp_path, broker.port))
+    sink.open()
+    assert sub.wait(lambda: sink.health()["connected"], 5)
+    broker.stop()
+    assert sub.wait(lambda: not sink.health()["connected"], 5)
+    sent = []
+    for i in range(5):
+        ev = Event.new("action", label=f"b{i}", seq_start=i, seq_end=i)
+        sink.emit(ev)
+        sent.append(ev.id)
+    back = threading.Timer(1.0, broker.start)
+    back.start()
+    try:
+        assert not sink.health()["connected"]
+        sink.close()  # called while disconnected; the broker returns 1 s later
+        back.join()
+        assert sub.wait(lambda: set(sent) <= set(sub.ids()))
+    finally:
+        back.cancel()
+        sub.close()
+
+
 def test_events_wait_on_disk_across_an_app_restart(tmp_path: Path) -> None:
     b = Broker(tmp_path)  # not started: the broker is unreachable
     sink = MqttSink(_cfg(tmp_path, b.port, drain_timeout_s=0.5))
@@ -173,7 +202,7 @@ def test_events_wait_on_disk_across_an_app_restart(tmp_path: Path) -> None:
     b.start()
     try:
         sub = Subscriber(b.port)
-        assert sub.wait(lambda: sub.c.is_connected(), 5)
+        assert sub.subscribed.wait(5)
         again = MqttSink(_cfg(tmp_path, b.port))
         again.open()
         assert sub.wait(lambda: set(sent) <= set(sub.ids()))
@@ -207,6 +236,7 @@ def test_refused_password_degrades_with_a_health_error(tmp_path: Path) -> None:
         sink.close()  # returns promptly; the event stays in the outbox
         good = MqttSink(_cfg(tmp_path, b.port, username="robot", password="right"))
         sub = Subscriber(b.port, username="robot", password="right")
+        assert sub.subscribed.wait(5)
         good.open()
         assert sub.wait(lambda: len(sub.ids()) == 1)
         good.close()
@@ -250,7 +280,7 @@ def test_the_app_publishes_its_events_through_the_configured_broker(
                    f"    port: {broker.port}\n    client_id: robot-1\n"
                    f"    outbox: {tmp_path / 'outbox.sqlite'}\n")
     sub = Subscriber(broker.port)
-    assert sub.wait(lambda: sub.c.is_connected(), 5)
+    assert sub.subscribed.wait(5)
     events = tmp_path / "ev.jsonl"
     r = subprocess.run([sys.executable, "-m", "edge_app.cli", "run", "--source", "replay:",
                         "--frames", "200", "--config", str(cfg), "--events", str(events)],

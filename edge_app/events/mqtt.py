@@ -182,7 +182,10 @@ class MqttSink:
     def close(self) -> None:
         if self._db is None:
             return
-        if self._connected.is_set():
+        # Wait for delivery even while disconnected: a broker that is restarting usually comes
+        # back within paho's reconnect delay (1-5 s). Only a refusal (bad credentials) cannot
+        # heal by waiting. Whatever is left stays on disk for the next start.
+        if self.pending() and not self._refused_logged:
             self.drain(self.cfg.drain_timeout_s)
         left = self.pending()
         if left:
