@@ -64,6 +64,14 @@ class Skeleton:
 
     __hash__ = None  # type: ignore[assignment]
 
+    def joints_in(self, joint_set: str) -> npt.NDArray[np.float32]:
+        """Joints (J', 3) in ``joint_set`` (drivers.joints.adapt); the array itself if the same."""
+        if joint_set == self.joint_set:
+            return self.joints_m
+        from drivers.joints import adapt
+
+        return adapt(self.joints_m, self.joint_set, joint_set)
+
 
 @dataclass(frozen=True, eq=False)
 class Frame:

@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from drivers.joints import adapt
 from drivers.types import Frame
 from edge_app.proposals import (
     BACKGROUND,
@@ -73,8 +72,7 @@ def background_chunks(rec: Recording, chunk_s: float, min_s: float, joint_set: s
 
 
 def _joints(f: Frame, joint_set: str) -> npt.NDArray[np.float32]:
-    s = f.skeletons[0]
-    return s.joints_m if s.joint_set == joint_set else adapt(s.joints_m, s.joint_set, joint_set)
+    return f.skeletons[0].joints_in(joint_set)
 
 
 Fps = float | Callable[[Sample], float]

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from drivers.joints import adapt
 from drivers.types import Frame
 from edge_app.errors import SegmentError
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -227,9 +226,7 @@ class CandidateMaker:
         """The windows due at this frame, or None (none due, none with enough frames, or the
         person still in all of them)."""
         if frame.skeletons:
-            s = frame.skeletons[0]
-            joints = (s.joints_m if s.joint_set == self.model.joint_set
-                      else adapt(s.joints_m, s.joint_set, self.model.joint_set))
+            joints = frame.skeletons[0].joints_in(self.model.joint_set)
             self._buf.append((frame.t_ns, frame.seq, joints))
         while self._buf and frame.t_ns - self._buf[0][0] > max(self.lengths_ns):
             self._buf.popleft()

@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from drivers.joints import adapt
 from drivers.types import Frame
 from edge_app.errors import SegmentError
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -79,9 +78,7 @@ class RollingWindowSpotter:
         """Add a frame; yield detections that are final."""
         self._last_ns = frame.t_ns
         if frame.skeletons:
-            s = frame.skeletons[0]
-            joints = (s.joints_m if s.joint_set == self.model.joint_set
-                      else adapt(s.joints_m, s.joint_set, self.model.joint_set))
+            joints = frame.skeletons[0].joints_in(self.model.joint_set)
             self._buf.append((frame.t_ns, frame.seq, joints))
         while self._buf and frame.t_ns - self._buf[0][0] > self._horizon_ns:
             self._buf.popleft()
@@ -271,9 +268,7 @@ class ContactSegmenter:
 
     def push(self, frame: Frame) -> Iterator[Detection]:
         if frame.skeletons:
-            s = frame.skeletons[0]
-            joints = (s.joints_m if s.joint_set == self.model.joint_set
-                      else adapt(s.joints_m, s.joint_set, self.model.joint_set))
+            joints = frame.skeletons[0].joints_in(self.model.joint_set)
             self._buf.append((frame.t_ns, frame.seq, joints))
         horizon = max([self.default_ns, *self.length_ns.values()]) * 2
         while self._buf and frame.t_ns - self._buf[0][0] > horizon:

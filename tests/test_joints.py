@@ -135,3 +135,14 @@ def test_wrong_shape_and_unknown_set_are_clear() -> None:
         adapt(np.zeros((3, 14, 3)), "kard15")
     with pytest.raises(JointSetError, match="unknown joint set 'nope'; known: "):
         joint_names("nope")
+
+
+@given(skeletons())
+@fast
+def test_skeleton_joints_in_matches_adapt(sk: tuple[str, np.ndarray]) -> None:
+    from drivers.types import Skeleton
+
+    name, j = sk
+    s = Skeleton(0, name, j[0], np.ones(len(j[0]), np.float32))
+    assert s.joints_in(name) is s.joints_m  # same set: no copy
+    np.testing.assert_array_equal(s.joints_in(CANONICAL), adapt(j[0], name, CANONICAL))

@@ -158,11 +158,7 @@ class DetectionStage:
             return []
         from edge_app.objects import hand_regions
 
-        s = ctx.skeletons[0]
-        from drivers.joints import adapt
-
-        joints = (s.joints_m if s.joint_set == "canonical15"
-                  else adapt(s.joints_m, s.joint_set, "canonical15"))
+        joints = ctx.skeletons[0].joints_in("canonical15")
         regions = hand_regions(joints, "canonical15", f.intrinsics)
         if len(regions) < 2:
             return regions
