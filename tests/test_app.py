@@ -28,6 +28,8 @@ def test_replay_of_shipped_sample_shows_contact_and_drink(
     out = capsys.readouterr().out
     assert "224 frames" in out
     assert "contact start: cup" in out
+    # the detector calls the tilted cup a bowl at the mouth: it is the held cup, not a bowl
+    assert out.count("object seen:") == 1 and "object seen: cup" in out
     actions = [ln for ln in out.splitlines() if "(confidence" in ln]
     assert len(actions) == 1 and " drink " in actions[0] and "with cup" in actions[0]
 

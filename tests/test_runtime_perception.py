@@ -139,3 +139,46 @@ def test_aruco_tagged_pill_box_gives_a_contact_in_the_loop(tmp_path: Path) -> No
     assert got == [("contact_start", "pill_box"), ("contact_end", "pill_box")]
     assert stage.info()["markers_seen"] >= 4  # looked for every 0.1 s, not on every frame
     assert stage.info()["markers_seen"] <= 16
+
+
+def test_a_detection_taken_as_the_held_object_is_no_object_seen() -> None:
+    """The detector's results, scripted: cup, cup, then "bowl" at the hand while the cup is
+    held, then a real bowl on the table. The held cup's phantom bowl gives no object_seen (the
+    contact stage renames it) and does not hide the real bowl that comes after it."""
+    from drivers.types import Skeleton
+    from edge_app.contact import ContactDetector
+    from edge_app.detection.detector import Detection2D
+    from edge_app.runtime.perception import ContactStage, DetectionStage
+    from edge_app.runtime.stages import FrameContext
+
+    class Scripted:
+        def __init__(self, script: list[list[tuple[str, tuple[float, float, float, float]]]]
+                     ) -> None:
+            self.script = script
+            self.i = 0
+
+        def detect(self, img: np.ndarray) -> list[Detection2D]:
+            out = [Detection2D(label, 0.5, box) for label, box in self.script[self.i]]
+            self.i = min(self.i + 1, len(self.script) - 1)
+            return out
+
+    at_hand = ("cup", (300.0, 220.0, 340.0, 260.0))  # around pixel (320, 240), 2 m away
+    phantom = ("bowl", (300.0, 220.0, 340.0, 260.0))
+    table = ("bowl", (20.0, 400.0, 80.0, 450.0))  # far from the hand
+    script = [[at_hand]] * 4 + [[phantom]] * 3 + [[at_hand]] * 2 + [[table]] * 2
+    det = DetectionStage(Scripted(script), "scripted", rate_hz=1000.0, synchronous=True)
+    contact = ContactStage(ContactDetector(min_duration_s=0.05))
+    frames = _frames(np.zeros((480, 640, 3), np.uint8), len(script))
+    joints = np.full((15, 3), np.nan, np.float32)
+    joints[5] = joints[8] = (0.0, 0.0, 2.0)  # canonical15 wrists: on the object's centre
+    seen, starts = [], []
+    for f in frames:
+        ctx = FrameContext(frame=f, capture_ns=0, skeletons=(
+            Skeleton(0, "canonical15", joints, np.ones(15, np.float32)),))
+        det.process(ctx)
+        contact.process(ctx)
+        seen += [(f.seq, e.object) for e in ctx.events if e.type == "object_seen"]
+        starts += [e.object for e in ctx.events if e.type == "contact_start"]
+    assert seen == [(0, "cup"), (9, "bowl")]
+    assert starts and set(starts) == {"cup"}
+    assert contact.info()["held_renamed"] == 3

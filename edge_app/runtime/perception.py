@@ -56,7 +56,8 @@ class DetectionStage:
     when it is idle and at most ``rate_hz`` times a second (stream time); its result is picked
     up by a later frame (so the loop keeps the camera's pace on two cores). An ``object_seen``
     event is emitted when a class appears that was not seen in the last ``repeat_s`` seconds;
-    every frame's context carries the latest result."""
+    every frame's context carries the latest result. A detection the contact stage marks
+    ``held_as`` (the held cup called a bowl for a moment) does not count as seeing its class."""
 
     name = "detection"
 
@@ -75,6 +76,7 @@ class DetectionStage:
         self.join_timeout_s = join_timeout_s
         self._next_ns: int | None = None
         self._last: list[dict[str, Any]] = []
+        self._last_t_ns = 0
         self._seen: dict[str, int] = {}
         self._job: tuple[int, int, Any, list[tuple[int, int, int, int]]] | None = None
         self._result: tuple[int, int, list[dict[str, Any]]] | None = None
@@ -169,17 +171,20 @@ class DetectionStage:
 
     def _publish(self, ctx: FrameContext | None, t_ns: int, seq: int,
                  dets: list[dict[str, Any]]) -> list[Event]:
-        self._last = dets
-        out = []
+        for d in self._last:  # the previous result, as the later stages left it
+            if "held_as" not in d:
+                self._seen[d["label"]] = self._last_t_ns
+        self._last, self._last_t_ns = dets, t_ns
+        out: list[Event] = []
         for d in dets:
             last = self._seen.get(d["label"])
-            if last is None or t_ns - last > self.repeat_ns:
+            if (last is None or t_ns - last > self.repeat_ns) and d["label"] not in {
+                    e.object for e in out}:
                 fields: dict[str, Any] = dict(
                     object=d["label"], confidence=d["score"], t_start_ns=t_ns, t_end_ns=t_ns,
                     seq_start=seq, seq_end=seq, data={"box": d["box"], "model": self.model_name})
                 out.append(ctx.event("object_seen", **fields) if ctx is not None
                            else Event.new("object_seen", **fields))
-            self._seen[d["label"]] = t_ns
         return out
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
@@ -224,6 +229,7 @@ class ContactStage:
         self.marker_every_ns = int(marker_every_s * 1e9)
         self.starts = 0
         self.unplaced = 0
+        self.renamed = 0  # detections taken as the held object under another name
         self.markers_seen = 0
         self._last_t: int | None = None
         self._marker_t: int | None = None
@@ -242,11 +248,14 @@ class ContactStage:
             self.markers_seen += len(self._markers)
         return self._markers
 
-    def _observations(self, ctx: FrameContext) -> list[Any]:
+    def _observations(self, ctx: FrameContext
+                      ) -> tuple[list[Any], list[tuple[int, dict[str, Any]]]]:
+        """Observations, and (index in them, detection) for the detector's ones."""
         from edge_app.objects import lift_box
 
         f = ctx.frame
         obs = list(self.zones) + self._tagged(f)
+        lifted: list[tuple[int, dict[str, Any]]] = []
         if ctx.objects and f.depth_mm is not None and f.intrinsics is not None and (
                 f.color_bgr is None or f.color_bgr.shape[:2] == f.depth_mm.shape):
             for d in ctx.objects:
@@ -257,8 +266,9 @@ class ContactStage:
                 if o is None:
                     self.unplaced += 1
                 else:
+                    lifted.append((len(obs), d))
                     obs.append(o)
-        return obs
+        return obs, lifted
 
     def _emit(self, ctx: FrameContext | None, ev: Any, track: int | None) -> Event:
         fields: dict[str, Any] = dict(
@@ -272,12 +282,23 @@ class ContactStage:
     def process(self, ctx: FrameContext) -> None:
         s = ctx.skeletons[0] if ctx.skeletons else None
         self._last_t = ctx.frame.t_ns
-        obs = self._observations(ctx)
+        obs, lifted = self._observations(ctx)
         if s is not None:  # a held cup seen as a bowl for a moment stays the cup
             obs = self.detector.held_identity(s.joints_m, s.joint_set, obs)
+            for i, d in lifted:
+                if obs[i].name != d["label"]:
+                    self._held_as(ctx, d, obs[i].name)
         for ev in self.detector.update(ctx.frame.t_ns, s.joints_m if s else None,
                                        s.joint_set if s else "canonical15", obs):
             self._emit(ctx, ev, s.track_id if s else None)
+
+    def _held_as(self, ctx: FrameContext, d: dict[str, Any], name: str) -> None:
+        """Mark detection ``d`` as the held ``name`` and take back this frame's object_seen
+        for it: the robot must not hear of a bowl that is the cup at the person's mouth."""
+        d["held_as"] = name
+        self.renamed += 1
+        ctx.events[:] = [e for e in ctx.events if not (
+            e.type == "object_seen" and e.object == d["label"] and e.data.get("box") == d["box"])]
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         if self._last_t is None:
@@ -286,4 +307,5 @@ class ContactStage:
 
     def info(self) -> dict[str, Any]:
         return {"zones": len(self.zones), "tags": len(self.tags), "starts": self.starts,
+                "held_renamed": self.renamed,
                 "unplaced_objects": self.unplaced, "markers_seen": self.markers_seen}
