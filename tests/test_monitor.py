@@ -147,6 +147,7 @@ def test_monitor_alerts_become_events_in_the_loop(tmp_path: Path) -> None:
 
     class Tick:
         name = "clock"
+        deferred = True  # on the recognition thread, in step with the monitor that reads it
 
         def process(self, ctx: FrameContext) -> None:
             clock.t += 0.005
