@@ -146,7 +146,9 @@ def test_decode_skips_the_sort_only_when_it_cannot_matter(detector: ObjectDetect
             cls.append(class_ids[cols])
         b, s, c = (np.concatenate(boxes).astype(np.float32), np.concatenate(scores),
                    np.concatenate(cls))
-        keep = nanodet.batched_nms(b, s, c, 0.6)[:nanodet.MAX_DETECTIONS]
+        # max_keep: the full greedy run's prefix (test_nms_max_keep_is_the_full_runs_prefix);
+        # a full run over the ~10^5 candidates at threshold 0.001 would take a minute
+        keep = nanodet.batched_nms(b, s, c, 0.6, nanodet.MAX_DETECTIONS)
         return b[keep], s[keep], c[keep]
 
     x, _ = nanodet.preprocess(bgr(data.coffee()), 416)
@@ -160,6 +162,21 @@ def test_decode_skips_the_sort_only_when_it_cannot_matter(detector: ObjectDetect
             want = reference(levels, ids, threshold)
             for g, w in zip(got, want, strict=True):
                 np.testing.assert_array_equal(g, w)
+
+
+def test_nms_max_keep_is_the_full_runs_prefix() -> None:
+    rng = np.random.default_rng(7)
+    for n, classes in ((3000, 3), (500, 1), (40, 5), (0, 1)):
+        xy = rng.uniform(0, 400, (n, 2)).astype(np.float32)
+        wh = rng.uniform(5, 80, (n, 2)).astype(np.float32)
+        boxes = np.concatenate([xy, xy + wh], 1)
+        scores = rng.uniform(0, 1, n).astype(np.float32)
+        scores[: n // 10] = 0.5  # ties: the stable order must be kept
+        cls = rng.integers(0, classes, n).astype(np.intp)
+        full = nanodet.batched_nms(boxes, scores, cls, 0.6)
+        for k in (1, 10, 100, 10_000):
+            np.testing.assert_array_equal(
+                nanodet.batched_nms(boxes, scores, cls, 0.6, k), full[:k])
 
 
 def test_default_model_is_shipped_and_from_file_agrees(detector: ObjectDetector) -> None:

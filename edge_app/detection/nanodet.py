@@ -111,14 +111,16 @@ def decode(levels: Sequence[tuple[int, FloatArray, FloatArray]], size: int,
     boxes = np.concatenate(all_boxes).astype(np.float32)
     scores = np.concatenate(all_scores).astype(np.float32)
     cls_ids = np.concatenate(all_cls).astype(np.intp)
-    keep = batched_nms(boxes, scores, cls_ids, iou_threshold)[:MAX_DETECTIONS]
+    keep = batched_nms(boxes, scores, cls_ids, iou_threshold, MAX_DETECTIONS)
     return boxes[keep], scores[keep], cls_ids[keep]
 
 
 def batched_nms(boxes: FloatArray, scores: FloatArray, class_ids: npt.NDArray[np.intp],
-                iou_threshold: float) -> npt.NDArray[np.intp]:
+                iou_threshold: float, max_keep: int | None = None) -> npt.NDArray[np.intp]:
     """Indices kept by per-class greedy NMS, best score first (boxes of different classes are
-    shifted apart so one pass suppresses only within a class)."""
+    shifted apart so one pass suppresses only within a class). ``max_keep``: stop after that
+    many (greedy, so the same as the first ``max_keep`` of a full run, without its cost on
+    thousands of low-score candidates)."""
     if boxes.shape[0] == 0:
         return np.zeros(0, np.intp)
     offset = class_ids.astype(np.float32)[:, None] * (float(boxes.max()) + 1.0)
@@ -126,7 +128,7 @@ def batched_nms(boxes: FloatArray, scores: FloatArray, class_ids: npt.NDArray[np
     area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
     order = np.argsort(-scores, kind="stable")
     keep: list[int] = []
-    while order.size:
+    while order.size and (max_keep is None or len(keep) < max_keep):
         i = int(order[0])
         keep.append(i)
         rest = order[1:]
