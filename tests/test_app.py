@@ -58,6 +58,15 @@ def test_replay_of_cut_capture_warns_with_file_name(cli: Cli, tmp_path: Path,
     assert info["complete"] is False and 0 < info["frames"] < 949
 
 
+def test_replay_of_a_capture_cut_before_its_first_frame_fails(
+        cli: Cli, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(sample_capture().read_bytes()[:5000])
+    assert cli(["--replay", str(cut)]) == 1
+    err = capsys.readouterr().err
+    assert f"{cut} has no complete frame to replay" in err and "Traceback" not in err
+
+
 def test_replay_of_a_file_that_is_not_a_capture_fails_in_one_line(
         cli: Cli, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli(["--replay", "/etc/hostname"]) != 0

@@ -112,6 +112,11 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
               f"{s.events['action']} actions recognised, {s.events['alert']} alerts, "
               f"{s.dropped} dropped, processed in {summary['wall_s']:.2f} s "
               f"({summary['realtime_ratio']:.2g}× real time)", flush=True)
+    if status == 0 and s.frames == 0 and b.uri.startswith("replay:"):
+        from edge_app.errors import UsageError
+
+        raise UsageError(f"{b.uri.removeprefix('replay:')} has no complete frame to replay; "
+                         "see 'edge-app capture info' on it, or record it again")
     return status
 
 
