@@ -284,23 +284,40 @@ class OpenNI2Source(BaseSource):
                 img, t_us = _bgr(frame), int(frame.timestamp)
 
     def _close(self) -> None:
-        for name in ("_tracker", "_listener", "_color", "_depth"):
-            obj = getattr(self, name)
-            if obj is None:
-                continue
-            try:
-                if name in ("_color", "_depth"):
-                    obj.stop()
-                obj.close()
-            except Exception as exc:  # closing must go on; logged
-                log.warning("%s: closing the %s failed: %s", self.uri, name[1:], exc)
-            setattr(self, name, None)
+        for name in ("_tracker", "_listener"):
+            self._close_one(name)
+        # Stop both streams, give the driver's frame thread two frame periods to see it, then
+        # destroy: Debian's DummyDevice driver only flags its thread in stop(), and destroying
+        # the stream while that thread delivers a frame crashed libOpenNI2 in oniStreamDestroy
+        # (once in ~100-300 closes under load).
+        stopped = False
+        for stream in (self._color, self._depth):
+            if stream is not None:
+                try:
+                    stream.stop()
+                    stopped = True
+                except Exception as exc:  # closing must go on; logged
+                    log.warning("%s: stopping a stream failed: %s", self.uri, exc)
+        if stopped:
+            time.sleep(2.0 / max(int(self._color_fps), 1))
+        for name in ("_color", "_depth"):
+            self._close_one(name)
         if self._device is not None:
             try:
                 self._device.close()
             except Exception as exc:  # closing must go on; logged
                 log.warning("%s: closing the device failed: %s", self.uri, exc)
             self._device = None
+
+    def _close_one(self, name: str) -> None:
+        obj = getattr(self, name)
+        if obj is None:
+            return
+        try:
+            obj.close()
+        except Exception as exc:  # closing must go on; logged
+            log.warning("%s: closing the %s failed: %s", self.uri, name[1:], exc)
+        setattr(self, name, None)
 
 
 def _best(modes: list[Any], preferred_format: Any) -> Any:
