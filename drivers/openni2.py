@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import os
 import threading
 import time
 from collections.abc import Iterator
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
 # Nominal PrimeSense Carmine/Xtion depth field of view, used when a device reports none
 # (Debian's DummyDevice does not implement the FOV properties).
 NOMINAL_FOV_DEG = (58.0, 45.0)
+STOP_WAIT_S = 0.5  # longest wait at close for the driver's stream threads to end
 _SERIAL_PROPERTY = 3  # ONI_DEVICE_PROPERTY_SERIAL_NUMBER
 _NO_DEVICE_HINT = ("checked OpenNI2's device list: USB vendors 1d27 PrimeSense, 2bc5 Orbbec; "
                    "run 'edge-app devices' to see what is on USB; is the udev rule "
@@ -78,6 +80,7 @@ class OpenNI2Source(BaseSource):
         self._unplugged = threading.Event()
         self._frames_in_file = 0
         self._color_fps = 30
+        self._stream_threads: set[int] = set()
 
     # -- open -----------------------------------------------------------------------------
     def _open(self) -> None:
@@ -120,10 +123,12 @@ class OpenNI2Source(BaseSource):
         if self.is_file and dev.playback is not None:
             dev.playback.set_repeat_enabled(False)
             self._frames_in_file = int(self._depth.get_number_of_frames())
+        before = _thread_ids()
         self._depth.start()
         if self._color is not None:
             self._color.start()
             self._color_fps = int(self._color.get_video_mode().fps)
+        self._stream_threads = _thread_ids() - before  # the driver's, if it starts any
         self.intrinsics = self._intrinsics()
         if not self.is_file:
             self._listen_for_unplug(oni, info.uri)
@@ -286,10 +291,11 @@ class OpenNI2Source(BaseSource):
     def _close(self) -> None:
         for name in ("_tracker", "_listener"):
             self._close_one(name)
-        # Stop both streams, give the driver's frame thread two frame periods to see it, then
-        # destroy: Debian's DummyDevice driver only flags its thread in stop(), and destroying
-        # the stream while that thread delivers a frame crashed libOpenNI2 in oniStreamDestroy
-        # (once in ~100-300 closes under load).
+        # Stop both streams, wait for the threads their start() made to end, then destroy:
+        # Debian's DummyDevice driver only flags its frame thread in stop() (it ends 20-30 ms
+        # later, longer under load), and destroying the stream before then is a use-after-free
+        # in that thread (a segfault once in ~100-300 closes under load). Bounded: a driver
+        # whose threads outlive stop() costs STOP_WAIT_S per close.
         stopped = False
         for stream in (self._color, self._depth):
             if stream is not None:
@@ -298,8 +304,9 @@ class OpenNI2Source(BaseSource):
                     stopped = True
                 except Exception as exc:  # closing must go on; logged
                     log.warning("%s: stopping a stream failed: %s", self.uri, exc)
-        if stopped:
-            time.sleep(2.0 / max(int(self._color_fps), 1))
+        deadline = time.monotonic() + STOP_WAIT_S
+        while stopped and self._stream_threads & _thread_ids() and time.monotonic() < deadline:
+            time.sleep(0.005)
         for name in ("_color", "_depth"):
             self._close_one(name)
         if self._device is not None:
@@ -318,6 +325,14 @@ class OpenNI2Source(BaseSource):
         except Exception as exc:  # closing must go on; logged
             log.warning("%s: closing the %s failed: %s", self.uri, name[1:], exc)
         setattr(self, name, None)
+
+
+def _thread_ids() -> set[int]:
+    """This process's OS thread ids (Linux /proc; empty elsewhere: no wait)."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
 
 
 def _best(modes: list[Any], preferred_format: Any) -> Any:
