@@ -295,6 +295,8 @@ class ContactStage:
     def _held_as(self, ctx: FrameContext, d: dict[str, Any], name: str) -> None:
         """Mark detection ``d`` as the held ``name`` and take back this frame's object_seen
         for it: the robot must not hear of a bowl that is the cup at the person's mouth."""
+        if "held_as" in d:  # the same result again on a later frame: counted already
+            return
         d["held_as"] = name
         self.renamed += 1
         ctx.events[:] = [e for e in ctx.events if not (
