@@ -194,7 +194,21 @@ def markdown(res: dict[str, Any], command: str) -> str:
                   f"{v} {pct(a)}" + (" (the same)" if abs(a - res[n]["grid"]["scores"][v]) < 1e-9
                                      else f" (table: {pct(res[n]['grid']['scores'][v])})")
                   for v, a in res[n]["check"].items()) for n in names) + ".", ""]
-    lines += [f"Load average of this shared machine during the run: {res['load']}.", ""]
+    lines += [f"Load average of this shared machine (1/5/15 min, at the start and end of the "
+              f"run that wrote this): {res['load']}.", ""]
+    rows = []
+    for n in names:
+        g, a = res[n]["grid"]["scores"], res[n]["auto"]["accuracy"]
+        top, ej = max(g.values()), g["eigenjoints"]
+        tilt = res[n]["person_tilt_auto"]["accuracy"]
+        rows.append([n, pct(a), f"{pct(top)} ({'met' if a >= top - 0.01 - 1e-9 else 'missed'})",
+                     f"{pct(ej)} ({'met' if a >= ej - 1e-9 else 'missed'})",
+                     f"{pct(tilt)} (−{100 * (a - tilt):.2f} points: "
+                     f"{'met' if a - tilt <= 0.02 + 1e-9 else 'missed'})"])
+    lines += ["Against the issue's targets (`auto` ≥ the best of the 28 single variants − 1 point, "
+              "never below eigenjoints; tilted within 2 points of untilted):", "",
+              table(["dataset", "auto %", "best single %", "eigenjoints %",
+                     "auto, per-person tilt %"], rows), ""]
     for n in names:
         g = res[n]["grid"]["scores"]
         rows = [[c, *[pct(g[c + t]) for t in TOGGLES]] for c in CHANNEL_SETS]
@@ -256,6 +270,17 @@ def markdown(res: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def footer(res: dict[str, Any]) -> str:
+    """Wall time of the timed steps (an interrupted run resumed with --resume keeps them)."""
+    names = [d[0] for d in DATASETS]
+    timed_s = sum(res[n]["grid"]["wall_s"] + res[n]["auto"]["wall_s"]
+                  + res[n]["person_tilt_auto"]["wall_s"] for n in names)
+    timed_s += sum(c["wall_s"] for c in res["cost"].values())
+    return (f"Timed steps (grids, `auto` evaluations, cost) took {timed_s / 60:.0f} min wall in "
+            f"all; the run that wrote this section took {res['total_wall_s'] / 60:.0f} min "
+            "(steps already in benchmarks/home.json are kept by --resume).\n")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--imported", type=Path, default=None,
@@ -270,7 +295,7 @@ def main() -> int:
     if args.markdown_only:
         res = json.loads((args.out / "home.json").read_text())
         text = markdown(res, args.markdown_only)
-        text += f"Total benchmark wall time {res['total_wall_s'] / 60:.0f} min.\n"
+        text += footer(res)
         write_section("home", text, args.out / "RESULTS.md")
         print(text)
         return 0
@@ -303,8 +328,7 @@ def main() -> int:
     res["load"] = ", ".join(f"{x:.1f}" for x in (*load0, *os.getloadavg()))
     res["total_wall_s"] = res.get("total_wall_s", 0.0) + time.perf_counter() - t0
     step.path.write_text(json.dumps(res, indent=1) + "\n")
-    text = markdown(res, command)
-    text += f"Total benchmark wall time {res['total_wall_s'] / 60:.0f} min.\n"
+    text = markdown(res, command) + footer(res)
     write_section("home", text, args.out / "RESULTS.md")
     print(text)
     return 0
