@@ -44,7 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks.common import ROOT, log, stamp, table, write_section
 
 
-def make_capture(path: Path, seconds: float, fps: float = 30.0) -> int:
+def make_capture(path: Path, seconds: float, fps: float = 30.0,
+                 encoding: str = "protobuf") -> int:
     import cv2
     import skimage.data
 
@@ -60,7 +61,8 @@ def make_capture(path: Path, seconds: float, fps: float = 30.0) -> int:
     t0 = 1_700_000_000_000_000_000
     period = int(1e9 / fps)
     rng = np.random.default_rng(0)
-    with CaptureWriter(path, color_format="jpeg", jpeg_quality=85) as w:
+    with CaptureWriter(path, color_format="jpeg", jpeg_quality=85,
+                       encoding=encoding) as w:  # type: ignore[arg-type]
         for i in range(n):
             shift = int(8 * np.sin(i / 15))  # the person sways a little
             c = np.roll(color, shift, axis=1)
@@ -601,11 +603,17 @@ def main() -> int:
     cap = tmp / "bench640.mcap"
     n = make_capture(cap, args.seconds)
     log(f"capture: {n} frames 640x480 ({cap.stat().st_size / 2**20:.0f} MiB)")
+    # the code before the protobuf encoding (issue 16) reads only JSON captures: it replays the
+    # same frames in the format it knew, so 'before' includes the old decoding cost
+    cap_json = tmp / "bench640_json.mcap"
+    if before:
+        make_capture(cap_json, args.seconds, encoding="json")
     runs: list[tuple[str, dict[str, Any]]] = []
     for rep in range(args.repeat):  # interleaved, so a busy minute hits every variant
         for name, v in variants.items():
             extra = {**perception, **v.get("extra", {})}
-            r = child_run({"uri": f"replay:{cap}", "realtime": True, "extra": extra,
+            src = cap_json if v.get("tree") else cap
+            r = child_run({"uri": f"replay:{src}", "realtime": True, "extra": extra,
                            "tree": v.get("tree"), "opencv_untouched": v.get("opencv_untouched",
                                                                             False)})
             runs.append((name, r))
@@ -620,7 +628,8 @@ def main() -> int:
         "detection at 10 Hz",
         "",
         f"{args.seconds:.0f} s capture (scikit-image astronaut on a 2 m depth plane, JPEG color, "
-        "no recorded skeletons); latest-wins capture queue of 4 frames. Each run is a fresh "
+        "no recorded skeletons; protobuf, and JSON for the checkout before, which reads only "
+        "JSON); latest-wins capture queue of 4 frames. Each run is a fresh "
         "process; the variants run interleaved (" + ", ".join(variants) + ") so that a busy "
         "minute of this shared machine hits them alike. **CPU cores**: the process's user + "
         "system time over the run's wall time (2 cores = 2.0); CPU ms / frame: the same per "
@@ -699,14 +708,16 @@ def main() -> int:
                    "out; nested functions overlap).", ""]
         for name in (["before"] if before else []) + ["after"]:
             raw = tmp / f"profile-{name.replace(' ', '_')}.txt"
-            r = child_run({"uri": f"replay:{cap}", "realtime": True, "extra": perception,
+            src = cap_json if variants[name].get("tree") else cap
+            r = child_run({"uri": f"replay:{src}", "realtime": True, "extra": perception,
                            "tree": variants[name].get("tree"), "profile": str(raw)})
             prof_md += [f"{name}: {r['cpu_cores']} CPU cores, {r['fps']} fps, load "
                         f"{r['load_1min']}", "",
                         table(["thread", "CPU cores", "busy samples", "on its stack"],
                               profile_summary(raw, r["threads_cores"])), ""]
             log(f"profile {name}: done")
-    fast = {name: child_run({"uri": f"replay:{cap}", "realtime": False, "extra": perception,
+    fast = {name: child_run({"uri": f"replay:{cap_json if variants[name].get('tree') else cap}",
+                             "realtime": False, "extra": perception,
                              "tree": variants[name].get("tree")})
             for name in (["before"] if before else []) + ["after"]}
     log(f"as fast as possible: {fast['after']['realtime_ratio']}x real time")
