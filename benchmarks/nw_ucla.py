@@ -33,6 +33,7 @@ from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition import variants as V
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Result, Sample, cross_dataset, run_protocol, splits
+from edge_app.recognition.selection import chooser
 
 DEFAULT_VARIANTS = ("eigenjoints", "nf+td+co", "best")
 JOINT_SETS = ("native", "canonical15")
@@ -40,15 +41,21 @@ Folds = list[tuple[list[int], list[int]]]
 
 
 def evaluate(samples: list[Sample], folds: Folds, variant: str, joint_set: str,
-             cache: dict[str, Any]) -> Result:
-    """One fit/test of ``variant`` (descriptors cached by sample id in ``cache``)."""
+             cache: dict[str, Any], group: str = "subject") -> Result:
+    """One fit/test of ``variant`` (descriptors cached by sample id in ``cache``); ``auto``
+    chooses inside each fold's training samples, its inner folds holding out one ``group``
+    (subject, or view for cross-view), as ``edge-app evaluate`` does."""
+    if variant == V.AUTO:
+        return run_protocol(samples, folds, None, "ALL", variant,
+                            choose=chooser(joint_set, hold_out=group))
     return run_protocol(samples, folds, lambda: V.make_classifier(variant, joint_set), "ALL",
                         variant, cache=cache)
 
 
 def cell(r: Result) -> dict[str, Any]:
     return {"accuracy": r.accuracy, "n_train": r.n_train, "n_test": r.n_test,
-            "labels": r.labels, "confusion": r.confusion}
+            "labels": r.labels, "confusion": r.confusion,
+            "chosen": [f["chosen_variant"] for f in r.folds]}
 
 
 def within(nw: Path, variants: list[str]) -> dict[str, Any]:
@@ -62,7 +69,8 @@ def within(nw: Path, variants: list[str]) -> dict[str, Any]:
             cache: dict[str, Any] = {}
             for protocol, f in folds.items():
                 t0 = time.perf_counter()
-                r = evaluate(samples, f, variant, js, cache)
+                r = evaluate(samples, f, variant, js, cache,
+                             "view" if protocol == "cross-view" else "subject")
                 out.setdefault(joints, {}).setdefault(variant, {})[protocol] = {
                     **cell(r), "seconds": time.perf_counter() - t0}
                 log(f"  NW-UCLA {protocol} {js} {variant}: {100 * r.accuracy:.1f}% "
@@ -150,6 +158,11 @@ def markdown(res: dict[str, Any], command: str) -> str:
     leaked = (acc * n + imp["copies"]) / (n + imp["copies"])
     target = ("`auto` is not among the variants run" if "auto" not in variants else
               f"`auto` {100 * w['native']['auto']['cross-view']['accuracy']:.1f}%")
+    if "auto" in variants:
+        lines += ["`auto` chose (inner folds: leave-one-view-out over views 1, 2 for "
+                  "cross-view, leave-one-subject-out for the others): " + "; ".join(
+                      f"{p}, {j}: `{', '.join(w[j]['auto'][p].get('chosen', []))}`"
+                      for j in JOINT_SETS for p in ("cross-view", "cross-subject")), ""]
     lines += [f"Target: cross-view ≥ 85 % with `auto` — {target}; the best variant run here "
               f"(`{best_cv}`) reaches {100 * acc:.1f}%. (Had the {imp['copies']} copied clips been "
               "kept in the test, each would be recognised exactly — its twin is in training, "

@@ -241,6 +241,21 @@ def test_cli_cross_view(cli: Cli, nw_ucla: Imported, tmp_path: Path,
     assert "training views 1" in capsys.readouterr().out
 
 
+def test_cli_cross_view_auto_chooses_by_leave_one_view_out(cli: Cli, nw_ucla: Imported,
+                                                          tmp_path: Path) -> None:
+    _, ds = nw_ucla
+    out = tmp_path / "cv.json"
+    assert cli(["evaluate", str(ds.root), "--protocol", "cross-view",
+                "--classes", "sit_down,stand_up", "--variant", "auto", "--json", str(out),
+                "--no-progress"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["options"]["variants"]["auto"]["inner_folds"] == "leave-one-view-out"
+    (r,) = doc["results"]
+    (fold,) = r["folds"]
+    assert fold["inner_hold_out"] == "view" and fold["inner_subjects"] == ["1", "2"]
+    assert r["chosen_variant"] == fold["chosen_variant"]  # one fold: the choice itself
+
+
 def test_cross_view_refused_without_a_view_column(cli: Cli, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     _write(tmp_path / "plain", ["", "", "", ""])

@@ -117,6 +117,46 @@ def test_inner_selection_never_sees_a_test_subject() -> None:
     assert doc["n_test"] == len(samples)
 
 
+def test_cross_view_selection_holds_out_views_and_never_the_test_view() -> None:
+    # four people each filmed by cameras 1-3: auto on the cross-view split chooses by
+    # leave-one-VIEW-out over the training views, so the test camera is never seen
+    base = synthetic(n_subjects=4, reps=1)
+    samples = [replace(s, id=f"{s.id}_v{v}", view=str(v)) for s in base for v in (1, 2, 3)]
+    ((train, test),) = splits(samples, "cross-view")
+    assert {samples[i].view for i in test} == {"3"}
+    inner = S.chooser("canonical15", candidates=["co", "td"], frames=(), n_components=16,
+                      hold_out="view")
+    res = run_protocol(samples, [(train, test)], None, "ALL", "auto", choose=inner)
+    (fold,) = res.folds
+    assert fold["inner_hold_out"] == "view"
+    assert fold["inner_subjects"] == ["1", "2"]  # the inner folds: views 1 and 2
+    sel = S.select_variant([samples[i] for i in train], "canonical15", candidates=["co"],
+                           frames=(), n_components=16, hold_out="view")
+    # one inner fold per training view: view 1 tests against view 2's rows and back
+    want = S.inner_scores([samples[i] for i in train], "canonical15", ["co"], 16,
+                          hold_out="view")["co"]
+    assert sel.scores["co"] == want and sel.subjects == ("1", "2")
+    with pytest.raises(UsageError, match="use 'subject' or 'view'"):
+        S.select_variant(samples, "canonical15", hold_out="episode")
+
+
+def test_run_protocol_reports_progress_per_sequence() -> None:
+    samples = synthetic(n_subjects=3, reps=2)
+    folds = splits(samples, "loso")
+    total, done = 0, 0
+
+    def progress(more: int, n: int) -> None:
+        nonlocal total, done
+        total += more
+        done += n
+        assert done <= total
+
+    run_protocol(samples, folds, partial(make_classifier, "co", "canonical15", n_components=16),
+                 "ALL", "co", progress=progress)
+    # every sequence described once (the cache), every sequence classified once (LOSO)
+    assert total == done == 2 * len(samples)
+
+
 def test_choice_rule_ties_and_frames() -> None:
     assert S._best({"a": 0.9, "b": 0.95, "c": 0.95}) == "b"  # ties: the earlier candidate
     assert S.with_frames("nf+td+co/fcc0.5/body/mirror", 30) == "nf+td+co/fcc0.5/n30/body/mirror"

@@ -135,9 +135,25 @@ def run(args: argparse.Namespace) -> int:
     samples, joint_set, identity, shared, shared_folds = _load(args, protocol)
     results: list[Result] = []
     jobs = [(c, v) for c in (args.classes or ["ALL"]) for v in variants]
+    # auto's inner folds: the held-out condition of the protocol (an unseen camera for
+    # cross-view: leave-one-view-out over the training views; else an unseen person)
+    inner = "view" if protocol == "cross-view" else "subject"
     caches: dict[str, dict[str, Any]] = {v: {} for v in variants}
-    bar = tqdm(total=0, disable=args.no_progress or not sys.stderr.isatty(), unit="fold",
-               desc="evaluate")
+    bar = tqdm(total=0, disable=args.no_progress or not sys.stderr.isatty(), unit="seq",
+               desc="evaluate")  # sequences described + sequences classified, all folds
+
+    def progress(more: int, done: int) -> None:
+        if more:
+            bar.total = (bar.total or 0) + more
+            bar.refresh()
+        if done:
+            bar.update(done)
+    n_folds, folds_done = 0, 0
+
+    def on_fold() -> None:
+        nonlocal folds_done
+        folds_done += 1
+        bar.set_postfix_str(f"{folds_done}/{n_folds} folds done")
     for classes, variant in jobs:
         name, subset = select_classes(samples, classes)
         if shared is not None:  # cross-dataset: the tested dataset's samples test
@@ -147,15 +163,17 @@ def run(args: argparse.Namespace) -> int:
         else:
             folds = splits(subset, protocol, args.train_subjects, args.train_episodes,
                            args.train_views)
-        bar.total = (bar.total or 0) + len(folds)
-        bar.refresh()
+        n_folds += len(folds)
+        bar.set_postfix_str(f"{variant}, fold {folds_done + 1}/{n_folds}"
+                            + (": choosing the variant" if variant == AUTO else ""))
         opts = {"n_components": args.n_components, "search": args.search}
         res = run_protocol(subset, folds,
                            None if variant == AUTO else
                            partial(make_classifier, variant, joint_set, **opts),
-                           name, variant, on_fold=lambda: bar.update(1), cache=caches[variant],
+                           name, variant, on_fold=on_fold, cache=caches[variant], progress=progress,
                            object_cue=args.object_cue,
-                           choose=chooser(joint_set, **opts) if variant == AUTO else None)
+                           choose=chooser(joint_set, hold_out=inner, **opts)
+                           if variant == AUTO else None)
         results.append(res)
     bar.close()
     if shared is not None:
@@ -184,7 +202,8 @@ def run(args: argparse.Namespace) -> int:
                                if protocol == "cross-view" else None),
                "train_on": args.train_on, "search": args.search,
                "classifier": {**CLASSIFIER, "n_components": args.n_components},
-               "variants": {v: {"candidates": list(GRID)} if v == AUTO else
+               "variants": {v: {"candidates": list(GRID), "inner_folds": f"leave-one-{inner}-out"}
+                            if v == AUTO else
                             variant_config(v).to_json() for v in variants}}
     if args.json:
         doc: dict[str, Any] = {"dataset": str(identity[0]["name"]), "protocol": protocol,

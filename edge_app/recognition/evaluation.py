@@ -253,18 +253,30 @@ def confusion_matrix(true: Sequence[str], pred: Sequence[str], labels: Sequence[
     return m.tolist()
 
 
+Progress = Callable[[int, int], None]
+"""``progress(more_total, done)``: ``more_total`` sequences of work announced, ``done`` finished
+(a terminal bar grows its total and advances; see ``edge-app evaluate``)."""
+
+
 def describe_all(samples: Sequence[Sample], model: Any,
                  cache: dict[str, npt.NDArray[np.float32]] | None = None,
-                 mirrored: bool = False) -> list[npt.NDArray[np.float32]]:
+                 mirrored: bool = False,
+                 progress: Progress | None = None) -> list[npt.NDArray[np.float32]]:
     """Descriptors of every sample under ``model``'s features (they do not depend on the split);
     ``cache`` (sample id → descriptors) is filled and reused; ``mirrored``: of the samples'
     left/right mirror images (cached as ``id#mirrored``). A sample that cannot be described (too
-    few tracked frames, a joint lost throughout) is an error naming its sequence."""
+    few tracked frames, a joint lost throughout) is an error naming its sequence. ``progress``
+    hears of each sequence described (cached ones are no work)."""
     cache = {} if cache is None else cache
     out = []
+    if progress:
+        progress(sum((f"{s.id}#mirrored" if mirrored else s.id) not in cache for s in samples),
+                 0)
     for s in samples:
         key = f"{s.id}#mirrored" if mirrored else s.id
         if key not in cache:
+            if progress:
+                progress(0, 1)
             try:
                 cache[key] = model.describe(mirror(s.joints, model.joint_set) if mirrored
                                             else s.joints)
@@ -315,18 +327,20 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
                  make_model: Callable[[], Any] | None, classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
                  cache: dict[str, npt.NDArray[np.float32]] | None = None,
-                 object_cue: str = "none", choose: Choose | None = None) -> Result:
+                 object_cue: str = "none", choose: Choose | None = None,
+                 progress: Progress | None = None) -> Result:
     """Fit a new model per fold and pool the test predictions of all folds. Models learn
     object-action pairs from the training annotations; ``object_cue`` sets what they are told
     at test time (see ``cue_objects``). A model with ``mirror`` also trains on the mirror
     images. ``choose`` (``--variant auto``) picks each fold's variant from that fold's training
-    samples alone, instead of ``make_model``."""
+    samples alone, instead of ``make_model``. ``on_fold`` hears of each fold done,
+    ``progress`` of each sequence described and each test sequence classified."""
     parse_object_cue(object_cue)
     cache = {} if cache is None else cache
     if choose is None:
         if make_model is None:
             raise UsageError("run_protocol needs make_model or choose")
-        describe_all(samples, make_model(), cache)  # every sample, so bad data fails early
+        describe_all(samples, make_model(), cache, progress=progress)  # bad data fails early
     annotated = any(s.object is not None for s in samples)
     caches: dict[str, dict[str, npt.NDArray[np.float32]]] = {}
     true: list[str] = []
@@ -343,11 +357,12 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
             name, factory, info = choose([samples[i] for i in train])
         vcache = caches.setdefault(name, {} if choose else cache)
         model = factory()
-        descs = describe_all(samples, model, vcache)
+        descs = describe_all(samples, model, vcache, progress=progress)
         train_descs = [descs[i] for i in train]
         rows = list(train)
         if getattr(model, "mirror", False):
-            train_descs += describe_all([samples[i] for i in train], model, vcache, True)
+            train_descs += describe_all([samples[i] for i in train], model, vcache, True,
+                                        progress=progress)
             rows += rows
         model.fit_descriptors(
             train_descs, [samples[i].label for i in rows],
@@ -362,7 +377,16 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
                           "their samples count as misclassified", stacklevel=2)
         if test:
             objects = cue_objects([samples[i] for i in test], object_cue, seed=len(pred))
-            scores = model.scores_from_descriptors([descs[i] for i in test], objects)
+            if progress:
+                progress(len(test), 0)
+            parts = []
+            for k in range(0, len(test), 32):  # rows are independent: chunks for progress
+                chunk = test[k:k + 32]
+                parts.append(model.scores_from_descriptors(
+                    [descs[i] for i in chunk], None if objects is None else objects[k:k + 32]))
+                if progress:
+                    progress(0, len(chunk))
+            scores = np.concatenate(parts)
             pred.extend(str(x) for x in model.classes_[np.argmin(scores, axis=1)])
             true.extend(samples[i].label for i in test)
             ids.extend(samples[i].id for i in test)

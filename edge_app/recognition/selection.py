@@ -68,16 +68,17 @@ class Selection:
     variant: str
     inner_accuracy: float
     scores: dict[str, float]  # candidate → pooled inner leave-one-subject-out accuracy
-    subjects: tuple[str, ...]  # the training set's subjects: the inner folds
+    subjects: tuple[str, ...]  # the training set's subjects (or views): the inner folds
     n_samples: int
     seconds: float
     note: str = ""
+    hold_out: str = "subject"  # what an inner fold holds out: "subject", or "view" (cross-view)
 
     def to_json(self) -> dict[str, Any]:
         return {"chosen_variant": self.variant, "inner_accuracy": self.inner_accuracy,
                 "inner_scores": self.scores, "inner_subjects": list(self.subjects),
-                "n_samples": self.n_samples, "seconds": round(self.seconds, 2),
-                "note": self.note}
+                "inner_hold_out": self.hold_out, "n_samples": self.n_samples,
+                "seconds": round(self.seconds, 2), "note": self.note}
 
 
 # -- the linear structure of the descriptor -------------------------------------------------
@@ -235,17 +236,20 @@ class _Group:
 
 def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
                  n_components: int = 128,
-                 progress: Callable[[str], None] | None = None) -> dict[str, float]:
+                 progress: Callable[[str], None] | None = None,
+                 hold_out: str = "subject") -> dict[str, float]:
     """Pooled leave-one-subject-out accuracy of each candidate over these samples' subjects
-    (every sample is tested once, by a model fitted on the other subjects' samples)."""
-    subjects = sorted({s.subject for s in samples}, key=lambda x: (len(x), x))
+    (every sample is tested once, by a model fitted on the other subjects' samples);
+    ``hold_out="view"``: leave-one-view-out over their cameras instead."""
+    _check_hold_out(hold_out)
+    subjects = sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x))
     if len(subjects) < 2:
-        raise UsageError(f"inner leave-one-subject-out needs 2 subjects; these samples have "
+        raise UsageError(f"inner leave-one-{hold_out}-out needs 2 {hold_out}s; these samples have "
                          f"{len(subjects)}")
     n_joints = len(joint_names(joint_set))
     classes = sorted({s.label for s in samples})
     label_code = np.array([classes.index(s.label) for s in samples], np.intp)
-    subj_code = np.array([subjects.index(s.subject) for s in samples], np.intp)
+    subj_code = np.array([subjects.index(getattr(s, hold_out)) for s in samples], np.intp)
     groups: dict[str, _Group] = {}
     scores: dict[str, float] = {}
     for name in candidates:
@@ -266,6 +270,11 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
         if progress:
             progress(f"{name}: inner LOSO {100 * scores[name]:.1f}%")
     return scores
+
+
+def _check_hold_out(hold_out: str) -> None:
+    if hold_out not in ("subject", "view"):
+        raise UsageError(f"inner folds by {hold_out!r}; use 'subject' or 'view'")
 
 
 def _check_map(sample: Sample, joint_set: str, prep: FeatureConfig, rows: _Rows) -> None:
@@ -323,27 +332,32 @@ def _loso(group: _Group, cfg: FeatureConfig, mirrored: bool, subjects: Sequence[
 def select_variant(samples: Sequence[Sample], joint_set: str,
                    candidates: Sequence[str] = GRID, frames: Sequence[int] = FRAMES,
                    n_components: int | None = None,
-                   progress: Callable[[str], None] | None = None) -> Selection:
+                   progress: Callable[[str], None] | None = None,
+                   hold_out: str = "subject") -> Selection:
     """The candidate with the best inner leave-one-subject-out accuracy on ``samples`` (a
     training set; pass nothing of its test subjects), then the winner at each of ``frames``
-    frames per segment. One subject: ``DEFAULT``, with a note."""
+    frames per segment. One subject: ``DEFAULT``, with a note. ``hold_out="view"`` (the
+    cross-view protocol, whose test is an unseen camera): leave-one-view-out over the training
+    views instead."""
     t0 = time.perf_counter()
     k = CLASSIFIER["n_components"] if n_components is None else n_components
     if CLASSIFIER["normalisation"] != "block":
         raise UsageError("auto selection supports block normalisation only")
-    subjects = tuple(sorted({s.subject for s in samples}, key=lambda x: (len(x), x)))
+    _check_hold_out(hold_out)
+    subjects = tuple(sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x)))
     if len(subjects) < 2:
         return Selection(DEFAULT, float("nan"), {}, subjects, len(samples),
                          time.perf_counter() - t0,
-                         note=f"{len(subjects)} subject: no inner folds; {DEFAULT} used")
-    scores = inner_scores(samples, joint_set, candidates, k, progress)
+                         note=f"{len(subjects)} {hold_out}: no inner folds; {DEFAULT} used",
+                         hold_out=hold_out)
+    scores = inner_scores(samples, joint_set, candidates, k, progress, hold_out)
     first = _best(scores)
     more = [with_frames(first, n) for n in frames]
     scores.update(inner_scores(samples, joint_set, [m for m in more if m not in scores], k,
-                               progress))
+                               progress, hold_out))
     best = _best(scores)
     return Selection(best, scores[best], scores, subjects, len(samples),
-                     time.perf_counter() - t0)
+                     time.perf_counter() - t0, hold_out=hold_out)
 
 
 def _best(scores: dict[str, float]) -> str:
@@ -353,14 +367,16 @@ def _best(scores: dict[str, float]) -> str:
 
 
 def chooser(joint_set: str, candidates: Sequence[str] = GRID, frames: Sequence[int] = FRAMES,
-            progress: Callable[[str], None] | None = None, **classifier: Any
+            progress: Callable[[str], None] | None = None, hold_out: str = "subject",
+            **classifier: Any
             ) -> Callable[[list[Sample]], tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]]:
     """``run_protocol``'s ``choose`` for ``auto``: each fold's training samples → (chosen
-    variant, its model factory with ``classifier`` options, the selection's details)."""
+    variant, its model factory with ``classifier`` options, the selection's details);
+    ``hold_out``: what the inner folds hold out (see ``select_variant``)."""
 
     def choose(train: list[Sample]) -> tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]:
         sel = select_variant(train, joint_set, candidates, frames,
-                             classifier.get("n_components"), progress)
+                             classifier.get("n_components"), progress, hold_out)
         return sel.variant, partial(make_classifier, sel.variant, joint_set, **classifier), \
             sel.to_json()
 
