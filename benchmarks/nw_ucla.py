@@ -224,7 +224,8 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
     args = ap.parse_args()
     for v in args.variants:
-        V.variant_config(v)  # unknown names fail before any work
+        if v != V.AUTO:
+            V.variant_config(v)  # unknown names fail before any work
     command = " ".join(["python benchmarks/nw_ucla.py", *sys.argv[1:]])
     warnings.simplefilter("ignore")
     t_start = time.perf_counter()
