@@ -153,6 +153,24 @@ def test_slow_processing_drops_frames_but_never_blocks_capture() -> None:
     assert time.monotonic() - t < n / 30 * 3  # not n * 0.1 s
 
 
+def test_run_gives_signal_handlers_back_unless_final() -> None:
+    """In-process callers keep SIGTERM/SIGINT after a run (a test runner's timeout can still
+    stop them); the command line's final run leaves them ignored while the process exits."""
+    import signal
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    assert Runtime(ListSource(make_frames(3, skeletons=0)), [Recorder("r")], []).run() == 0
+    assert {s: signal.getsignal(s) for s in before} == before
+    try:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        rt = Runtime(ListSource(make_frames(3, skeletons=0)), [Recorder("r")], [])
+        assert rt.run(final=True) == 0
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
 def test_a_source_that_dies_is_reported_as_health_and_events_are_kept(tmp_path: Path) -> None:
     events = tmp_path / "ev.jsonl"
     src = PacedSource(make_frames(30, skeletons=0), 0.001, fail_after=20)

@@ -103,7 +103,7 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
         for note in b.notes:
             print(f"note: {note}", flush=True)
     with _ReplayProgress(rt, b.uri, enabled=talk and rt.lossless):
-        status = rt.run()
+        status = rt.run(final=True)
     s = rt.stats
     span = summary_span(s.stream_t0_ns, s.stream_t1_ns)
     summary = s.summary()
@@ -112,7 +112,8 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
               f"{s.events['action']} actions recognised, {s.events['alert']} alerts, "
               f"{s.dropped} dropped, processed in {summary['wall_s']:.2f} s "
               f"({summary['realtime_ratio']:.2g}× real time)", flush=True)
-    if status == 0 and s.frames == 0 and b.uri.startswith("replay:"):
+    if status == 0 and s.frames == 0 and b.uri.startswith("replay:") \
+            and not rt.stop_event.is_set():  # stopped (SIGTERM) before its first frame: fine
         from edge_app.errors import UsageError
 
         raise UsageError(f"{b.uri.removeprefix('replay:')} has no complete frame to replay; "

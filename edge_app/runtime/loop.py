@@ -160,7 +160,10 @@ class Runtime:
                          device_id=f.device_id if f else "", data=data)
 
     # -- the loop -----------------------------------------------------------------------------
-    def run(self) -> int:
+    def run(self, *, final: bool = False) -> int:
+        """Run until the source ends or stop(); SIGTERM/SIGINT stop it (main thread only).
+        After the run the previous handlers are back, unless ``final`` (the process exits
+        next: the command line), where they stay ignored."""
         handlers: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
@@ -175,10 +178,11 @@ class Runtime:
                     _opencv_threads(self.opencv_threads):
                 return self._run()
         finally:
-            # Every event is flushed by now and the process is about to exit: a late SIGTERM
-            # (systemd stopping us as we finish) must not turn a clean end into "killed".
+            # final: every event is flushed by now and the process is about to exit, so a late
+            # SIGTERM (systemd stopping us as we finish) must not turn a clean end into
+            # "killed". Otherwise (a library caller, tests) its own handlers come back.
             for sig, h in handlers.items():
-                signal.signal(sig, signal.SIG_IGN if h is signal.SIG_DFL else h)
+                signal.signal(sig, signal.SIG_IGN if final and h is signal.SIG_DFL else h)
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         log.info("signal %d: stopping", signum)
