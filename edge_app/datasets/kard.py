@@ -9,11 +9,10 @@ not mirrored (the right shoulder already has the smaller x), so the optical fram
 from __future__ import annotations
 
 import re
-import tarfile
-from collections.abc import Iterator
 from pathlib import Path
 
 from drivers.skeleton_dataset import SequenceInfo
+from edge_app.datasets.archive import ArchiveLayout, open_source
 from edge_app.datasets.common import (
     load_frames,
     open_writer,
@@ -39,43 +38,14 @@ _EXPECT = (f"the KARD folder (with {ARCHIVE}), the archive itself, or an unpacke
            "aAA_sSS_eEE_realworld.txt")
 
 
-def _from_tar(path: Path) -> Iterator[tuple[str, bytes]]:
-    """(file name, bytes) of every member; read in archive order (xz cannot seek cheaply)."""
-    try:
-        with tarfile.open(path, "r:*") as tar:
-            for member in tar:
-                if member.isfile():
-                    f = tar.extractfile(member)
-                    if f is not None:
-                        yield Path(member.name).name, f.read()
-    except (tarfile.TarError, EOFError, OSError) as exc:
-        raise ImportFormatError(f"{path}: not a readable tar archive ({exc}); expected "
-                                f"{_EXPECT}") from None
-
-
-def _from_folder(folder: Path) -> Iterator[tuple[str, bytes]]:
-    for path in sorted(folder.glob("a??_s??_e??_realworld.txt")):
-        yield path.name, path.read_bytes()
-
-
-def _open_source(src: Path) -> tuple[str, Iterator[tuple[str, bytes]]]:
-    if not src.exists():
-        raise ImportFormatError(f"{src}: no such file or folder; expected {_EXPECT}")
-    if src.is_file():
-        return str(src), _from_tar(src)
-    for folder in (src, src / "kard_realworld"):
-        if folder.is_dir() and any(folder.glob("a??_s??_e??_realworld.txt")):
-            return str(folder), _from_folder(folder)
-    if (src / ARCHIVE).is_file():
-        return str(src / ARCHIVE), _from_tar(src / ARCHIVE)
-    raise ImportFormatError(f"{src}: neither {ARCHIVE} nor aAA_sSS_eEE_realworld.txt files "
-                            f"(looked in {src} and {src / 'kard_realworld'}); expected {_EXPECT}")
+_LAYOUT = ArchiveLayout(ARCHIVE, "kard_realworld", "a??_s??_e??_realworld.txt",
+                        "aAA_sSS_eEE_realworld.txt", _EXPECT)
 
 
 def import_kard(src: Path, dest: Path, progress: bool = True) -> ImportReport:
     """Import the 540 sequences into ``dest``."""
     dest = Path(dest)
-    where, members = _open_source(Path(src))
+    where, members = open_source(Path(src), _LAYOUT)
     report = ImportReport("kard", dest)
     parsed = {}
     for name, data in track(members, "kard", progress, total=N_FILES):

@@ -19,9 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import tarfile
 from collections import Counter
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.skeleton_dataset import SequenceInfo
+from edge_app.datasets.archive import ArchiveLayout, open_source
 from edge_app.datasets.common import open_writer, to_optical, track, unpadded, zero_frames
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
@@ -61,37 +60,8 @@ class Clip:
     raw: npt.NDArray[np.float64]
 
 
-def _from_tar(path: Path) -> Iterator[tuple[str, bytes]]:
-    """(file name, bytes) of every member; read in archive order (xz cannot seek cheaply)."""
-    try:
-        with tarfile.open(path, "r:*") as tar:
-            for member in tar:
-                if member.isfile():
-                    f = tar.extractfile(member)
-                    if f is not None:
-                        yield Path(member.name).name, f.read()
-    except (tarfile.TarError, EOFError, OSError) as exc:
-        raise ImportFormatError(f"{path}: not a readable tar archive ({exc}); expected "
-                                f"{_EXPECT}") from None
-
-
-def _from_folder(folder: Path) -> Iterator[tuple[str, bytes]]:
-    for path in sorted(folder.glob("*.json")):
-        yield path.name, path.read_bytes()
-
-
-def _open_source(src: Path) -> tuple[str, Iterator[tuple[str, bytes]]]:
-    if not src.exists():
-        raise ImportFormatError(f"{src}: no such file or folder; expected {_EXPECT}")
-    if src.is_file():
-        return str(src), _from_tar(src)
-    for folder in (src, src / FOLDER):
-        if folder.is_dir() and any(folder.glob("a??_s??_e??_v??.json")):
-            return str(folder), _from_folder(folder)
-    if (src / ARCHIVE).is_file():
-        return str(src / ARCHIVE), _from_tar(src / ARCHIVE)
-    raise ImportFormatError(f"{src}: neither {ARCHIVE} nor aAA_sSS_eEE_vVV.json files (looked "
-                            f"in {src} and {src / FOLDER}); expected {_EXPECT}")
+_LAYOUT = ArchiveLayout(ARCHIVE, FOLDER, "a??_s??_e??_v??.json", "aAA_sSS_eEE_vVV.json",
+                        _EXPECT, files="*.json")
 
 
 def _parse(where: str, name: str, data: bytes, report: ImportReport) -> Clip | None:
@@ -184,7 +154,7 @@ def clean(clip: Clip, report: ImportReport) -> npt.NDArray[np.float64] | None:
 def import_nw_ucla(src: Path, dest: Path, progress: bool = True) -> ImportReport:
     """Import the clips of every view into ``dest`` (labels: action names; view column 1-3)."""
     dest = Path(dest)
-    where, members = _open_source(Path(src))
+    where, members = open_source(Path(src), _LAYOUT)
     report = ImportReport("nw-ucla", dest)
     clips = []
     n_json = 0
