@@ -25,7 +25,7 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -99,13 +99,9 @@ def write_costs(frames: list[Any], path: Path, encoding: str, color_format: str,
 
 def decode_costs(path: Path, repeat: int) -> dict[str, float]:
     from drivers.capture_codec import color_of, depth_of, parse, skeletons_of
-    from drivers.replay import CaptureReader, _Scan, _scan_messages
+    from drivers.replay import CaptureReader, CaptureRecords
 
-    def scan() -> Iterator[tuple[Any, Any]]:
-        with path.open("rb") as f:
-            yield from _scan_messages(_Scan(path, path.stat().st_size), f)
-
-    raw = [(c.topic, c.message_encoding, m.data) for c, m in scan()]
+    raw = [(r.topic, r.spec.message_encoding, r.data) for r in CaptureRecords(path)]
     n = sum(t == "/frame" for t, _, _ in raw)
 
     def part(topic: str, fn: Callable[[Any], object]) -> Callable[[], None]:
@@ -116,7 +112,7 @@ def decode_costs(path: Path, repeat: int) -> dict[str, float]:
                 fn(parse(topic, d, e))
         return run
 
-    out = {"container": cpu_ms_per(n, lambda: sum(1 for _ in scan()), repeat),
+    out = {"container": cpu_ms_per(n, lambda: sum(1 for _ in CaptureRecords(path)), repeat),
            "depth": cpu_ms_per(n, part("/camera/depth", depth_of), repeat),
            "skeletons": cpu_ms_per(n, part("/skeletons", skeletons_of), repeat),
            "color": cpu_ms_per(n, part("/camera/color", color_of), repeat),
