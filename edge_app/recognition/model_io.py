@@ -30,9 +30,11 @@ ARRAYS = ("projection", "offset", "train", "class_starts")
 
 @dataclass(frozen=True)
 class ModelState:
-    """What a model file holds: the arrays of :data:`ARRAYS`, the estimator's parameters
+    """What a model file holds: the arrays of :data:`ARRAYS` (and optional ones, e.g. the
+    stream model's ``stream_*``), the estimator's parameters
     (features as JSON), joint set, classes, mean training length per class (frames), the
-    learned extras (``train_durations_s``, ``n_background``, ``proposal_scorer``), the
+    learned extras (``train_durations_s``, ``n_background``, ``proposal_scorer``,
+    ``stream_model``), the
     object → actions pairs, the training description and, once loaded, the whole metadata."""
 
     arrays: dict[str, npt.NDArray[Any]]
@@ -107,7 +109,7 @@ def load(path: str | os.PathLike[str], expect_joint_set: str | None = None) -> M
                                f"the skeletons here are {expect_joint_set!r}; use a model "
                                f"trained on {expect_joint_set!r}")
     try:
-        return ModelState(arrays={k: arrays[k] for k in ARRAYS}, params=dict(meta["params"]),
+        return ModelState(arrays=dict(arrays), params=dict(meta["params"]),
                           joint_set=str(meta["joint_set"]),
                           classes=[str(c) for c in meta["classes"]],
                           train_lengths=dict(meta.get("train_lengths", {})),

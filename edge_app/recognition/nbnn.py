@@ -21,6 +21,7 @@ from edge_app.recognition import model_io
 from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe
 from edge_app.recognition.scorer import ProposalScorer
 from edge_app.recognition.search import ClassSearch, make_search
+from edge_app.recognition.stream_model import StreamModel
 
 FloatArray = npt.NDArray[np.float32]
 NORMALISATIONS = ("block", "zscore", "minmax", "none")
@@ -41,7 +42,8 @@ class NBNNClassifier:
     ``train_``/``class_starts_``, ``train_lengths_`` (mean frames per class),
     ``train_durations_s_`` (mean seconds per action, when fit was given frame rates; the
     spotters size their windows from it), ``object_actions_`` (object → actions seen with it),
-    ``proposal_scorer_`` (the window scorer of the proposal spotter, or None) and
+    ``proposal_scorer_`` (the window scorer of the proposal spotter, or None),
+    ``stream_model_`` (the frame pools and decoder of the decoding spotter, or None) and
     ``n_train_segments_``/``n_background_``. ``meta_``: the metadata of a loaded file.
     """
 
@@ -83,12 +85,14 @@ class NBNNClassifier:
     # -- fitting ----------------------------------------------------------------------------
     def fit(self, segments: Sequence[npt.ArrayLike], labels: Sequence[str],
             objects: Sequence[str | None] | None = None, *, fps: Rates | None = None,
-            proposal_scorer: ProposalScorer | None = None) -> NBNNClassifier:
+            proposal_scorer: ProposalScorer | None = None,
+            stream_model: StreamModel | None = None) -> NBNNClassifier:
         """Fit on segments (T, J, 3) with labels; ``objects`` (the manipulated object of each
         segment, "none" for none, None for unknown) teaches which objects go with which
         actions; ``fps`` (one rate or one per segment) teaches each action's mean duration;
         ``proposal_scorer``: the window scorer trained for this model (by
-        ``edge_app.spotting.training``), kept with it."""
+        ``edge_app.spotting.training``) and ``stream_model`` (the decoding spotter's, by
+        ``edge_app.spotting.stream_training``), kept with it."""
         cfg = self._validate()
         if len(segments) != len(labels):
             raise UsageError(f"{len(segments)} segments but {len(labels)} labels")
@@ -97,7 +101,8 @@ class NBNNClassifier:
         descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
         return self.fit_descriptors(descs, labels,
                                     lengths=[np.asarray(s).shape[0] for s in segments],
-                                    objects=objects, fps=fps, proposal_scorer=proposal_scorer)
+                                    objects=objects, fps=fps, proposal_scorer=proposal_scorer,
+                                    stream_model=stream_model)
 
     def describe(self, segment: npt.ArrayLike) -> FloatArray:
         """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
@@ -108,7 +113,8 @@ class NBNNClassifier:
                         lengths: Sequence[int] | None = None,
                         objects: Sequence[str | None] | None = None, *,
                         fps: Rates | None = None,
-                        proposal_scorer: ProposalScorer | None = None) -> NBNNClassifier:
+                        proposal_scorer: ProposalScorer | None = None,
+                        stream_model: StreamModel | None = None) -> NBNNClassifier:
         """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
         so evaluations compute them once per variant); the rest as :meth:`fit`."""
         cfg = self._validate()
@@ -147,6 +153,7 @@ class NBNNClassifier:
         self.train_durations_s_ = self._durations(lens, lab_arr, classes, fps)
         self.n_background_ = int(np.sum([str(lab).startswith("_") for lab in labels]))
         self.proposal_scorer_ = proposal_scorer
+        self.stream_model_ = stream_model
         self.meta_: dict[str, Any] = {}
         self.object_actions_: dict[str, list[str]] = {}
         if objects is not None:
@@ -318,9 +325,15 @@ class NBNNClassifier:
                                    "n_background": self.n_background_}
         if self.proposal_scorer_ is not None:
             learned["proposal_scorer"] = self.proposal_scorer_.to_json()
+        arrays: dict[str, npt.NDArray[Any]] = {
+            "projection": self.projection_, "offset": self.offset_, "train": self.train_,
+            "class_starts": self.class_starts_}
+        stream: StreamModel | None = getattr(self, "stream_model_", None)
+        if stream is not None:
+            stream_arrays, learned["stream_model"] = stream.to_file()
+            arrays.update(stream_arrays)
         state = model_io.ModelState(
-            arrays={"projection": self.projection_, "offset": self.offset_,
-                    "train": self.train_, "class_starts": self.class_starts_},
+            arrays=arrays,
             params=params, joint_set=self.joint_set, classes=[str(c) for c in self.classes_],
             train_lengths=self.train_lengths_, n_train_segments=self.n_train_segments_,
             learned=learned, object_actions=self.object_actions_, training=training or {})
@@ -360,6 +373,12 @@ class NBNNClassifier:
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFormatError(f"{path}: its proposal scorer is unreadable ({exc}); "
                                    "retrain the model with 'edge-app train'") from None
+        stream = learned.get("stream_model")  # absent in files from before the decoding spotter
+        try:
+            self.stream_model_ = (StreamModel.from_file(state.arrays, stream)
+                                  if stream is not None else None)
+        except ModelFormatError as exc:
+            raise ModelFormatError(f"{path}: {exc}") from None
         self.object_actions_ = {str(k): [str(a) for a in v]
                                 for k, v in state.object_actions.items()}
         self.meta_ = state.meta

@@ -3,6 +3,7 @@
 ``ExactSearch``: one BLAS matrix product per query chunk (memory bounded by ``max_elems``) and a
 per-class minimum with ``np.minimum.reduceat`` over class-sorted training rows.
 ``FlannSearch``: one ``cv2.flann`` KD-tree forest per class (approximate).
+``HnswSearch``: one ``hnswlib`` graph per class (approximate; ``ExactSearch`` is its reference).
 """
 
 from __future__ import annotations
@@ -83,13 +84,49 @@ class FlannSearch:
         return np.stack(cols, axis=1).astype(np.float32)
 
 
+class HnswSearch:
+    """Approximate search: a hierarchical navigable small-world graph per class (hnswlib, L2).
+    ``m``: links per node, ``ef_construction``/``ef``: candidate lists when building/searching
+    (larger: closer to exact, slower). Built single-threaded and with a fixed seed, so the same
+    data gives the same index; queries run on one thread (the loop's other core tracks)."""
+
+    def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp], m: int = 16,
+                 ef_construction: int = 100, ef: int = 32) -> None:
+        import hnswlib
+
+        bounds = [*np.asarray(starts).tolist(), data.shape[0]]
+        self._indexes = []
+        for lo, hi in itertools.pairwise(bounds):
+            part = np.ascontiguousarray(data[lo:hi], dtype=np.float32)
+            index = hnswlib.Index(space="l2", dim=part.shape[1])
+            index.init_index(max_elements=max(1, part.shape[0]), M=m,
+                             ef_construction=ef_construction, random_seed=0)
+            index.set_num_threads(1)
+            index.add_items(part, np.arange(part.shape[0]))
+            index.set_ef(max(ef, 1))
+            self._indexes.append(index)
+
+    def min_sq_dist(self, queries: FloatArray) -> FloatArray:
+        q = np.ascontiguousarray(queries, dtype=np.float32)
+        out = np.empty((q.shape[0], len(self._indexes)), np.float32)
+        for k, index in enumerate(self._indexes):
+            _, dist = index.knn_query(q, k=1, num_threads=1)
+            out[:, k] = dist[:, 0]  # hnswlib's "l2" space is the squared distance
+        return out
+
+
+SEARCHES = ("exact", "flann", "hnsw")
+
+
 def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
                 **options: int) -> ClassSearch:
     if kind == "exact":
         return ExactSearch(data, starts)
     if kind == "flann":
         return FlannSearch(data, starts, **options)
-    raise ValueError(f"search={kind!r}; allowed: exact, flann")
+    if kind == "hnsw":
+        return HnswSearch(data, starts, **options)
+    raise ValueError(f"search={kind!r}; allowed: {', '.join(SEARCHES)}")
 
 
 # Training-set size (rows) above which FLANN is faster than exact search for a 20-frame query on

@@ -31,11 +31,15 @@ class StreamScore:
     n_detections: int
     n_ground_truth: int
     per_iou: dict[str, float] = field(default_factory=dict)
+    per_class: dict[str, dict[str, float]] = field(default_factory=dict)
+    latency_max_s: float = float("nan")
 
     def to_json(self) -> dict[str, Any]:
         return {"precision": self.precision, "recall": self.recall, "f1": self.f1,
-                "latency_s": self.latency_s, "n_detections": self.n_detections,
-                "n_ground_truth": self.n_ground_truth, "f1_at_iou": self.per_iou}
+                "latency_s": self.latency_s, "latency_max_s": self.latency_max_s,
+                "n_detections": self.n_detections,
+                "n_ground_truth": self.n_ground_truth, "f1_at_iou": self.per_iou,
+                "per_class": self.per_class}
 
 
 def interval_iou(a: tuple[int, int], b: tuple[int, int]) -> float:
@@ -86,7 +90,9 @@ def spot_recording(ds: SkeletonDataset, seq_id: str, make_spotter: Callable[[], 
 def score(results: Sequence[tuple[list[SpottedAction], list[Segment]]], fps: float,
           theta: float = 0.5) -> StreamScore:
     """Pool detections and ground truth over recordings."""
-    def at(th: float) -> tuple[int, int, int, list[float]]:
+    counts: dict[str, list[int]] = {}  # label -> [tp, detections, ground truth] at theta
+
+    def at(th: float, per_class: bool = False) -> tuple[int, int, int, list[float]]:
         tp = n_det = n_gt = 0
         lat: list[float] = []
         for dets, segs in results:
@@ -97,6 +103,13 @@ def score(results: Sequence[tuple[list[SpottedAction], list[Segment]]], fps: flo
             n_det += len(d)
             n_gt += len(t)
             lat += [dets[i].t_emit_ns / 1e9 - (segs[j].end / fps) for i, j in pairs]
+            if per_class:
+                for x in d:
+                    counts.setdefault(x[0], [0, 0, 0])[1] += 1
+                for g in t:
+                    counts.setdefault(g[0], [0, 0, 0])[2] += 1
+                for i, _ in pairs:
+                    counts[d[i][0]][0] += 1
         return tp, n_det, n_gt, lat
 
     def f1(tp: int, n_det: int, n_gt: int) -> tuple[float, float, float]:
@@ -104,10 +117,15 @@ def score(results: Sequence[tuple[list[SpottedAction], list[Segment]]], fps: flo
         r = tp / n_gt if n_gt else 0.0
         return p, r, (2 * p * r / (p + r) if p + r else 0.0)
 
-    tp, n_det, n_gt, lat = at(theta)
+    tp, n_det, n_gt, lat = at(theta, per_class=True)
     p, r, f = f1(tp, n_det, n_gt)
     per = {f"{th:.1f}": round(f1(*at(th)[:3])[2], 4) for th in (0.1, 0.3, 0.5, 0.7)}
-    return StreamScore(p, r, f, float(np.mean(lat)) if lat else float("nan"), n_det, n_gt, per)
+    classes = {k: dict(zip(("precision", "recall", "f1"),
+                           (round(v, 4) for v in f1(*c)), strict=True))
+               | {"n_detections": c[1], "n_ground_truth": c[2]}
+               for k, c in sorted(counts.items())}
+    return StreamScore(p, r, f, float(np.mean(lat)) if lat else float("nan"), n_det, n_gt, per,
+                       classes, float(np.max(lat)) if lat else float("nan"))
 
 
 def recordings(ds: SkeletonDataset) -> dict[str, list[Segment]]:

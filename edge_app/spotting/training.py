@@ -109,12 +109,19 @@ def fit_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample
 def _windows(model: NBNNClassifier, rec: Recording, lengths_s: Sequence[float], stride_s: float
              ) -> tuple[list[tuple[int, int, int, int]], npt.NDArray[np.float64],
                         npt.NDArray[np.intp]]:
-    """Every window of a recording as the online spotter sees it: spans, features, labels."""
+    return windows_of(model, rec.frames, lengths_s, stride_s)
+
+
+def windows_of(model: NBNNClassifier, frames: Sequence[Frame], lengths_s: Sequence[float],
+               stride_s: float) -> tuple[list[tuple[int, int, int, int]],
+                                         npt.NDArray[np.float64], npt.NDArray[np.intp]]:
+    """Every window of a stream as the online spotter sees it: spans, features, best action
+    index."""
     maker = CandidateMaker(model, lengths_s, stride_s)
     classes = [str(c) for c in model.classes_]
     spans: list[tuple[int, int, int, int]] = []
     xs, labs = [], []
-    for f in rec.frames:
+    for f in frames:
         win = maker.push(f)
         if win is None:
             continue

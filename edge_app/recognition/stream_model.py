@@ -1,0 +1,255 @@
+"""The frame model a trained recogniser may carry for spotting actions in a stream
+(``edge_app.spotting.decoding``): per-frame descriptors (``frame_features``) projected by block
+normalisation + PCA, one nearest-neighbour pool of training frames per action and one for the
+background, and the decoder's settings.
+
+A frame's cost for class c is its squared distance to the nearest training frame of c (the
+frame-level half of NBNN); a segment's evidence for c is the sum over its frames of
+(background cost − c's cost), which the decoder reads from running sums: one search per frame,
+whatever the number of candidate segments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from edge_app.errors import ModelFormatError, UsageError
+from edge_app.recognition.frame_features import FrameFeatureConfig
+from edge_app.recognition.search import SEARCHES, ClassSearch, make_search
+
+BACKGROUND = "_background"
+FloatArray = npt.NDArray[np.float32]
+ARRAY_NAMES = ("projection", "offset", "train", "class_starts")
+
+
+@dataclass(frozen=True)
+class Duration:
+    """An action's duration model: log-normal (mean ``mu`` and deviation ``sd`` of ln seconds),
+    allowed between ``lo_s`` and ``hi_s``."""
+
+    mu: float
+    sd: float
+    lo_s: float
+    hi_s: float
+
+    def log_prob(self, seconds: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Unnormalised log density (−½ z²), −inf outside [lo_s, hi_s]."""
+        s = np.maximum(seconds, 1e-6)
+        z = (np.log(s) - self.mu) / self.sd
+        out: npt.NDArray[np.float64] = np.where((s >= self.lo_s) & (s <= self.hi_s),
+                                                -0.5 * z * z, -np.inf)
+        return out
+
+    @classmethod
+    def fit(cls, seconds: list[float], sd_floor: float = 0.3, widen: float = 1.5) -> Duration:
+        """From training durations: their log mean and deviation (at least ``sd_floor``),
+        allowed from the shortest / ``widen`` to the longest × ``widen``."""
+        v = np.log(np.maximum(np.asarray(seconds, float), 1e-3))
+        return cls(float(v.mean()), float(max(v.std(), sd_floor)),
+                   float(min(seconds) / widen), float(max(seconds) * widen))
+
+
+@dataclass(frozen=True)
+class DecoderParams:
+    """The decoder's settings: ``tau`` (seconds of evidence per unit of score: larger, less
+    eager), ``duration_weight`` (λ of the duration log-prior), ``bias`` (score added to every
+    action segment; per-class additions in ``class_bias``), ``lag_s`` (seconds after a
+    segment's end before it is final), ``durations`` per action, ``shift_s`` (per action, the
+    start and end offsets added to a final segment: the boundary regression)."""
+
+    durations: dict[str, Duration]
+    tau: float = 0.5
+    duration_weight: float = 2.0
+    bias: float = 0.0
+    class_bias: dict[str, float] = field(default_factory=dict)
+    lag_s: float = 0.4
+    shift_s: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.durations:
+            raise UsageError("decoder needs the duration of at least one action")
+        if self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0:
+            raise UsageError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
+                             f"{self.duration_weight}: tau must be positive, the others not "
+                             "negative")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"tau": self.tau, "duration_weight": self.duration_weight, "bias": self.bias,
+                "class_bias": self.class_bias, "lag_s": self.lag_s,
+                "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
+                              for k, d in self.durations.items()},
+                "shift_s": {k: list(v) for k, v in self.shift_s.items()}}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> DecoderParams:
+        return cls({str(k): Duration(*(float(x) for x in v)) for k, v in d["durations"].items()},
+                   float(d["tau"]), float(d["duration_weight"]), float(d["bias"]),
+                   {str(k): float(v) for k, v in d.get("class_bias", {}).items()},
+                   float(d["lag_s"]),
+                   {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()})
+
+
+@dataclass(frozen=True)
+class StreamModel:
+    """Frame features, their projection (D, k) and offset (k,) (y = x @ P − offset), the
+    class-sorted training frames ``train`` (N, k) with ``class_starts`` (C,) for ``classes``
+    (the actions and :data:`BACKGROUND`), the search backend and the decoder's settings."""
+
+    features: FrameFeatureConfig
+    joint_set: str
+    classes: tuple[str, ...]
+    projection: FloatArray = field(repr=False)
+    offset: FloatArray = field(repr=False)
+    train: FloatArray = field(repr=False)
+    class_starts: npt.NDArray[np.intp] = field(repr=False)
+    decoder: DecoderParams
+    search: str = "exact"
+    search_options: dict[str, int] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)  # how it was trained (kept in the file)
+    _index: list[ClassSearch] = field(default_factory=list, init=False, repr=False,
+                                      compare=False)
+
+    def __post_init__(self) -> None:
+        if BACKGROUND not in self.classes or len(self.classes) < 3:
+            raise ModelFormatError(f"stream model classes {list(self.classes)}: need two or "
+                                   f"more actions and {BACKGROUND!r}; retrain the model")
+        if self.search not in SEARCHES:
+            raise ModelFormatError(f"stream model search {self.search!r}; allowed: "
+                                   f"{', '.join(SEARCHES)}")
+        if (self.train.ndim != 2 or self.projection.shape[1] != self.train.shape[1]
+                or self.class_starts.shape != (len(self.classes),)):
+            raise ModelFormatError(f"stream model arrays do not fit: projection "
+                                   f"{self.projection.shape}, train {self.train.shape}, "
+                                   f"{self.class_starts.shape} class starts for "
+                                   f"{len(self.classes)} classes; retrain the model")
+
+    @property
+    def actions(self) -> list[str]:
+        return [c for c in self.classes if c != BACKGROUND]
+
+    def project(self, desc: npt.ArrayLike) -> FloatArray:
+        out: FloatArray = (np.asarray(desc, np.float32) @ self.projection
+                           - self.offset).astype(np.float32)
+        return out
+
+    def index(self) -> ClassSearch:
+        if not self._index:
+            self._index.append(make_search(self.search, self.train, self.class_starts,
+                                           **self.search_options))
+        return self._index[0]
+
+    def costs(self, desc: npt.ArrayLike) -> FloatArray:
+        """(n, C) squared distance of each frame descriptor (n, D) to each class's nearest
+        training frame; rows of NaN descriptors are NaN."""
+        d = np.asarray(desc, np.float32)
+        ok = np.all(np.isfinite(d), axis=1)
+        out = np.full((d.shape[0], len(self.classes)), np.nan, np.float32)
+        if ok.any():
+            out[ok] = self.index().min_sq_dist(self.project(d[ok]))
+        return out
+
+    def with_decoder(self, decoder: DecoderParams) -> StreamModel:
+        return StreamModel(self.features, self.joint_set, self.classes, self.projection,
+                           self.offset, self.train, self.class_starts, decoder, self.search,
+                           dict(self.search_options), dict(self.info))
+
+    def with_search(self, search: str, **options: int) -> StreamModel:
+        return StreamModel(self.features, self.joint_set, self.classes, self.projection,
+                           self.offset, self.train, self.class_starts, self.decoder, search,
+                           options, dict(self.info))
+
+    # -- the model file: arrays under "stream_*" and this JSON under learned["stream_model"]
+    def to_file(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
+        arrays = {f"stream_{k}": getattr(self, k) for k in ARRAY_NAMES}
+        return arrays, {"features": self.features.to_json(), "joint_set": self.joint_set,
+                        "classes": list(self.classes), "decoder": self.decoder.to_json(),
+                        "search": self.search, "search_options": self.search_options,
+                        "info": self.info}
+
+    @classmethod
+    def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any]
+                  ) -> StreamModel:
+        try:
+            a = {k: arrays[f"stream_{k}"] for k in ARRAY_NAMES}
+            return cls(FrameFeatureConfig.from_json(meta["features"]), str(meta["joint_set"]),
+                       tuple(str(c) for c in meta["classes"]),
+                       a["projection"].astype(np.float32), a["offset"].astype(np.float32),
+                       a["train"].astype(np.float32), a["class_starts"].astype(np.intp),
+                       DecoderParams.from_json(meta["decoder"]), str(meta.get("search", "exact")),
+                       {str(k): int(v) for k, v in meta.get("search_options", {}).items()},
+                       dict(meta.get("info", {})))
+        except (KeyError, TypeError, ValueError, UsageError) as exc:
+            raise ModelFormatError(f"its stream model is unreadable ({exc}); retrain the model "
+                                   "with 'python tools/build_recogniser.py' or 'edge-app train'"
+                                   ) from None
+
+
+def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
+              features: FrameFeatureConfig, joint_set: str, decoder: DecoderParams,
+              n_components: int = 64, background_rows: int = 0, class_rows: int = 0,
+              seed: int = 0) -> StreamModel:
+    """A stream model from frame descriptors (T_i, D) and per-frame labels (T_i,) (an action,
+    or :data:`BACKGROUND`; other "_" labels are dropped): block normalisation (each block to
+    unit total variance, the pose block then weighted), PCA to ``n_components``, pools per
+    class; ``background_rows``/``class_rows`` (0 = all) compress the background / each action
+    pool to that many k-means centres."""
+    from sklearn.decomposition import PCA
+
+    from drivers.joints import joint_names
+
+    x = np.concatenate(descs).astype(np.float32)
+    y = np.concatenate(labels).astype(str)
+    keep = np.all(np.isfinite(x), axis=1) & ((y == BACKGROUND) | ~np.char.startswith(y, "_"))
+    x, y = x[keep], y[keep]
+    classes = tuple(sorted(set(y.tolist())))
+    if BACKGROUND not in classes or len(classes) < 3:
+        raise UsageError(f"frame pools need two or more actions and background frames; got "
+                         f"{list(classes)}")
+    mean = x.mean(axis=0)
+    var = x.var(axis=0)
+    scale = np.empty(x.shape[1], np.float32)
+    lo = 0
+    sizes = features.block_sizes(len(joint_names(joint_set)))
+    if sum(sizes) != x.shape[1]:
+        raise UsageError(f"descriptors have {x.shape[1]} dimensions, the features "
+                         f"{sum(sizes)}")
+    for name, size in zip(features.blocks, sizes, strict=True):
+        w = features.pose_weight if name == "pose" else 1.0
+        scale[lo:lo + size] = w / np.sqrt(max(float(var[lo:lo + size].sum()), 1e-12))
+        lo += size
+    z = (x - mean) * scale
+    k = min(n_components, z.shape[1], z.shape[0])
+    step = max(1, z.shape[0] // 30000)  # the spectrum is estimated on at most ~30k frames
+    pca = PCA(n_components=k, svd_solver="randomized", iterated_power=3,
+              random_state=seed).fit(z[::step])
+    comps = pca.components_.astype(np.float32)
+    projection = (scale[:, None] * comps.T).astype(np.float32)
+    offset = ((mean * scale + pca.mean_) @ comps.T).astype(np.float32)
+    proj = (x @ projection - offset).astype(np.float32)
+    pools, starts = [], []
+    n = 0
+    for c in classes:
+        rows = proj[y == c]
+        cap = background_rows if c == BACKGROUND else class_rows
+        if cap and rows.shape[0] > cap:
+            rows = kmeans_centres(rows, cap, seed)
+        starts.append(n)
+        n += rows.shape[0]
+        pools.append(rows)
+    return StreamModel(features, joint_set, classes, projection, offset,
+                       np.concatenate(pools).astype(np.float32), np.array(starts, np.intp),
+                       decoder)
+
+
+def kmeans_centres(rows: FloatArray, k: int, seed: int = 0) -> FloatArray:
+    """``k`` k-means centres of ``rows`` (mini-batch k-means, fixed seed)."""
+    from sklearn.cluster import MiniBatchKMeans
+
+    km = MiniBatchKMeans(n_clusters=k, random_state=seed, n_init=3,
+                         batch_size=max(1024, 3 * k)).fit(rows)
+    out: FloatArray = km.cluster_centers_.astype(np.float32)
+    return out

@@ -1,0 +1,276 @@
+"""Online semi-Markov decoding of a stream of per-frame class costs, with a fixed lag.
+
+The stream is cut into background frames and action segments. A segment of action c over
+frames j..i scores
+
+    Σ_k w_k (d_bg(k) − d_c(k)) / tau  +  λ · ln p_c(duration)  +  bias + bias_c
+
+(w_k: the frame's duration in seconds, so a score does not depend on the frame rate; d: the
+frame's nearest-neighbour cost per class; p_c: the action's log-normal duration model, zero
+outside its allowed range); background frames score 0. The best cut of the frames so far is
+found by dynamic programming over segment ends (F[i] = max(F[i−1], max_{c,j} F[j−1] + score)),
+one step per frame, reading each segment's evidence from running sums.
+
+A segment on the best cut becomes final once the stream is ``lag_s`` past its end; from then on
+it is fixed (later frames are cut only after it), so an action is reported ``lag_s`` after its
+decoded end plus at most one frame. At the end of the stream every segment of the best cut is
+final. :func:`decode` runs the same decoder over a recorded cost sequence.
+"""
+
+from __future__ import annotations
+
+import collections
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from edge_app.recognition.stream_model import BACKGROUND, DecoderParams
+from edge_app.spotting.interface import SpottedAction, SpottingError
+
+MAX_FRAME_S = 0.25  # a gap in the stream counts as at most this much evidence
+
+
+@dataclass(frozen=True)
+class _Seg:
+    k: int  # action index
+    j: int  # first frame (absolute index)
+    i: int  # last frame (absolute index)
+
+
+class _Rows:
+    """Growable (n, width) float64 rows with an absolute index of the first kept row."""
+
+    def __init__(self, width: int) -> None:
+        self.a = np.zeros((64, width))
+        self.n = 0
+        self.base = 0
+
+    def append(self, row: npt.ArrayLike) -> None:
+        if self.n == self.a.shape[0]:
+            self.a = np.concatenate([self.a, np.zeros_like(self.a)])
+        self.a[self.n] = row
+        self.n += 1
+
+    def drop_before(self, absolute: int) -> None:
+        d = absolute - self.base
+        if d <= 0:
+            return
+        self.a[:self.n - d] = self.a[d:self.n]
+        self.n -= d
+        self.base = absolute
+
+    def view(self) -> npt.NDArray[np.float64]:
+        return self.a[:self.n]
+
+
+class OnlineDecoder:
+    """Per-frame costs in (``push``), final action segments out.
+
+    classes: the cost columns' names (the actions and ``_background``); params: the decoder's
+    settings (see :class:`DecoderParams`); lag_s overrides params.lag_s.
+    """
+
+    def __init__(self, classes: Sequence[str], params: DecoderParams,
+                 lag_s: float | None = None) -> None:
+        names = [str(c) for c in classes]
+        if BACKGROUND not in names:
+            raise SpottingError(f"decoder needs a {BACKGROUND!r} cost column; got {names}")
+        self.actions = [c for c in names if c != BACKGROUND]
+        missing = [c for c in self.actions if c not in params.durations]
+        if missing or len(self.actions) < 2:
+            raise SpottingError(f"decoder needs two or more actions, each with a duration "
+                                f"model; missing durations for {missing}")
+        self.params = params
+        self.lag_ns = int((params.lag_s if lag_s is None else lag_s) * 1e9)
+        if self.lag_ns < 0:
+            raise SpottingError(f"lag_s={lag_s}: must be ≥ 0 (seconds after an action's end)")
+        self._act = np.array([names.index(c) for c in self.actions], np.intp)
+        self._bg = names.index(BACKGROUND)
+        self._dur = [params.durations[c] for c in self.actions]
+        self._hi_s = max(d.hi_s for d in self._dur)
+        self._bias = np.array([params.bias + params.class_bias.get(c, 0.0)
+                               for c in self.actions])
+        na = len(self.actions)
+        self._t = _Rows(3)  # t_ns, seq, w (s)
+        self._cum = _Rows(na)  # running sum of evidence up to (not including) each frame
+        self._cost = _Rows(2 * na)  # running sums of action costs and of valid counts
+        self._f = _Rows(1)  # F before each frame
+        self._back: collections.deque[tuple[int, int] | None] = collections.deque()
+        self._sum_r = np.zeros(na)
+        self._sum_c = np.zeros(2 * na)
+        self._f_last = 0.0
+        self._anchor = 0  # no segment may start before this frame (absolute)
+        self._count = 0  # frames pushed
+        self._last_t_ns: int | None = None
+        self._history: collections.deque[tuple[int, int]] = collections.deque()  # t_ns, seq
+
+    # -- the dynamic programme ----------------------------------------------------------------
+    def push(self, t_ns: int, seq: int, costs: npt.ArrayLike) -> list[SpottedAction]:
+        """Add one frame's costs (C,) (NaN: no evidence at this frame); the segments that
+        became final."""
+        c = np.asarray(costs, np.float64)
+        w = 0.0 if self._last_t_ns is None else min((t_ns - self._last_t_ns) / 1e9, MAX_FRAME_S)
+        if self._last_t_ns is not None and t_ns <= self._last_t_ns:
+            raise SpottingError(f"frame times must increase: {t_ns} after {self._last_t_ns}")
+        self._last_t_ns = t_ns
+        self._history.append((t_ns, seq))
+        while self._history and t_ns - self._history[0][0] > int((self._hi_s + 10) * 1e9):
+            self._history.popleft()
+        ca = c[self._act]
+        ok = np.isfinite(ca) & np.isfinite(c[self._bg])
+        r = np.where(ok, w * (c[self._bg] - np.where(ok, ca, 0.0)) / self.params.tau, 0.0)
+        self._t.append((t_ns, seq, w))
+        self._cum.append(self._sum_r)
+        self._cost.append(self._sum_c)
+        self._f.append((self._f_last,))
+        self._sum_r = self._sum_r + r
+        self._sum_c = self._sum_c + np.concatenate([np.where(ok, ca, 0.0), ok])
+        self._count += 1
+        f_after, back = self._best_end(self._t.n - 1, self._sum_r)
+        self._f_last = f_after
+        self._back.append(back)
+        out = self._commit(t_ns, final=False)
+        self._prune(t_ns)
+        return out
+
+    def finish(self) -> list[SpottedAction]:
+        """At the end of the stream: every segment of the best cut is final."""
+        if self._last_t_ns is None:
+            return []
+        return self._commit(self._last_t_ns, final=True)
+
+    def _best_end(self, li: int, sum_after: npt.NDArray[np.float64]
+                  ) -> tuple[float, tuple[int, int] | None]:
+        """F after local frame li (the best cut of the frames up to it) and its back pointer:
+        None (li is background) or (action, first frame of the segment ending at li)."""
+        t = self._t.view()
+        f = self._f.view()
+        base = self._t.base
+        t_i = t[li, 0]
+        lo = max(self._anchor - base, 0,
+                 int(np.searchsorted(t[:li + 1, 0], t_i - self._hi_s * 1e9, side="left")))
+        best, arg = float(f[li, 0]), None
+        if lo <= li:
+            js = np.arange(lo, li + 1)
+            dur_s = (t_i - t[js, 0]) / 1e9 + t[li, 2]
+            ev = sum_after[:, None] - self._cum.view()[js].T  # (A, nJ): evidence of j..li
+            lp = np.stack([d.log_prob(dur_s) for d in self._dur])
+            s = f[js, 0][None, :] + ev + self.params.duration_weight * lp + self._bias[:, None]
+            k, jj = np.unravel_index(int(np.argmax(s)), s.shape)
+            if s[k, jj] > best:
+                best, arg = float(s[k, jj]), (int(k), int(js[jj]) + base)
+        return best, arg
+
+    def _path(self) -> list[_Seg]:
+        """The best cut's segments after the anchor, in time order."""
+        segs: list[_Seg] = []
+        base = self._t.base
+        lo = max(self._anchor, base)
+        i = self._count - 1
+        while i >= lo:
+            b = self._back[i - base]
+            if b is None:
+                i -= 1
+                continue
+            k, j = b
+            j = max(j, lo)  # a segment that began before frames were forgotten
+            segs.append(_Seg(k, j, i))
+            i = j - 1
+        return segs[::-1]
+
+    def _commit(self, now_ns: int, final: bool) -> list[SpottedAction]:
+        out: list[SpottedAction] = []
+        while True:
+            path = self._path()
+            if not path:
+                return out
+            s = path[0]
+            end_ns = int(self._t.view()[s.i - self._t.base, 0])
+            if not final and now_ns - end_ns < self.lag_ns:
+                return out
+            out.append(self._action(s, now_ns))
+            self._rebase(s.i + 1)
+
+    def _rebase(self, anchor: int) -> None:
+        """Fix the cut up to ``anchor`` (absolute): the frames after it are cut again with
+        segments starting there or later, and the frames before it are forgotten."""
+        self._anchor = anchor
+        base = self._t.base
+        la, n = anchor - base, self._t.n
+        for _ in range(n - la):
+            self._back.pop()
+        if la < n:
+            f, cum = self._f.view(), self._cum.view()
+            f_prev = float(f[la, 0])
+            for li in range(la, n):
+                f[li, 0] = f_prev
+                f_prev, back = self._best_end(li, cum[li + 1] if li + 1 < n else self._sum_r)
+                self._back.append(back)
+            self._f_last = f_prev
+        self._drop(anchor)
+
+    def _drop(self, absolute: int) -> None:
+        d = min(absolute - self._t.base, len(self._back))
+        for _ in range(max(0, d)):
+            self._back.popleft()
+        for rows in (self._t, self._cum, self._cost, self._f):
+            rows.drop_before(min(absolute, rows.base + rows.n))
+
+    def _prune(self, now_ns: int) -> None:
+        """Forget frames no future segment can start at, unless the best cut still needs
+        them (a segment not yet final)."""
+        t = self._t.view()
+        limit = now_ns - int((self._hi_s + self.lag_ns / 1e9 + 1.0) * 1e9)
+        if t.shape[0] == 0 or t[0, 0] >= limit:
+            return
+        path = self._path()
+        cut = int(np.searchsorted(t[:, 0], limit, side="left")) + self._t.base
+        cut = min(cut, path[0].j if path else cut)
+        if cut > self._t.base:
+            self._anchor = max(self._anchor, cut)
+            self._drop(cut)
+
+    # -- reporting ------------------------------------------------------------------------------
+    def _action(self, s: _Seg, now_ns: int) -> SpottedAction:
+        t = self._t.view()
+        base = self._t.base
+        label = self.actions[s.k]
+        cs = self._cost.view()
+        na = len(self.actions)
+        end = cs[s.i + 1 - base] if s.i + 1 - base < self._cost.n else self._sum_c
+        tot = end - cs[s.j - base]
+        mean = tot[:na] / np.maximum(tot[na:], 1)
+        conf = 0.0
+        if tot[na:].max() > 0 and int(np.argmin(mean)) == s.k:
+            second = float(np.partition(mean, 1)[1])
+            conf = float(np.clip((second - mean[s.k]) / max(second, 1e-12), 0.0, 1.0))
+        t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
+        s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
+        shift = self.params.shift_s.get(label)
+        if shift is not None:
+            (t0, s0), (t1, s1) = self._snap(t0 + int(shift[0] * 1e9)), \
+                self._snap(min(t1 + int(shift[1] * 1e9), now_ns))
+            if t1 <= t0:
+                t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
+                s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
+        return SpottedAction(label, t0, t1, conf, s0, s1, t_emit_ns=now_ns)
+
+    def _snap(self, t_ns: int) -> tuple[int, int]:
+        """The kept frame nearest to ``t_ns``: (t_ns, seq)."""
+        best = min(self._history, key=lambda h: abs(h[0] - t_ns))
+        return best
+
+
+def decode(times_ns: Sequence[int] | npt.NDArray[np.int64],
+           seqs: Sequence[int] | npt.NDArray[np.int64], costs: npt.ArrayLike,
+           classes: Sequence[str], params: DecoderParams, lag_s: float | None = None
+           ) -> list[SpottedAction]:
+    """The online decoder run over a whole recorded stream: costs (T, C) per frame."""
+    dec = OnlineDecoder(classes, params, lag_s)
+    c = np.asarray(costs)
+    out: list[SpottedAction] = []
+    for t, q, row in zip(times_ns, seqs, c, strict=True):
+        out += dec.push(int(t), int(q), row)
+    return out + dec.finish()

@@ -1,0 +1,427 @@
+"""Training the decoding spotter (``edge_app.spotting.decoding``): frame pools, and decoder
+settings chosen by validation inside the training subjects.
+
+Streams with per-frame truth come from continuous recordings (their unlabelled frames are the
+background) and, when asked, from synthetic streams chained from each subject's labelled
+segments (``synthetic_streams``). Per-frame descriptors are computed once per stream and reused
+by every fold and setting (the projection differs by fold: one matrix product).
+
+The subjects are split into ``n_folds`` groups; for each group, pools from the other groups
+score the group's streams, and the decoder's settings (``tau``, ``duration_weight``, ``bias``;
+optionally per-class biases and per-class boundary shifts) are chosen by coordinate ascent on
+the pooled F1@0.5 over those held-out streams. The final pools come from every subject.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from fractions import Fraction
+from typing import Any, ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from edge_app.errors import UsageError
+from edge_app.recognition.evaluation import Sample
+from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
+from edge_app.recognition.stream_model import (
+    BACKGROUND,
+    DecoderParams,
+    Duration,
+    StreamModel,
+    fit_pools,
+)
+from edge_app.spotting.decoder import decode
+from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.stream_eval import match
+from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
+from edge_app.spotting.training import Recording
+
+OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
+FloatArray = npt.NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class LabelledStream:
+    """A stream with its truth: joints (T, J, 3) in one joint set, times (T,) ns, frame
+    numbers (T,), and actions as (label, first seq, last seq)."""
+
+    subject: str
+    joints: FloatArray = field(repr=False)
+    times_ns: npt.NDArray[np.int64] = field(repr=False)
+    seqs: npt.NDArray[np.int64] = field(repr=False)
+    segments: list[tuple[str, int, int]]
+    synthetic: bool = False
+    name: str = ""
+
+    def frame_labels(self, vocabulary: set[str]) -> npt.NDArray[np.str_]:
+        """Per frame: its action, :data:`BACKGROUND`, or :data:`OTHER` (an action the model
+        does not learn)."""
+        out = np.full(self.seqs.shape[0], BACKGROUND, dtype=object)
+        for label, a, b in self.segments:
+            m = (self.seqs >= a) & (self.seqs <= b)
+            out[m] = label if label in vocabulary else OTHER
+        return out.astype(str)
+
+
+def from_recording(rec: Recording, joint_set: str, name: str = "") -> LabelledStream:
+    """The frames of a recording that have a skeleton, in ``joint_set``."""
+    frames = [f for f in rec.frames if f.skeletons]
+    if len(frames) < 2:
+        raise UsageError(f"recording {name or rec.subject}: fewer than 2 frames with a skeleton")
+    return LabelledStream(rec.subject,
+                          np.stack([f.skeletons[0].joints_in(joint_set) for f in frames]),
+                          np.array([f.t_ns for f in frames], np.int64),
+                          np.array([f.seq for f in frames], np.int64), list(rec.segments),
+                          name=name)
+
+
+def stream_times_ns(n: int, fps: float) -> npt.NDArray[np.int64]:
+    """Times (ns) of n frames at ``fps`` from 0, as the dataset source stamps them."""
+    r = Fraction(float(fps))
+    return np.array([i * 1_000_000_000 * r.denominator // r.numerator for i in range(n)],
+                    np.int64)
+
+
+def from_joints(subject: str, joints: FloatArray, fps: float,
+                segments: Sequence[tuple[str, int, int]], synthetic: bool = False,
+                name: str = "") -> LabelledStream:
+    """A stream of joints at a fixed rate, frames numbered from 0 (the frames the dataset
+    source replays for a sequence of its own: same times, same numbers)."""
+    n = joints.shape[0]
+    return LabelledStream(subject, joints.astype(np.float32), stream_times_ns(n, fps),
+                          np.arange(n, dtype=np.int64), list(segments), synthetic, name)
+
+
+@dataclass(frozen=True)
+class StreamTraining:
+    """What to train and how: frame features, PCA size, pool compression (k-means centres
+    for the background / each action, 0 = all frames), search backend, synthetic streams per
+    subject (0 = none) and whether their frames join the pools, what the settings are
+    validated on (real recordings, plus synthetic streams with ``tune_synthetic``), the lag,
+    whether per-class biases and boundary shifts are fitted, the number of subject groups."""
+
+    features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
+    n_components: int = 64
+    background_rows: int = 0
+    class_rows: int = 0
+    search: str = "exact"
+    synthetic_per_subject: int = 0
+    synthetic_pools: bool = True
+    tune_synthetic: bool = True
+    chain: ChainOptions = field(default_factory=ChainOptions)
+    lag_s: float = 0.4
+    class_bias: bool = False
+    boundary: bool = False
+    n_folds: int = 5
+    seed: int = 0
+
+
+@dataclass
+class TrainingReport:
+    """What training saw: the settings chosen, inner F1 (real / synthetic held-out streams)
+    before and after each refinement, timings."""
+
+    params: dict[str, Any] = field(default_factory=dict)
+    inner: dict[str, Any] = field(default_factory=dict)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"params": self.params, "inner": self.inner, "seconds": self.seconds}
+
+
+class DescriptorCache:
+    """Frame descriptors per stream (keyed by identity), computed once per feature config."""
+
+    def __init__(self) -> None:
+        self._d: dict[tuple[int, FrameFeatureConfig, str], FloatArray] = {}
+
+    def get(self, s: LabelledStream, cfg: FrameFeatureConfig, joint_set: str) -> FloatArray:
+        key = (id(s.joints), cfg, joint_set)
+        if key not in self._d:
+            self._d[key] = frame_descriptors(s.joints, s.times_ns / 1e9, joint_set, cfg)
+        return self._d[key]
+
+
+def durations_of(samples: Sequence[Sample], vocabulary: set[str]) -> dict[str, Duration]:
+    """Duration models (seconds) of the actions from their samples (frames / fps)."""
+    secs: dict[str, list[float]] = {}
+    for s in samples:
+        if s.label in vocabulary and s.fps:
+            secs.setdefault(s.label, []).append(s.joints.shape[0] / s.fps)
+    missing = sorted(vocabulary - set(secs))
+    if missing:
+        raise UsageError(f"no training durations for {missing} (samples without a frame rate)")
+    return {k: Duration.fit(v) for k, v in sorted(secs.items())}
+
+
+def synthesise(samples: Sequence[Sample], background: dict[str, list[Piece]], n: int,
+               joint_set: str, options: ChainOptions, seed: int,
+               distractors: Sequence[Piece] = ()) -> list[LabelledStream]:
+    """``n`` chained streams per subject of ``samples``, at ``options.fps`` (0: the subject's
+    samples' own rate); joins cut from that subject's ``background`` pieces (and, for the
+    pools, ``distractors``)."""
+    out: list[LabelledStream] = []
+    by_subject: dict[str, list[Sample]] = {}
+    for s in samples:
+        by_subject.setdefault(s.subject, []).append(s)
+    for k, (subject, group) in enumerate(sorted(by_subject.items())):
+        rng = np.random.default_rng([seed, k])
+        rate = options.fps or float(np.median([s.fps or 30.0 for s in group]))
+        opt = replace(options, fps=rate, n_actions=min(options.n_actions, len(group)))
+        pieces = [Piece(s.joints, float(s.fps or rate), s.label) for s in group]
+        bg = list(background.get(subject, [])) + list(distractors)
+        for i in range(n):
+            cs = chain(pieces, bg, joint_set, rng, opt)
+            out.append(from_joints(subject, cs.joints, rate, cs.segments, True,
+                                   f"synthetic:{subject}:{i}"))
+    return out
+
+
+def background_pieces(stream: LabelledStream, fps: float, min_frames: int = 4) -> list[Piece]:
+    """The unlabelled stretches of a real stream, as pieces at ``fps``."""
+    lab = stream.frame_labels(set())  # every labelled frame is OTHER here
+    bg = lab == BACKGROUND
+    out = []
+    i = 0
+    while i < bg.size:
+        if not bg[i]:
+            i += 1
+            continue
+        j = i
+        while j < bg.size and bg[j]:
+            j += 1
+        if j - i >= min_frames:
+            out.append(Piece(stream.joints[i:j], fps))
+        i = j
+    return out
+
+
+Validation = list[tuple[LabelledStream, FloatArray]]  # a held-out stream and its costs
+
+
+def score_actions(results: Sequence[tuple[Sequence[SpottedAction], Sequence[tuple[str, int, int]]]],
+                  theta: float = 0.5) -> tuple[float, float, float]:
+    """Pooled (F1, precision, recall) at IoU θ."""
+    tp = n_det = n_gt = 0
+    for dets, truth in results:
+        d = [(x.label, x.seq_start, x.seq_end, x.confidence) for x in dets]
+        tp += len(match(d, list(truth), theta))
+        n_det += len(d)
+        n_gt += len(truth)
+    p, r = tp / max(n_det, 1), tp / max(n_gt, 1)
+    return (2 * p * r / (p + r) if p + r else 0.0), p, r
+
+
+def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams
+                ) -> list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]:
+    return [(decode(s.times_ns, s.seqs, c, classes, params), s.segments) for s, c in val]
+
+
+class _Tuner:
+    """Coordinate ascent of the decoder's settings on the held-out streams' pooled F1."""
+
+    GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4),
+                                          "duration_weight": (0.5, 1.0, 2.0, 4.0),
+                                          "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0)}
+
+    def __init__(self, val: Validation, classes: Sequence[str]) -> None:
+        self.val = val
+        self.classes = classes
+        self.evaluations = 0
+
+    def f1(self, params: DecoderParams) -> float:
+        self.evaluations += 1
+        return score_actions(run_decoder(self.val, self.classes, params))[0]
+
+    def fit(self, params: DecoderParams, rounds: int = 2) -> tuple[DecoderParams, float]:
+        best, best_f = params, self.f1(params)
+        for _ in range(rounds):
+            changed = False
+            for name, values in self.GRID.items():
+                for v in values:
+                    if v == getattr(best, name):
+                        continue
+                    trial = _with(best, name, v)
+                    f = self.f1(trial)
+                    if f > best_f + 1e-9:
+                        best, best_f, changed = trial, f, True
+            if not changed:
+                break
+        return best, best_f
+
+    def fit_class_bias(self, params: DecoderParams, base_f: float
+                       ) -> tuple[DecoderParams, float]:
+        best, best_f = params, base_f
+        for label in params.durations:
+            for step in (-1.0, -0.5, 0.5, 1.0):
+                cb = dict(best.class_bias)
+                cb[label] = cb.get(label, 0.0) + step
+                trial = replace(best, class_bias=cb)
+                f = self.f1(trial)
+                if f > best_f + 1e-9:
+                    best, best_f = trial, f
+        return best, best_f
+
+
+def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
+    if name == "tau":
+        return replace(p, tau=value)
+    if name == "duration_weight":
+        return replace(p, duration_weight=value)
+    return replace(p, bias=value)
+
+
+def boundary_shifts(results: Sequence[tuple[Sequence[SpottedAction],
+                                            Sequence[tuple[str, int, int]]]],
+                    times: Sequence[dict[int, int]]) -> dict[str, tuple[float, float]]:
+    """Per action, the median start and end offset (s) from decoded to true boundaries over
+    the detections of the right label that overlap their action (IoU ≥ 0.1)."""
+    off: dict[str, list[tuple[float, float]]] = {}
+    for (dets, truth), t_of in zip(results, times, strict=True):
+        d = [(x.label, x.seq_start, x.seq_end, x.confidence) for x in dets]
+        for i, j in match(d, list(truth), 0.1):
+            label, a, b = truth[j]
+            x = dets[i]
+            if a in t_of and b in t_of:
+                off.setdefault(label, []).append(((t_of[a] - x.t_start_ns) / 1e9,
+                                                  (t_of[b] - x.t_end_ns) / 1e9))
+    return {k: (float(np.median([o[0] for o in v])), float(np.median([o[1] for o in v])))
+            for k, v in off.items() if len(v) >= 3}
+
+
+def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
+                       joint_set: str, options: StreamTraining | None = None, *,
+                       isolated: Sequence[Sample] = (), distractors: Sequence[Piece] = (),
+                       cache: DescriptorCache | None = None,
+                       progress: Callable[[str], None] | None = None
+                       ) -> tuple[StreamModel, TrainingReport]:
+    """A stream model with validated decoder settings.
+
+    samples: every labelled action of the training subjects (their durations, and the
+    segments synthetic streams are chained from); recordings: continuous recordings of the
+    training subjects with truth (pools and validation); isolated: samples whose frames are in
+    no recording (pooled as they are, or through synthetic streams); distractors: background
+    movement for the pools' synthetic joins.
+    """
+    opt = options or StreamTraining()
+    opt.features.validate()
+    cache = cache or DescriptorCache()
+    report = TrainingReport()
+    vocabulary = {s.label for s in samples}
+    if len(vocabulary) < 2:
+        raise UsageError(f"stream training needs two or more actions; got {sorted(vocabulary)}")
+    t0 = time.perf_counter()
+    bg_of: dict[str, list[Piece]] = {}
+    for r in recordings:
+        fps = 1e9 / float(np.median(np.diff(r.times_ns)))
+        bg_of.setdefault(r.subject, []).extend(background_pieces(r, fps))
+    chain_opts = opt.chain
+    synth: list[LabelledStream] = []
+    if opt.synthetic_per_subject:
+        # validation streams: joins from the subject's own recordings only
+        synth = synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set, chain_opts,
+                           opt.seed)
+    pool_synth: list[LabelledStream] = []
+    if opt.synthetic_per_subject and opt.synthetic_pools:
+        pool_synth = (synth if not distractors else
+                      synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set,
+                                 chain_opts, opt.seed + 1, distractors))
+    report.seconds["synthesise"] = time.perf_counter() - t0
+    durations = durations_of(samples, vocabulary)
+    start = DecoderParams(durations, lag_s=opt.lag_s)
+    isolated_streams = [from_joints(s.subject, s.joints, float(s.fps or 30.0),
+                                    [(s.label, 0, s.joints.shape[0] - 1)], name=s.id)
+                        for s in isolated]
+
+    def pools(subjects: set[str]) -> StreamModel:
+        streams = [r for r in recordings if r.subject in subjects]
+        streams += [s for s in pool_synth if s.subject in subjects]
+        if not opt.synthetic_pools or not opt.synthetic_per_subject:
+            streams += [s for s in isolated_streams if s.subject in subjects]
+        descs = [cache.get(s, opt.features, joint_set) for s in streams]
+        labels = [s.frame_labels(vocabulary) for s in streams]
+        m = fit_pools(descs, labels, opt.features, joint_set, start, opt.n_components,
+                      opt.background_rows, opt.class_rows, opt.seed)
+        return m.with_search(opt.search) if opt.search != "exact" else m
+
+    subjects = sorted({s.subject for s in samples} | {r.subject for r in recordings})
+    groups = [subjects[i::opt.n_folds] for i in range(min(opt.n_folds, len(subjects)))]
+    val_real: Validation = []
+    val_syn: Validation = []
+    fold_classes: list[str] = []
+    t1 = time.perf_counter()
+    for g in groups:
+        if len(groups) < 2:
+            break
+        if progress:
+            progress(f"inner fold: subjects {','.join(g)}")
+        m = pools(set(subjects) - set(g))
+        fold_classes = list(m.classes)
+        for r in recordings:
+            if r.subject in g:
+                val_real.append((r, m.costs(cache.get(r, opt.features, joint_set))))
+        for s in synth:
+            if s.subject in g:
+                val_syn.append((s, m.costs(cache.get(s, opt.features, joint_set))))
+    report.seconds["inner_folds"] = time.perf_counter() - t1
+    classes = list(pools_classes(vocabulary))
+    if fold_classes and fold_classes != classes:
+        raise UsageError(f"an inner fold lacks frames of some actions: {fold_classes} vs "
+                         f"{classes}")
+    params = start
+    t2 = time.perf_counter()
+    if val_real or val_syn:
+        val = val_real + (val_syn if opt.tune_synthetic or not val_real else [])
+        tuner = _Tuner(val, classes)
+        params, f_tuned = tuner.fit(start)
+        report.inner["f1_tuned"] = f_tuned
+        if opt.class_bias:
+            params, f_cb = tuner.fit_class_bias(params, f_tuned)
+            report.inner["f1_class_bias"] = f_cb
+        if opt.boundary:
+            res = run_decoder(val, classes, params)
+            shifts = boundary_shifts(res, [dict(zip(s.seqs.tolist(), s.times_ns.tolist(),
+                                                    strict=True)) for s, _ in val])
+            shifted = replace(params, shift_s=shifts)
+            f_b = tuner.f1(shifted)
+            report.inner["f1_boundary"] = f_b
+            if f_b > tuner.f1(params):
+                params = shifted
+        for name, v in (("real", val_real), ("synthetic", val_syn)):
+            if v:
+                f, pr, rc = score_actions(run_decoder(v, classes, params))
+                report.inner[name] = {"f1": round(f, 4), "precision": round(pr, 4),
+                                      "recall": round(rc, 4), "streams": len(v),
+                                      "actions": sum(len(s.segments) for s, _ in v)}
+        report.inner["evaluations"] = tuner.evaluations
+    report.seconds["tuning"] = time.perf_counter() - t2
+    report.params = params.to_json()
+    if progress:
+        progress("final pools")
+    t3 = time.perf_counter()
+    final = pools(set(subjects)).with_decoder(params)
+    report.seconds["final"] = time.perf_counter() - t3
+    info = {"n_frames": int(final.train.shape[0]), "inner": report.inner,
+            "options": _options_json(opt)}
+    return replace_info(final, info), report
+
+
+def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
+    return tuple(sorted([*vocabulary, BACKGROUND]))
+
+
+def replace_info(m: StreamModel, info: dict[str, Any]) -> StreamModel:
+    return StreamModel(m.features, m.joint_set, m.classes, m.projection, m.offset, m.train,
+                       m.class_starts, m.decoder, m.search, dict(m.search_options), info)
+
+
+def _options_json(o: StreamTraining) -> dict[str, Any]:
+    return {"features": o.features.to_json(), "n_components": o.n_components,
+            "background_rows": o.background_rows, "class_rows": o.class_rows,
+            "search": o.search, "synthetic_per_subject": o.synthetic_per_subject,
+            "synthetic_pools": o.synthetic_pools, "tune_synthetic": o.tune_synthetic,
+            "lag_s": o.lag_s, "class_bias": o.class_bias, "boundary": o.boundary,
+            "n_folds": o.n_folds}
