@@ -32,8 +32,13 @@ contact:
   min_duration_s: 0.3
 
 recognition:
-  # The shipped model carries a proposal scorer (multi-scale windows scored as whole actions,
-  # trained on continuous recordings): an action is reported wait_s after its end.
+  # auto: the decoding spotter when the model carries a stream model (each frame scored once,
+  # the stream cut into actions by an online semi-Markov decoder), else the proposal spotter
+  # when it carries a proposal scorer, else frame voting; or name one of them
+  spotter: auto
+  decoder_lag_s: null     # decoding: seconds after an action's end before it is reported (null: the model's, 0.4 s for the shipped one)
+  # The proposal spotter (multi-scale windows scored as whole actions, trained on continuous
+  # recordings): an action is reported wait_s after its end.
   wait_s: 1.0             # seconds (chosen by inner LOSO F1 on UTKinect: 1.0 beat 0.3); less is faster, misses more
   proposal_stride_s: 0.25 # each window length is searched this often
   blas_threads: 1         # OpenBLAS threads for the searches; recognition runs on its own thread, 1 leaves the other core to tracking

@@ -125,6 +125,12 @@ class ContactConfig:
 
 @dataclass(frozen=True)
 class RecognitionConfig:
+    # which spotter finds object-free actions: auto = decoding when the model carries a stream
+    # model, else proposals when it carries a proposal scorer, else voting
+    spotter: Literal["auto", "decoding", "proposals", "voting"] = "auto"
+    # the decoding spotter: seconds after an action's decoded end before it is final
+    # (None: the model's, chosen in training)
+    decoder_lag_s: float | None = non_negative(None)
     # the proposal spotter (used when the model carries a trained proposal scorer)
     # delay after a candidate's end (None: the scorer's, 1.0 s)
     wait_s: float | None = non_negative(None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -14,7 +15,9 @@ from edge_app.datasets.msr_action3d import import_msr_action3d, import_msr_actio
 from edge_app.datasets.report import ImportReport
 from edge_app.datasets.utkinect import import_utkinect
 
-SHARED_DATASETS = Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
+# EDGE_APP_SHARED_DATASETS: another place for them (a worktree whose parent has no shared/)
+SHARED_DATASETS = Path(os.environ.get("EDGE_APP_SHARED_DATASETS", "")
+                       or Path(__file__).resolve().parents[1].parent / "shared" / "datasets")
 
 
 @pytest.fixture(scope="session")

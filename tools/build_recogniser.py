@@ -2,12 +2,17 @@
 
 Trains the ``best`` variant on canonical15 skeletons of the everyday actions in KARD,
 Florence3D and UTKinect-Action3D (labels mapped to one vocabulary below), holding out subject 10
-of every dataset; reports accuracy on the held-out people, then registers the file in
+of every dataset, with the decoding spotter's stream model (frame pools from UTKinect's
+continuous recordings and from synthetic streams chained from every training subject's
+segments, with MSR Action3D's non-everyday actions as background movement; decoder settings
+validated inside the training subjects) and the proposal spotter's scorer; reports accuracy and
+the continuous-stream figures on the held-out people, then registers the file in
 ``models/manifest.json`` with its sha256.
 
-    python tools/build_recogniser.py [--shared ../shared/datasets]
+    python tools/build_recogniser.py [--shared ../shared/datasets] [--out FILE] [--no-proposals]
 
-Run it with edge-app installed (``pip install -e .``); it writes into the checkout's models/.
+Run it with edge-app installed (``pip install -e .``); it writes into the checkout's models/
+(a file written elsewhere with ``--out`` is not registered).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import datetime as dt
 import json
 import sys
 import tempfile
+import time
 from collections import Counter
 from dataclasses import replace
 from functools import partial
@@ -30,12 +36,20 @@ from drivers.skeleton_dataset import Segment, load
 from edge_app import __version__
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
+from edge_app.datasets.msr_action3d import import_msr_action3d
 from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, confusion_matrix
 from edge_app.recognition.variants import BEST, make_classifier
-from edge_app.spotting import ProposalSpotter, Recording, train_spotting_model
+from edge_app.spotting import DecodingSpotter, ProposalSpotter, Recording, train_spotting_model
 from edge_app.spotting.stream_eval import read_frames, recordings, score
+from edge_app.spotting.stream_training import (
+    StreamTraining,
+    from_recording,
+    train_stream_model,
+)
+from edge_app.spotting.synthetic_streams import Piece
+from edge_app.spotting.training import fit_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,13 +69,25 @@ LABELS: dict[str, dict[str, str | None]] = {
                           "pickUp": "pick_up", "carry": "carry", "push": "push", "pull": "pull",
                           "waveHands": "wave", "clapHands": "clap"},
 }
+# MSR Action3D actions that are none of the everyday ones: background movement in the synthetic
+# streams (hammer, hand catch, forward punch, high throw, draw x/tick/circle, side boxing,
+# forward/side kick, tennis swing/serve, golf swing)
+MSR_BACKGROUND = ("a03", "a04", "a05", "a06", "a07", "a08", "a09", "a12", "a14", "a15", "a17",
+                  "a18", "a19")
+# the decoding spotter's training: chosen by validation inside UTKinect's cross-subject
+# training subjects (benchmarks/objects_streams.py, benchmarks/RESULTS.md)
+STREAM = StreamTraining(synthetic_per_subject=4)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--shared", type=Path, default=ROOT.parent / "shared" / "datasets")
     ap.add_argument("--out", type=Path, default=ROOT / "models" / f"{NAME}.npz")
+    ap.add_argument("--no-proposals", action="store_true",
+                    help="leave the proposal spotter's scorer out (its training takes most "
+                         "of the build; the decoding spotter does not need it)")
     args = ap.parse_args()
+    t_start = time.perf_counter()
     samples: list[Sample] = []
     identity = []
     recs: list[Recording] = []
@@ -88,17 +114,33 @@ def main() -> int:
             identity.append({**ident[0], "key": name, "path": f"../shared/datasets/{name}",
                              "n_used": kept, "label_map": LABELS[name]})
             recs += _recordings(dest, name)
+        distractors = _msr_background(args.shared / "MSRAction3D", Path(tmp) / "MSR")
     train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
     test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
     # The proposal spotter: a background class from the unlabelled stretches of the training
     # subjects' continuous recordings (UTKinect), and its window scorer trained on them.
     train_recs = [r for r in recs if r.subject.split(":")[1] != HELD_OUT]
-    print(f"training the proposal spotter on {len(train_recs)} continuous recordings",
-          file=sys.stderr)
-    model, inner_f1 = train_spotting_model(
-        partial(make_classifier, BEST, "canonical15"), train, train_recs,
-        lambda s: rates[s.id.split("/")[0]],
+    print(f"training the decoding spotter on {len(train_recs)} continuous recordings, "
+          f"{len(train)} segments and {len(distractors)} background movements", file=sys.stderr)
+    t_stream = time.perf_counter()
+    streams = [from_recording(r, "canonical15") for r in train_recs]
+    from_recs = {s.id for s in train if s.id.startswith("UTKinect-Action3D/")}
+    stream_model, stream_report = train_stream_model(
+        train, streams, "canonical15", STREAM,
+        isolated=[s for s in train if s.id not in from_recs], distractors=distractors,
         progress=lambda m: print(f"  {m}", file=sys.stderr))
+    stream_s = time.perf_counter() - t_stream
+    make = partial(make_classifier, BEST, "canonical15")
+    fps_of = lambda s: rates[s.id.split("/")[0]]  # noqa: E731
+    inner_f1: dict[str, float] = {}
+    if args.no_proposals:
+        model = fit_model(make, train, train_recs, fps_of, None, stream_model)
+    else:
+        print(f"training the proposal spotter on {len(train_recs)} continuous recordings",
+              file=sys.stderr)
+        model, inner_f1 = train_spotting_model(
+            make, train, train_recs, fps_of, stream_model=stream_model,
+            progress=lambda m: print(f"  {m}", file=sys.stderr))
     pred = model.predict([s.joints for s in test])  # no object cue: the movement alone
     truth = [s.label for s in test]
     acc = float(np.mean(pred == np.array(truth)))
@@ -106,13 +148,26 @@ def main() -> int:
     per_ds = {n: float(np.mean([p == s.label for p, s in zip(pred, test, strict=True)
                                 if s.id.startswith(n + "/")])) for n in names}
     labels = [str(c) for c in model.classes_]
-    stream = _held_out_stream(model, [r for r in recs if r.subject.split(":")[1] == HELD_OUT])
-    training = {"datasets": identity, "held_out": f"subject {HELD_OUT} of every dataset",
+    held_recs = [r for r in recs if r.subject.split(":")[1] == HELD_OUT]
+    stream = _held_out_stream(model, held_recs, "decoding")
+    proposals = _held_out_stream(model, held_recs, "proposals") if not args.no_proposals \
+        else None
+    msr = {"key": "MSR Action3D", "role": "background movement in synthetic streams",
+           "labels": list(MSR_BACKGROUND)}
+    training = {"datasets": [*identity, msr],
+                "held_out": f"subject {HELD_OUT} of every dataset",
                 "n_train": len(train), "n_test": len(test),
                 "train_counts": dict(sorted(Counter(s.label for s in train).items())),
                 "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each",
-                "proposal_inner_f1": inner_f1}
+                "proposal_inner_f1": inner_f1, "stream_training": stream_report.to_json(),
+                "held_out_stream": stream, "held_out_stream_proposals": proposals}
     model.save(args.out, training=training)
+    build_s = time.perf_counter() - t_start
+    print(f"build took {build_s:.0f} s (decoding spotter {stream_s:.0f} s)")
+    if args.out.resolve().parent != (ROOT / "models").resolve():
+        print(f"wrote {args.out} (outside models/: not registered in models/manifest.json)")
+        _report(labels, acc, per_ds, truth, pred, stream, proposals)
+        return 0
 
     models.register(NAME, {
         "file": args.out.name, "kind": "nbnn-recogniser", "format": "edge-app-nbnn/1",
@@ -127,19 +182,27 @@ def main() -> int:
         "held_out_accuracy_per_dataset": {k: round(v, 4) for k, v in per_ds.items()},
         "n_train": len(train), "n_test": len(test),
         "held_out_stream": stream,
+        **({"held_out_stream_proposals": proposals} if proposals else {}),
     })
+    _report(labels, acc, per_ds, truth, pred, stream, proposals)
+    print(f"wrote {args.out} and its models/manifest.json entry")
+    return 0
+
+
+def _report(labels: list[str], acc: float, per_ds: dict[str, float], truth: list[str],
+            pred: Any, stream: dict[str, float], proposals: dict[str, float] | None) -> None:
     cm = confusion_matrix(truth, [str(p) for p in pred], labels)
-    print(f"{NAME}: {len(labels)} classes, {len(train)} training / {len(test)} held-out samples")
+    print(f"{NAME}: {len(labels)} classes, {len(truth)} held-out samples")
     print(f"held-out (subject {HELD_OUT}) accuracy {100 * acc:.1f}%; per dataset " +
           ", ".join(f"{k} {100 * v:.1f}%" for k, v in per_ds.items()))
     width = max(len(x) for x in labels)
     for lab, row in zip(labels, cm, strict=True):
         print(f"  {lab:>{width}} " + " ".join(f"{v:2d}" for v in row))
-    print(f"held-out continuous recordings (UTKinect subject {HELD_OUT}, proposal spotter): "
-          f"F1@0.5 {stream['f1']:.2f} (P {stream['precision']:.2f}, R {stream['recall']:.2f}), "
-          f"latency after the action's end {stream['latency_s']:.2f} s")
-    print(f"wrote {args.out} and its models/manifest.json entry")
-    return 0
+    for name, st in (("decoding", stream), ("proposal", proposals)):
+        if st:
+            print(f"held-out continuous recordings (UTKinect subject {HELD_OUT}, {name} "
+                  f"spotter): F1@0.5 {st['f1']:.2f} (P {st['precision']:.2f}, R "
+                  f"{st['recall']:.2f}), latency after the action's end {st['latency_s']:.2f} s")
 
 
 def _recordings(root: Path, name: str) -> list[Recording]:
@@ -155,11 +218,20 @@ def _recordings(root: Path, name: str) -> list[Recording]:
     return out
 
 
-def _held_out_stream(model: Any, recs: list[Recording]) -> dict[str, float]:
-    """The shipped spotter on the held-out subject's continuous recordings."""
+def _msr_background(src: Path, dest: Path) -> list[Piece]:
+    """MSR Action3D's non-everyday actions (subjects other than the held-out one) in
+    canonical15, as background movement."""
+    import_msr_action3d(src, dest, progress=False)
+    got, _, _ = load_training_samples([dest], "canonical15", prefix_subjects=False)
+    return [Piece(s.joints, float(s.fps or 15.0)) for s in got
+            if s.label in MSR_BACKGROUND and s.subject != HELD_OUT]
+
+
+def _held_out_stream(model: Any, recs: list[Recording], spotter: str) -> dict[str, float]:
+    """A spotter of the model on the held-out subject's continuous recordings."""
     results = []
     for r in recs:
-        sp = ProposalSpotter(model)
+        sp = DecodingSpotter(model) if spotter == "decoding" else ProposalSpotter(model)
         dets = [d for f in r.frames for d in sp.push(f)] + list(sp.finish())
         results.append((dets, [Segment(r.subject, lab, a, b) for lab, a, b in r.segments]))
     sc = score(results, UTK_FPS)

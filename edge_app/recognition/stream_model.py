@@ -59,7 +59,8 @@ class DecoderParams:
     eager), ``duration_weight`` (λ of the duration log-prior), ``bias`` (score added to every
     action segment; per-class additions in ``class_bias``), ``lag_s`` (seconds after a
     segment's end before it is final), ``durations`` per action, ``shift_s`` (per action, the
-    start and end offsets added to a final segment: the boundary regression)."""
+    start and end offsets added to a final segment: the boundary regression), ``max_delay_s``
+    (a segment final later than this after its end is not reported; None: always reported)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -68,6 +69,7 @@ class DecoderParams:
     class_bias: dict[str, float] = field(default_factory=dict)
     lag_s: float = 0.4
     shift_s: dict[str, tuple[float, float]] = field(default_factory=dict)
+    max_delay_s: float | None = None
 
     def __post_init__(self) -> None:
         if not self.durations:
@@ -82,7 +84,8 @@ class DecoderParams:
                 "class_bias": self.class_bias, "lag_s": self.lag_s,
                 "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
                               for k, d in self.durations.items()},
-                "shift_s": {k: list(v) for k, v in self.shift_s.items()}}
+                "shift_s": {k: list(v) for k, v in self.shift_s.items()},
+                "max_delay_s": self.max_delay_s}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
@@ -90,7 +93,8 @@ class DecoderParams:
                    float(d["tau"]), float(d["duration_weight"]), float(d["bias"]),
                    {str(k): float(v) for k, v in d.get("class_bias", {}).items()},
                    float(d["lag_s"]),
-                   {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()})
+                   {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
+                   None if d.get("max_delay_s") is None else float(d["max_delay_s"]))
 
 
 @dataclass(frozen=True)

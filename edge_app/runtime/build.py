@@ -23,7 +23,14 @@ from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.runtime.checks import check_loadable, load_model
 from edge_app.runtime.loop import Runtime
 from edge_app.runtime.stages import MonitorStage, SegmentationStage, Stage
-from edge_app.spotting import ContactSegmenter, ProposalSpotter, Spotter, VotingSpotter
+from edge_app.spotting import (
+    ContactSegmenter,
+    DecodingSpotter,
+    ProposalSpotter,
+    Spotter,
+    SpottingError,
+    VotingSpotter,
+)
 from edge_app.spotting.arbitration import Arbiter
 
 log = logging.getLogger(__name__)
@@ -167,14 +174,7 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     model_name = ov.model or cfg.models.recogniser
     model = load_model(model_name)
     check_loadable(replace(cfg, models=replace(cfg.models, recogniser=model_name)), model)
-    spotter: Spotter
-    if model.proposal_scorer_ is not None:
-        spotter = ProposalSpotter(model, wait_s=cfg.recognition.wait_s,
-                                  stride_s=cfg.recognition.proposal_stride_s)
-    else:
-        spotter = VotingSpotter(model, stride_s=cfg.recognition.stride_s,
-                                min_confidence=cfg.recognition.min_confidence,
-                                min_votes=cfg.recognition.min_votes)
+    spotter = make_spotter(cfg, model, model_name)
     stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
                                     contact_segmenter=ContactSegmenter(model),
                                     arbiter=Arbiter(model.object_actions_)))
@@ -220,6 +220,28 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
                  stats_path=ov.stats, notifier=notifier, health_notes=notes,
                  on_first_frame=first_frame, blas_threads=cfg.recognition.blas_threads)
     return Built(rt, uri, model_name, model, console, notes)
+
+
+def make_spotter(cfg: Config, model: NBNNClassifier, model_name: str = "") -> Spotter:
+    """The spotter for object-free actions: ``recognition.spotter``, or with ``auto`` the best
+    the model supports (decoding, then proposals, then voting: files from before the decoding
+    spotter have no stream model and keep the proposal spotter)."""
+    r = cfg.recognition
+    kind = r.spotter
+    if kind == "auto":
+        kind = ("decoding" if getattr(model, "stream_model_", None) is not None else
+                "proposals" if model.proposal_scorer_ is not None else "voting")
+    try:
+        if kind == "decoding":
+            return DecodingSpotter(model, lag_s=r.decoder_lag_s)
+        if kind == "proposals":
+            return ProposalSpotter(model, wait_s=r.wait_s, stride_s=r.proposal_stride_s)
+    except SpottingError as exc:
+        raise ConfigError(f"recognition.spotter: {kind!r} cannot run with model "
+                          f"{model_name or 'given'}: {exc}; set recognition.spotter: "
+                          "auto") from None
+    return VotingSpotter(model, stride_s=r.stride_s, min_confidence=r.min_confidence,
+                         min_votes=r.min_votes)
 
 
 def source_uri(uri: str) -> str:

@@ -69,7 +69,10 @@ class OnlineDecoder:
     """Per-frame costs in (``push``), final action segments out.
 
     classes: the cost columns' names (the actions and ``_background``); params: the decoder's
-    settings (see :class:`DecoderParams`); lag_s overrides params.lag_s.
+    settings (see :class:`DecoderParams`; its ``max_delay_s``: a segment the best cut takes up
+    only later than this after its end — it was not on the best cut when its lag passed — is
+    fixed but not reported); lag_s overrides params.lag_s. ``late``: how many segments were
+    reported late, or left out for it.
     """
 
     def __init__(self, classes: Sequence[str], params: DecoderParams,
@@ -86,6 +89,9 @@ class OnlineDecoder:
         self.lag_ns = int((params.lag_s if lag_s is None else lag_s) * 1e9)
         if self.lag_ns < 0:
             raise SpottingError(f"lag_s={lag_s}: must be ≥ 0 (seconds after an action's end)")
+        self.max_delay_ns = (None if params.max_delay_s is None
+                             else max(int(params.max_delay_s * 1e9), self.lag_ns))
+        self.late: collections.Counter[str] = collections.Counter()
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
         self._dur = [params.durations[c] for c in self.actions]
@@ -190,7 +196,12 @@ class OnlineDecoder:
             end_ns = int(self._t.view()[s.i - self._t.base, 0])
             if not final and now_ns - end_ns < self.lag_ns:
                 return out
-            out.append(self._action(s, now_ns))
+            late = now_ns - end_ns > max(self.lag_ns, 0) + int(0.5e9 / 7.5)  # a frame or so
+            if late:
+                self.late["left out" if self.max_delay_ns is not None and
+                          now_ns - end_ns > self.max_delay_ns else "reported"] += 1
+            if not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
+                out.append(self._action(s, now_ns))
             self._rebase(s.i + 1)
 
     def _rebase(self, anchor: int) -> None:

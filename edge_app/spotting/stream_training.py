@@ -113,6 +113,7 @@ class StreamTraining:
     tune_synthetic: bool = True
     chain: ChainOptions = field(default_factory=ChainOptions)
     lag_s: float = 0.4
+    max_delay_s: float | None = None
     class_bias: bool = False
     boundary: bool = False
     n_folds: int = 5
@@ -223,7 +224,8 @@ def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams
 class _Tuner:
     """Coordinate ascent of the decoder's settings on the held-out streams' pooled F1."""
 
-    GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4),
+    GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4,
+                                                            2.0, 2.8),
                                           "duration_weight": (0.5, 1.0, 2.0, 4.0),
                                           "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0)}
 
@@ -331,7 +333,7 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                  chain_opts, opt.seed + 1, distractors))
     report.seconds["synthesise"] = time.perf_counter() - t0
     durations = durations_of(samples, vocabulary)
-    start = DecoderParams(durations, lag_s=opt.lag_s)
+    start = DecoderParams(durations, lag_s=opt.lag_s, max_delay_s=opt.max_delay_s)
     isolated_streams = [from_joints(s.subject, s.joints, float(s.fps or 30.0),
                                     [(s.label, 0, s.joints.shape[0] - 1)], name=s.id)
                         for s in isolated]
@@ -423,5 +425,6 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "background_rows": o.background_rows, "class_rows": o.class_rows,
             "search": o.search, "synthetic_per_subject": o.synthetic_per_subject,
             "synthetic_pools": o.synthetic_pools, "tune_synthetic": o.tune_synthetic,
-            "lag_s": o.lag_s, "class_bias": o.class_bias, "boundary": o.boundary,
+            "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
+            "boundary": o.boundary,
             "n_folds": o.n_folds}

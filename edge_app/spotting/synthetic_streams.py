@@ -80,11 +80,15 @@ class ChainedStream:
 
 
 def at_rate(joints: Joints, fps: float, out_fps: float, speed: float = 1.0) -> Joints:
-    """A piece resampled from ``fps`` to ``out_fps`` and played ``speed`` times faster
-    (linear interpolation; at least 2 frames)."""
-    duration = (joints.shape[0] - 1) / fps / speed
-    n = max(2, round(duration * out_fps) + 1)
-    return resample(joints.astype(np.float32), np.linspace(0.0, joints.shape[0] - 1, n))
+    """A piece resampled from ``fps`` to ``out_fps`` and played ``speed`` times faster: frames
+    every ``speed × fps / out_fps`` source frames from the first (linear interpolation; what is
+    left after the last whole step is dropped; at least 2 frames)."""
+    step = speed * fps / out_fps
+    last = joints.shape[0] - 1
+    pos = np.arange(0.0, last + 1e-9, step)
+    if pos.size < 2:
+        pos = np.array([0.0, float(last)])
+    return resample(joints.astype(np.float32), pos)
 
 
 def chain(segments: Sequence[Piece], background: Sequence[Piece], joint_set: str,

@@ -20,6 +20,7 @@ from drivers.types import Frame
 from edge_app.errors import UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.stream_model import StreamModel
 from edge_app.spotting.proposals import (
     BACKGROUND,
     N_FEATURES,
@@ -89,11 +90,11 @@ def mean_durations_s(samples: Sequence[Sample], fps: Fps) -> dict[str, float]:
 
 
 def fit_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
-              recs: Sequence[Recording], fps: Fps, scorer: ProposalScorer | None = None
-              ) -> NBNNClassifier:
+              recs: Sequence[Recording], fps: Fps, scorer: ProposalScorer | None = None,
+              stream_model: StreamModel | None = None) -> NBNNClassifier:
     """NBNN on the samples (with their object annotations and frame rates: the model learns
     each action's mean duration) plus a background class from the recordings' unlabelled
-    stretches, fitted with ``scorer`` when given."""
+    stretches, fitted with ``scorer`` and ``stream_model`` when given."""
     mean_s = mean_durations_s(samples, fps)
     chunk_s = float(np.median(list(mean_s.values())))
     model = make_model()
@@ -103,7 +104,7 @@ def fit_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample
     return model.fit([s.joints for s in samples] + bg,
                      [s.label for s in samples] + [BACKGROUND] * len(bg),
                      [s.object for s in samples] + [None] * len(bg),
-                     fps=rates, proposal_scorer=scorer)
+                     fps=rates, proposal_scorer=scorer, stream_model=stream_model)
 
 
 def _windows(model: NBNNClassifier, rec: Recording, lengths_s: Sequence[float], stride_s: float
@@ -153,10 +154,12 @@ def simulate(spans: Sequence[tuple[int, int, int, int]], labels: Sequence[str],
 
 def train_spotting_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
                          recs: Sequence[Recording], fps: Fps, *, stride_s: float = 0.25,
-                         wait_s: float = 1.0, progress: Callable[[str], None] | None = None
+                         wait_s: float = 1.0, progress: Callable[[str], None] | None = None,
+                         stream_model: StreamModel | None = None
                          ) -> tuple[NBNNClassifier, dict[str, float]]:
-    """The final model fitted with its scorer (``proposal_scorer_``), and the inner F1 at each
-    candidate threshold. Needs recordings of at least two training subjects."""
+    """The final model fitted with its scorer (``proposal_scorer_``; and ``stream_model`` when
+    given), and the inner F1 at each candidate threshold. Needs recordings of at least two
+    training subjects."""
     from sklearn.linear_model import LogisticRegression
 
     subjects = sorted({r.subject for r in recs})
@@ -196,7 +199,7 @@ def train_spotting_model(make_model: Callable[[], NBNNClassifier], samples: Sequ
     if progress:
         progress("final model")
     scorer = ProposalScorer(coef, intercept, best_th, lengths, stride_s, wait_s)
-    return fit_model(make_model, samples, recs, fps, scorer), inner
+    return fit_model(make_model, samples, recs, fps, scorer, stream_model), inner
 
 
 def _hits(spans: Sequence[tuple[int, int, int, int]], labels: Sequence[str],

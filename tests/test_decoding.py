@@ -1,0 +1,302 @@
+"""The decoding spotter: chained training streams (exact labels and boundaries), the online
+semi-Markov decoder on a hand-made cost sequence, the approximate and compressed searches
+against the exact one, the stream model in the model file, online = batch decoding on real
+skeletons, and evaluate-stream's JSON on a subset of UTKinect."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import Imported
+from test_segmentation import _frames
+
+from drivers.joints import adapt
+from edge_app.errors import UsageError
+from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
+from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.search import ExactSearch, HnswSearch
+from edge_app.recognition.stream_model import (
+    BACKGROUND,
+    DecoderParams,
+    Duration,
+    StreamModel,
+    fit_pools,
+    kmeans_centres,
+)
+from edge_app.spotting import SpottingError
+from edge_app.spotting.decoder import OnlineDecoder, decode
+from edge_app.spotting.decoding import DecodingSpotter
+from edge_app.spotting.stream_training import from_joints
+from edge_app.spotting.synthetic_streams import (
+    ChainedStream,
+    ChainOptions,
+    Piece,
+    at_rate,
+    chain,
+)
+
+S = 1_000_000_000
+
+
+# -- chained streams -----------------------------------------------------------------------
+def _segment(label_id: int, n: int, joints: int = 15) -> np.ndarray:
+    """A segment whose every value says which segment and frame it is."""
+    x = np.zeros((n, joints, 3), np.float32)
+    x[:, :, 0] = label_id + np.arange(n)[:, None] * 0.01
+    x[:, :, 1] = np.linspace(-0.5, 0.5, joints)[None, :]
+    x[:, :, 2] = 2.0 + 0.1 * label_id
+    return x
+
+
+def test_chained_stream_labels_and_boundaries_are_exact() -> None:
+    """Segments at their own rate and speed 1 appear frame for frame (shifted as a whole in
+    x/z so the hips continue) exactly where the stream's labels say; every other frame is a
+    join or a blend, labelled background."""
+    segs = [Piece(_segment(i + 1, n), 10.0, f"a{i}") for i, n in enumerate((5, 9, 7, 12))]
+    opt = ChainOptions(n_actions=4, speed=(1.0, 1.0), gap_s=(0.5, 1.5), blend_s=0.3,
+                       joins=("still", "rest"), fps=10.0)
+    cs = chain(segs, [], "canonical15", np.random.default_rng(3), opt)
+    assert sorted(lab for lab, _, _ in cs.segments) == ["a0", "a1", "a2", "a3"]
+    assert [a for _, a, _ in cs.segments] == sorted(a for _, a, _ in cs.segments)
+    by_label = {p.label: p.joints for p in segs}
+    labels = cs.frame_labels(BACKGROUND)
+    covered = np.zeros(cs.joints.shape[0], bool)
+    for label, a, b in cs.segments:
+        seg = by_label[label]
+        assert b - a + 1 == seg.shape[0]
+        shift = cs.joints[a:b + 1] - seg
+        np.testing.assert_allclose(shift, np.broadcast_to(shift[0, 0], shift.shape), atol=1e-5)
+        assert shift[0, 0, 1] == pytest.approx(0.0, abs=1e-6)  # height kept
+        assert (labels[a:b + 1] == label).all()
+        covered[a:b + 1] = True
+    assert (labels[~covered] == BACKGROUND).all()
+    assert (~covered).sum() >= 3 * 3  # a blend of 3 frames before each later segment at least
+    np.testing.assert_allclose(np.diff(cs.times_s), 0.1)
+
+
+def test_chained_stream_speed_and_background_joins() -> None:
+    """Speed changes a segment's length as its duration; a background join is a stretch of a
+    background piece; the labels still cover exactly the segment's frames."""
+    seg = Piece(_segment(1, 31), 30.0, "drink")  # 1 s at 30 fps
+    bg = Piece(_segment(9, 200), 30.0)
+    opt = ChainOptions(n_actions=1, speed=(2.0, 2.0), gap_s=(1.0, 1.0), blend_s=0.0,
+                       joins=("background",), fps=10.0)
+    cs = chain([seg], [bg], "canonical15", np.random.default_rng(0), opt)
+    (label, a, b), = cs.segments
+    assert label == "drink" and (a, b) == (10, 15)  # 1 s gap at 10 fps, then 6 frames
+    # (the 1 s segment played twice as fast is 0.5 s: a frame every 6 source frames, 0..30)
+    np.testing.assert_allclose(cs.joints[a:b + 1], at_rate(seg.joints, 30.0, 10.0, 2.0)
+                               + (cs.joints[a] - at_rate(seg.joints, 30.0, 10.0, 2.0)[0]),
+                               atol=1e-5)
+    gap = cs.joints[:a, 0, 0]  # a stretch of the background piece at 10 fps
+    np.testing.assert_allclose(np.diff(gap), 0.03, atol=1e-5)
+    with pytest.raises(UsageError, match="background pieces"):
+        chain([seg], [], "canonical15", np.random.default_rng(0), opt)
+
+
+# -- the decoder ---------------------------------------------------------------------------
+def _params(lag_s: float = 0.3) -> DecoderParams:
+    return DecoderParams({"a": Duration(math.log(2.0), 0.3, 1.0, 4.0),
+                          "b": Duration(math.log(1.0), 0.3, 0.5, 2.0)},
+                         tau=0.1, duration_weight=1.0, bias=0.0, lag_s=lag_s)
+
+
+def _costs() -> np.ndarray:
+    """10 fps; columns a, b, background. Background everywhere except: a over frames 20-39
+    (2 s), b over 60-69 (1 s), a 2-frame blip of a at 80-81 (0.2 s: shorter than any a)."""
+    c = np.tile([2.0, 2.0, 1.0], (100, 1))
+    c[20:40] = [0.5, 2.0, 1.5]
+    c[60:70] = [2.0, 0.5, 1.5]
+    c[80:82] = [0.5, 2.0, 1.5]
+    return c
+
+
+def test_decoder_on_a_hand_made_cost_sequence() -> None:
+    """Each action is found with its exact frames and reported at the first frame at least
+    lag_s after its end; the blip is too short for a; the confidence is the relative margin of
+    the mean costs ((2 − 0.5) / 2)."""
+    classes = ["a", "b", BACKGROUND]
+    dec = OnlineDecoder(classes, _params())
+    times = [i * S // 10 for i in range(100)]
+    got = []
+    for i, row in enumerate(_costs()):
+        for d in dec.push(times[i], i, row):
+            got.append((i, d))
+    assert dec.finish() == []
+    assert [(i, d.label, d.seq_start, d.seq_end) for i, d in got] == [
+        (42, "a", 20, 39), (72, "b", 60, 69)]
+    for i, d in got:
+        assert d.t_emit_ns == times[i] and d.t_emit_ns - d.t_end_ns == int(0.3 * S)
+        assert (d.t_start_ns, d.t_end_ns) == (times[d.seq_start], times[d.seq_end])
+        assert d.confidence == pytest.approx(0.75)
+    # offline decoding is the same decoder: the same actions; a longer lag reports later
+    assert [(d.label, d.seq_start) for d in decode(times, range(100), _costs(), classes,
+                                                   _params())] == [("a", 20), ("b", 60)]
+    late = decode(times, range(100), _costs(), classes, _params(), lag_s=1.0)
+    assert [d.t_emit_ns - d.t_end_ns for d in late] == [S, S]
+
+
+def test_decoder_reports_an_action_running_into_the_end_and_refuses_bad_input() -> None:
+    classes = ["a", "b", BACKGROUND]
+    c = _costs()[:68]  # b has run 0.8 s when the stream stops
+    times = [i * S // 10 for i in range(68)]
+    out = decode(times, range(68), c, classes, _params())
+    assert [(d.label, d.seq_start, d.seq_end) for d in out] == [("a", 20, 39), ("b", 60, 67)]
+    assert out[-1].t_emit_ns == times[-1]
+    nan = np.full((30, 3), np.nan)  # no skeleton: no evidence, nothing found
+    assert decode(times[:30], range(30), nan, classes, _params()) == []
+    with pytest.raises(SpottingError, match="_background"):
+        OnlineDecoder(["a", "b"], _params())
+    with pytest.raises(SpottingError, match="durations for"):
+        OnlineDecoder(["a", "b", "c", BACKGROUND], _params())
+    dec = OnlineDecoder(classes, _params())
+    dec.push(S, 0, c[0])
+    with pytest.raises(SpottingError, match="increase"):
+        dec.push(S, 1, c[1])
+
+
+# -- cheaper search ------------------------------------------------------------------------
+def _clustered(rng: np.random.Generator, n: int, d: int = 32) -> np.ndarray:
+    centres = rng.normal(scale=3.0, size=(40, d))
+    return (centres[rng.integers(40, size=n)] + rng.normal(size=(n, d))).astype(np.float32)
+
+
+def test_hnsw_search_against_the_exact_one() -> None:
+    """Per-class nearest distances of the approximate graph search against exact BLAS search:
+    never below the exact minimum (it returns a real training row), equal for almost every
+    query and class, and close where not."""
+    rng = np.random.default_rng(0)
+    data = _clustered(rng, 6000)
+    starts = np.array([0, 1500, 2000, 4500], np.intp)
+    q = _clustered(rng, 300)
+    exact = ExactSearch(data, starts).min_sq_dist(q)
+    approx = HnswSearch(data, starts, m=16, ef_construction=100, ef=64).min_sq_dist(q)
+    assert approx.shape == exact.shape
+    assert np.all(approx >= exact * (1 - 1e-4) - 1e-3)
+    same = np.isclose(approx, exact, rtol=1e-4, atol=1e-3)
+    assert same.mean() >= 0.97
+    assert np.median(approx / np.maximum(exact, 1e-6)) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_compressed_background_pool_against_the_full_one() -> None:
+    """k-means centres stand in for a large background pool: the pool has exactly that many
+    rows, the actions' pools are untouched, and frames of an action still find their own
+    action nearer than the background about as often as with the full pool."""
+    rng = np.random.default_rng(1)
+    cfg = FrameFeatureConfig(lags_s=(0.1,))
+    n_joints = 15
+    dim = sum(cfg.block_sizes(n_joints))
+    base = rng.normal(size=(3, dim)).astype(np.float32)
+    descs = [base[k] + 0.3 * rng.normal(size=(n, dim)).astype(np.float32)
+             for k, n in enumerate((300, 300, 1500))]
+    labels = [np.full(300, "a"), np.full(300, "b"), np.full(1500, BACKGROUND)]
+    params = _params()
+    full = fit_pools(descs, labels, cfg, "canonical15", params, n_components=16)
+    small = fit_pools(descs, labels, cfg, "canonical15", params, n_components=16,
+                      background_rows=100)
+    assert small.train.shape[0] == 600 + 100 and full.train.shape[0] == 2100
+    assert small.classes == full.classes == (BACKGROUND, "a", "b")
+    assert small.class_starts.tolist() == [0, 100, 400]
+    np.testing.assert_array_equal(small.train[100:], full.train[1500:])
+    test = base[0] + 0.3 * rng.normal(size=(200, dim)).astype(np.float32)
+    a = full.classes.index("a")
+    hit_full = np.mean(np.argmin(full.costs(test), axis=1) == a)
+    hit_small = np.mean(np.argmin(small.costs(test), axis=1) == a)
+    assert hit_full > 0.9 and hit_small >= hit_full - 0.05
+    assert kmeans_centres(full.train[:600], 50).shape == (50, full.train.shape[1])
+
+
+# -- the model file and the spotter on real skeletons ---------------------------------------
+def _kard_stream_model(kard: Imported) -> tuple[StreamModel, ChainedStream]:
+    """A small stream model from KARD subjects 1-9 (walk, drink, sit down) with still frames
+    as background, and a chained stream of subject 10's same actions."""
+    _, ds = kard
+    cfg = FrameFeatureConfig()
+    wanted = {"walk", "drink", "sit_down"}
+    descs, labels, durations = [], [], {}
+    test: list[Piece] = []
+    for s in ds.sequences:
+        if s.label not in wanted:
+            continue
+        j = adapt(ds.joints(s.id), ds.joint_set, "canonical15")
+        if s.subject == "10":
+            test.append(Piece(j, ds.fps, s.label))
+            continue
+        if s.episode != "1":
+            continue
+        still = np.repeat(j[:1], 15, axis=0)
+        x = np.concatenate([still, j])
+        t = np.arange(x.shape[0]) / ds.fps
+        descs.append(frame_descriptors(x, t, "canonical15", cfg))
+        labels.append(np.array([BACKGROUND] * 15 + [s.label] * j.shape[0]))
+        durations.setdefault(s.label, []).append(j.shape[0] / ds.fps)
+    params = DecoderParams({k: Duration.fit(v) for k, v in durations.items()}, tau=0.5,
+                           duration_weight=1.0, bias=0.0, lag_s=0.4)
+    model = fit_pools(descs, labels, cfg, "canonical15", params, n_components=32)
+    cs = chain(test[:6], [], "canonical15", np.random.default_rng(0),
+               ChainOptions(n_actions=6, fps=ds.fps, joins=("still",)))
+    return model, cs
+
+
+def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
+        kard: Imported, tmp_path: Path) -> None:
+    """Frame by frame through the live spotter, a chained stream of an unseen person gives
+    the same actions as its costs decoded in one go; the stream model survives save/load;
+    a file without one (the models before it) loads with none, and the spotter says what to
+    do."""
+    _, ds = kard
+    model, cs = _kard_stream_model(kard)
+    stream = from_joints("10", cs.joints, ds.fps, cs.segments)
+    online = DecodingSpotter(model)
+    got = [d for f in _frames(cs.joints, ds.fps, "canonical15") for d in online.push(f)]
+    got += list(online.finish())
+    costs = model.costs(frame_descriptors(cs.joints, stream.times_ns / 1e9, "canonical15",
+                                          model.features))
+    batch = decode(stream.times_ns, stream.seqs, costs, model.classes, model.decoder)
+    assert [(d.label, d.seq_start, d.seq_end, d.t_emit_ns) for d in got] == \
+        [(d.label, d.seq_start, d.seq_end, d.t_emit_ns) for d in batch]
+    assert {"drink", "walk"} <= {d.label for d in got}  # the unseen person's actions
+    # most are final 0.4 s after their decoded end (one the best cut took up later, later)
+    assert np.median([d.t_emit_ns - d.t_end_ns for d in got]) <= 0.4 * S + S // 30
+    nb = NBNNClassifier(joint_set="canonical15", n_components=8)
+    j = adapt(ds.joints("a14_s01_e01"), ds.joint_set, "canonical15")
+    k = adapt(ds.joints("a16_s01_e01"), ds.joint_set, "canonical15")
+    nb.fit([j, k], ["walk", "drink"], fps=ds.fps, stream_model=model)
+    path = nb.save(tmp_path / "m.npz")
+    back = NBNNClassifier.load(path)
+    assert back.stream_model_ is not None
+    d40 = frame_descriptors(cs.joints[:40], stream.times_ns[:40] / 1e9, "canonical15",
+                            model.features)
+    np.testing.assert_array_equal(back.stream_model_.costs(d40), model.costs(d40))
+    assert back.stream_model_.decoder == model.decoder
+    old = NBNNClassifier(joint_set="canonical15", n_components=8)
+    old.fit([j, k], ["walk", "drink"], fps=ds.fps)
+    old_back = NBNNClassifier.load(old.save(tmp_path / "old.npz"))
+    assert old_back.stream_model_ is None
+    with pytest.raises(SpottingError, match="build_recogniser"):
+        DecodingSpotter(old_back)
+
+
+def test_evaluate_stream_on_a_utkinect_subset_writes_its_json(
+        utk: Imported, cli: Callable[[Sequence[str]], int], tmp_path: Path) -> None:
+    """Two training subjects, one test subject (two recordings): the decoding spotter's JSON
+    carries per-class figures and the F1 at the three waits; the full cross-subject run is
+    benchmarks/objects_streams.py."""
+    _, ds = utk
+    out = tmp_path / "stream.json"
+    assert cli(["evaluate-stream", str(ds.root), "--train-subjects", "1,3",
+                "--test-subjects", "2", "--json", str(out), "--no-progress"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["options"]["spotter"] == "decoding"
+    assert doc["n_ground_truth"] == 20
+    assert set(doc["f1_at_wait"]) == {"0.25", "0.5", "1.0"}
+    assert set(doc["per_class"]) <= {g.label for g in ds.segments}
+    for c in doc["per_class"].values():
+        assert {"precision", "recall", "f1", "n_detections", "n_ground_truth"} <= set(c)
+    assert doc["f1"] > 0.3
+    assert doc["latency_s"] < 0.6  # the decoder's 0.4 s lag after the decoded end
