@@ -13,7 +13,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "datasets"
+# EDGE_APP_SHARED_DATASETS: another place for them (a worktree whose parent has no shared/)
+SHARED = Path(os.environ.get("EDGE_APP_SHARED_DATASETS", "") or ROOT.parent / "shared" / "datasets")
 
 
 def machine() -> str:

@@ -13,28 +13,48 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
+import os
+import resource
+import subprocess
 import sys
 import tempfile
 import time
 import warnings
+from dataclasses import replace
+from dataclasses import replace as dc_replace
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import SHARED, log, stamp, table, write_section
+import numpy as np
+
+from benchmarks.common import ROOT, SHARED, log, stamp, table, write_section
 from drivers.skeleton_dataset import load
+from edge_app.commands.run import load_default_model
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import run_protocol, splits
+from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.variants import make_classifier
-from edge_app.spotting import ProposalSpotter, Recording, VotingSpotter, train_spotting_model
-from edge_app.spotting.stream_eval import read_frames, recordings, score, spot_recording
+from edge_app.spotting import DecodingSpotter, ProposalSpotter, VotingSpotter
+from edge_app.spotting.stream_eval import recordings, score, spot_recording
+from edge_app.spotting.stream_training import (
+    CHOSEN as DEFAULT,
+)
+from edge_app.spotting.stream_training import (
+    DescriptorCache,
+    StreamTraining,
+    from_joints,
+    train_stream_model,
+)
 
 CUES = ("none", "oracle", "noisy:0.2")
+WAIT_KEYS = ("0.25", "0.5", "1.0")
 TRAIN = {"1", "3", "5", "7", "9"}
 
 
@@ -62,13 +82,114 @@ def _model(samples: list[Any], js: str, subjects: set[str], fps: float) -> Any:
                                             fps=fps)
 
 
-def stream(work: Path, select: bool) -> dict[str, Any]:
+def _evaluate_stream(utk: Path, out: Path, *extra: str) -> dict[str, Any]:
+    """``edge-app evaluate-stream`` in a child process: its JSON, wall and CPU seconds."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "edge_app.cli", "evaluate-stream", str(utk),
+                    "--json", str(out), "--no-progress", *extra], check=True, cwd=ROOT)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    doc: dict[str, Any] = json.loads(out.read_text())
+    doc["bench_wall_s"] = wall
+    doc["bench_cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return doc
+
+
+# The levers, each measured inside the training subjects (subject groups held out in turn,
+# F1@0.5 over their real recordings); "chosen" is what evaluate-stream and the build use.
+LEVERS: list[tuple[str, str, StreamTraining]] = [
+    ("base", "frame pools of the real recordings, exact search, lag 0.4 s",
+     StreamTraining()),
+    ("chosen", "the defaults (see the text)", DEFAULT),
+    ("1 synthetic off", "no synthetic streams", replace(DEFAULT, synthetic_per_subject=0)),
+    ("1 synthetic: pools only", "synthetic streams in the pools, settings tuned on real only",
+     replace(DEFAULT, synthetic_per_subject=4, tune_synthetic=False)),
+    ("1 synthetic: tuning only", "synthetic streams only to tune the settings",
+     replace(DEFAULT, synthetic_per_subject=4, synthetic_pools=False)),
+    ("2 class biases", "per-class biases (thresholds) fitted too",
+     replace(DEFAULT, class_bias=True)),
+    ("2 boundary shifts", "per-class start/end shifts fitted too",
+     replace(DEFAULT, boundary=True)),
+    ("2 late segments left out", "max_delay 0.5 s", replace(DEFAULT, max_delay_s=0.5)),
+    ("3 background k-means 1000", "background pool → 1000 k-means centres",
+     replace(DEFAULT, background_rows=1000)),
+    ("3 background k-means 300", "background pool → 300 k-means centres",
+     replace(DEFAULT, background_rows=300)),
+    ("3 hnsw search", "hnswlib graphs instead of exact search", replace(DEFAULT, search="hnsw")),
+    ("4 lag 0.25 s", "", replace(DEFAULT, lag_s=0.25)),
+    ("4 lag 1.0 s", "", replace(DEFAULT, lag_s=1.0)),
+]
+
+
+def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
+           subject: dict[str, str]) -> list[dict[str, Any]]:
+    """Each lever's inner F1 (training subjects only) and its training time."""
+    streams = [from_joints(subject[r], ds.joints(r), ds.fps,
+                           [(g.label, g.start, g.end) for g in segs], name=r)
+               for r, segs in recs.items() if subject[r] in TRAIN]
+    tr = [s for s in samples if s.subject in TRAIN]
+    cache = DescriptorCache()
+    out = []
+    for name, what, opt in LEVERS:
+        c0, t0 = time.process_time(), time.perf_counter()
+        m, rep = train_stream_model(tr, streams, js, opt, cache=cache)
+        real = rep.inner["real"]
+        out.append({"lever": name, "what": what, "f1": real["f1"], "precision": real["precision"],
+                    "recall": real["recall"], "rows": int(m.train.shape[0]),
+                    "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
+                    "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
+                    "params": rep.params, "model": m})
+        log(f"  lever {name}: inner F1 {real['f1']:.3f} (P {real['precision']:.3f}, "
+            f"R {real['recall']:.3f}), {m.train.shape[0]} rows")
+    return out
+
+
+def per_frame(models: list[tuple[str, Any]], shipped: Any) -> list[list[Any]]:
+    """CPU ms per frame of each spotter over the UTKinect sample capture (949 frames, 7.5 fps)
+    and over the same capture interpolated to 30 fps, measured in one run."""
+    from drivers import create_source
+    from edge_app.data import sample_capture
+
+    with create_source(f"replay:{sample_capture().with_name('sample_utkinect.mcap')}") as src:
+        frames = list(src.frames())
+    up = _upsample(frames, 4)
+    rows = []
+    for name, make in [*models, ("proposals (current shipped model)",
+                                 lambda: ProposalSpotter(shipped))]:
+        row: list[Any] = [name]
+        for fr in (frames, up):
+            sp = make()
+            c0 = time.process_time()
+            n = 0
+            for f in fr:
+                n += len(list(sp.push(f)))
+            n += len(list(sp.finish()))
+            row.append(f"{1000 * (time.process_time() - c0) / len(fr):.2f}")
+        rows.append(row)
+    return rows
+
+
+def _upsample(frames: list[Any], k: int) -> list[Any]:
+    """The frames at k× their rate, joints linearly interpolated (the same motion)."""
+    out = []
+    for a, b in itertools.pairwise(frames):
+        for i in range(k):
+            w = i / k
+            sk = a.skeletons[0]
+            j = (1 - w) * sk.joints + w * b.skeletons[0].joints
+            out.append(dc_replace(a, seq=a.seq * k + i, t_ns=a.t_ns + (b.t_ns - a.t_ns) * i // k,
+                                  skeletons=(dc_replace(sk, joints=j.astype(np.float32)),)))
+    return out
+
+
+def stream(work: Path, select: bool, model_path: Path | None) -> dict[str, Any]:
     import_utkinect(SHARED / "UTKinect-Action3D", work / "utk", progress=False)
     ds = load(work / "utk")
     recs = recordings(ds)
     samples, js, _ = load_training_samples([work / "utk"], "native")
     subject = {s.id: s.subject for s in ds.sequences}
-    out: dict[str, Any] = {"selection": []}
+    out: dict[str, Any] = {"selection": [], "load": os.getloadavg()}
     if select:
         fold_models = [(_model(samples, js, TRAIN - {s}, ds.fps), s) for s in sorted(TRAIN)]
         for mc, mv, mr in itertools.product((0.1, 0.2, 0.3, 0.4), (0.4, 0.8, 1.2, 2.0), (0.3,)):
@@ -86,24 +207,30 @@ def stream(work: Path, select: bool) -> dict[str, Any]:
     out["wall_s"] = time.perf_counter() - t0
     out["score"] = score(res, ds.fps).to_json()
     out["n_frames"] = sum(ds.joints(r).shape[0] for r in recs if subject[r] not in TRAIN)
-    # the proposal spotter, trained on the training subjects' recordings (inner LOSO)
-    frames = {r: read_frames(ds, r) for r in recs}
-    tr = [s for s in samples if s.subject in TRAIN]
-    train_recs = [Recording(subject[r], frames[r], [(g.label, g.start, g.end) for g in segs])
-                  for r, segs in recs.items() if subject[r] in TRAIN]
-    out["proposals"] = []
-    for wait in (0.3, 1.0):
-        t1 = time.perf_counter()
-        pm, inner = train_spotting_model(partial(make_classifier, "best", js), tr, train_recs,
-                                         ds.fps, wait_s=wait, progress=log)
-        t2 = time.perf_counter()
-        res = [(spot_recording(ds, rec, partial(ProposalSpotter, pm), frames[rec]), segs)
-               for rec, segs in recs.items() if subject[rec] not in TRAIN]
-        sc = score(res, ds.fps).to_json()
-        log(f"  proposals wait {wait}: F1 {sc['f1']:.3f}, latency {sc['latency_s']:.2f} s")
-        out["proposals"].append({"wait_s": wait, "score": sc, "inner": inner,
-                                 "threshold": pm.proposal_scorer_.threshold,
-                                 "train_s": t2 - t1, "wall_s": time.perf_counter() - t2})
+    log("  evaluate-stream --spotter decoding")
+    out["decoding"] = _evaluate_stream(work / "utk", work / "decoding.json")
+    log(f"  decoding: F1 {out['decoding']['f1']:.3f} in {out['decoding']['bench_wall_s']:.0f} s")
+    log("  evaluate-stream --spotter proposals (today's spotter; many minutes)")
+    out["proposals"] = _evaluate_stream(work / "utk", work / "proposals.json",
+                                        "--spotter", "proposals")
+    log(f"  proposals: F1 {out['proposals']['f1']:.3f} in "
+        f"{out['proposals']['bench_wall_s']:.0f} s")
+    log("  levers, inside the training subjects")
+    out["levers"] = levers(samples, js, ds, recs, subject)
+    chosen = next(v["model"] for v in out["levers"] if v["lever"] == "chosen")
+    hnsw = next(v["model"] for v in out["levers"] if v["lever"] == "3 hnsw search")
+    spotters: list[tuple[str, Any]] = [
+        ("decoding (UTKinect cross-subject model, exact search)",
+         lambda: DecodingSpotter(chosen)),
+        ("decoding (same, hnsw search)", lambda: DecodingSpotter(hnsw))]
+    if model_path is not None:
+        built = NBNNClassifier.load(model_path)
+        if built.stream_model_ is not None:
+            n = built.stream_model_.train.shape[0]
+            spotters.append((f"decoding ({model_path.name}: {n} pool rows)",
+                             lambda: DecodingSpotter(built)))
+    out["per_frame"] = per_frame(spotters, load_default_model())
+    out["load_after"] = os.getloadavg()
     return out
 
 
@@ -116,16 +243,23 @@ def _row(name: str, sc: dict[str, Any], wall_s: float) -> list[Any]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--select", action="store_true")
+    ap.add_argument("--model", type=Path, default=None,
+                    help="also time the decoding spotter of this model file (e.g. a test "
+                         "build of tools/build_recogniser.py)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    command = "python benchmarks/objects_streams.py" + (" --select" if args.select else "")
+    command = "python benchmarks/objects_streams.py" + (" --select" if args.select else "") + \
+        (f" --model {args.model}" if args.model else "")
     with tempfile.TemporaryDirectory() as tmp:
         log("object cue")
         cue_rows = object_cue(Path(tmp))
         log("stream")
-        st = stream(Path(tmp), args.select)
+        st = stream(Path(tmp), args.select, args.model)
     sc = st["score"]
     d = VotingSpotter.__init__.__defaults__
+    dec, prop = st["decoding"], st["proposals"]
+    lv = st["levers"]
+    target = dec["f1"] >= 0.8 and dec["latency_s"] <= 0.5
     lines = ["## Object cue and continuous streams (`benchmarks/objects_streams.py`)", "",
              stamp(command), "",
              "### Object cue (leave-one-subject-out, canonical15, variant `best`)", "",
@@ -138,33 +272,73 @@ def main() -> int:
              "and noisy figures are optimistic by that choice.", "",
              table(["dataset", "samples", "none %", "oracle %", "noisy:0.2 %"], cue_rows), "",
              "### UTKinect continuous recordings, cross-subject (train 1,3,5,7,9)", "",
-             "Each spotter is trained on the labelled segments (and, for the proposal "
-             "spotter, the continuous recordings) of the training subjects only and streamed "
-             f"frame by frame through the 10 test recordings ({st['n_frames']} frames). "
-             "Latency: mean seconds from a matched action's end to its event.", "",
+             "Each spotter is trained on the labelled segments (and, for the proposal and "
+             "decoding spotters, the continuous recordings) of the training subjects only and "
+             f"run through the 10 test recordings ({st['n_frames']} frames). Latency: mean "
+             "seconds from a matched action's end to its event (max in brackets). The proposal "
+             "and decoding rows are `edge-app evaluate-stream` runs (`--spotter proposals` / "
+             "the default `decoding`), each in its own process; its wall and CPU time is the "
+             "whole command (import, training with its inner validation, test). Load average "
+             f"during the run: {st['load'][0]:.1f} at the start, {st['load_after'][0]:.1f} at "
+             "the end (2 cores shared with other work).", "",
              table(["spotter", "F1@0.5", "precision", "recall", "latency (s)", "F1@0.1",
-                    "F1@0.3", "F1@0.7", "detections", "actions", "stream wall (s)"],
-                   [_row(f"voting {d}", sc, st["wall_s"])] +
-                   [_row(f"proposals, wait {p['wait_s']} s (threshold {p['threshold']})",
-                         p["score"], p["wall_s"]) for p in st["proposals"]]), "",
-             "Proposal spotter (`edge_app/spotting/proposals.py`, default of "
-             "`edge-app evaluate-stream` "
-             "and of the shipped model): windows of 14 lengths ending every 0.25 s, scored by a "
-             "logistic regression on (margin, best distance, length/class duration, "
-             "background/best distance) trained by leave-one-subject-out inside the training "
-             "subjects, with a background class cut from their unlabelled stretches; emitted "
-             "wait_s after the window's end unless a known overlapping window scores higher. "
-             "Inner F1 by threshold (the chosen threshold maximises it): " +
-             "; ".join(f"wait {p['wait_s']}: " + ", ".join(f"{k} {v:.3f}" for k, v in
-                                                           p["inner"].items())
-                       for p in st["proposals"]) + ". Training took " +
-             ", ".join(f"{p['train_s']:.0f} s" for p in st["proposals"]) + ".", "",
-             "Target F1@0.5 ≥ 0.8: **missed**. Classification of the labelled segments is "
-             "not the problem (see the MSR/KARD figures); localisation is: most of each "
-             "recording is unlabelled movement between actions, and windows often reach the "
-             "right label without IoU 0.5 (F1 is higher at IoU 0.1-0.3). The proposal spotter "
-             "gains F1 and cuts the latency from the voting spotter's longest window + stride "
-             "to about wait_s; waiting longer lets a better-fitting later window win.", ""]
+                    "F1@0.3", "F1@0.7", "detections", "actions", "wall (s)", "CPU (s)"],
+                   [[*_row(f"voting {d}", sc, st["wall_s"]), "-"],
+                    [*_row(f"proposals (today's), wait {prop['options']['wait_s']} s",
+                           prop, prop["bench_wall_s"]), f"{prop['bench_cpu_s']:.0f}"],
+                    [*_row(f"**decoding (new)**, lag {dec['options']['wait_s']} s", dec,
+                           dec["bench_wall_s"]), f"{dec['bench_cpu_s']:.0f}"]]), "",
+             "Latency, max: proposals " + f"{prop['latency_max_s']:.2f} s, decoding "
+             f"{dec['latency_max_s']:.2f} s. F1@0.5 when the same spotter waits longer or "
+             "shorter after an action's end before reporting it (decoding: the decoder's lag, "
+             "re-decoded; proposals: the same windows emitted after each wait):", "",
+             table(["spotter", "wait 0.25 s", "wait 0.5 s", "wait 1.0 s"],
+                   [["proposals", *(prop["f1_at_wait"].get(k, "-") for k in WAIT_KEYS)],
+                    ["decoding", *(dec["f1_at_wait"].get(k, "-") for k in WAIT_KEYS)]]), "",
+             "Per class (decoding, F1@0.5): " + ", ".join(
+                 f"{k} {v['f1']:.2f} (P {v['precision']:.2f} R {v['recall']:.2f})"
+                 for k, v in dec["per_class"].items()) + ".", "",
+             "Decoding spotter (`edge_app/spotting/decoding.py`, the default of "
+             "`edge-app evaluate-stream` and of models that carry a stream model): each frame "
+             "is described once (posture + joint displacements over 0.133, 0.5 and 1 s, body "
+             "scaled; `edge_app/recognition/frame_features.py`) and searched once against "
+             "frame pools of every action and of the background (the unlabelled frames of the "
+             "training subjects' recordings); an online semi-Markov decoder cuts the stream "
+             "into actions and background from those costs and each action's log-normal "
+             "duration model, and an action becomes final `lag` seconds after its decoded end "
+             "(`edge_app/spotting/decoder.py`). Its settings (temperature, duration weight, "
+             "bias) are chosen by coordinate ascent on F1@0.5 of the training subjects' "
+             "recordings, each group of subjects scored by pools of the others "
+             "(`edge_app/spotting/stream_training.py`). Target F1@0.5 ≥ 0.8 with final events "
+             f"≤ 0.5 s after the end: **{'met' if target else 'missed'}**; "
+             f"`evaluate-stream` ≤ 120 s wall: **"
+             f"{'met' if dec['bench_wall_s'] <= 120 else 'missed'}** "
+             f"({dec['bench_wall_s']:.0f} s, {dec['bench_cpu_s']:.0f} s CPU; proposals "
+             f"{prop['bench_wall_s']:.0f} s, {prop['bench_cpu_s']:.0f} s CPU).", "",
+             "#### The levers, inside the training subjects", "",
+             "Each row trains the decoding spotter on the five training subjects with one "
+             "lever changed from the chosen settings and reports F1@0.5 (P, R) over their own "
+             "ten recordings, each scored by pools of the other subject groups at the settings "
+             "tuned on them (no test subject involved; the settings are tuned on the same "
+             "held-out recordings, so these figures are optimistic by that choice, equally for "
+             "every row); synthetic: the same on the synthetic streams of the held-out "
+             "subjects (chained from their own segments, joins cut from their own "
+             "recordings); rows: pool rows of the final model; CPU: the training's.", "",
+             table(["lever", "what", "inner F1", "P", "R", "synthetic F1", "pool rows",
+                    "CPU (s)"],
+                   [[v["lever"], v["what"], f"{v['f1']:.3f}", f"{v['precision']:.3f}",
+                     f"{v['recall']:.3f}",
+                     "-" if v["synthetic_f1"] is None else f"{v['synthetic_f1']:.3f}",
+                     v["rows"], f"{v['cpu_s']:.0f}"] for v in lv]), "",
+             "#### Recognition cost per frame", "",
+             "The spotter alone (not the loop), CPU time per frame over the UTKinect sample "
+             "capture `edge_app/data/sample_utkinect.mcap` (949 frames at 7.5 fps, subject 10) "
+             "and over the same capture interpolated to 30 fps (3793 frames, the same motion), "
+             "one run, one process: ", "",
+             table(["spotter", "ms/frame at 7.5 fps", "ms/frame at 30 fps"], st["per_frame"]),
+             "", "The current shipped model carries no stream model yet (the runtime falls "
+             "back to its proposal spotter until it is rebuilt with "
+             "`python tools/build_recogniser.py`).", ""]
     if st["selection"]:
         lines += ["Spotter thresholds chosen by leave-one-subject-out inside the training "
                   "subjects (F1@0.5):", "",

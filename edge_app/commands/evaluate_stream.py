@@ -8,6 +8,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -36,9 +37,9 @@ from edge_app.spotting.stream_eval import (
     spot_recording,
 )
 from edge_app.spotting.stream_training import (
+    CHOSEN,
     DescriptorCache,
     LabelledStream,
-    StreamTraining,
     from_joints,
     train_stream_model,
 )
@@ -72,11 +73,11 @@ def add_parser(sub: Any) -> None:
                         "subjects' recordings; voting: frame voting; windows: merged windows")
     p.add_argument("--wait", type=float, default=None, metavar="S",
                    help="seconds after an action's end before it is final (decoding: the "
-                        "decoder's lag, default 0.4; proposals: after a candidate's end, "
-                        "default 1.0)")
+                        f"decoder's lag, default {CHOSEN.lag_s}; proposals: after a "
+                        "candidate's end, default 1.0)")
     p.add_argument("--synthetic", type=int, default=None, metavar="N",
                    help="decoding: synthetic streams chained per training subject from its "
-                        "labelled segments (default 0: real recordings only)")
+                        "labelled segments (default: the validated setting)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(handler=run)
@@ -170,8 +171,9 @@ def _decoding(args: argparse.Namespace, streams: dict[str, LabelledStream],
     """Per-frame descriptors once per recording (shared by every fold and setting), the
     decoder's settings chosen inside the training subjects, then each test recording decoded
     at the chosen lag and at each of :data:`WAITS`."""
-    lag = 0.4 if args.wait is None else args.wait
-    training = StreamTraining(lag_s=lag, synthetic_per_subject=args.synthetic or 0)
+    lag = CHOSEN.lag_s if args.wait is None else args.wait
+    training = replace(CHOSEN, lag_s=lag, synthetic_per_subject=(
+        CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
     model, report = train_stream_model(tr, [streams[r] for r in train_recs], joint_set,
                                        training, cache=cache,
                                        progress=lambda m: bar.set_postfix_str(m))

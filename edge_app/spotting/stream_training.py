@@ -120,6 +120,11 @@ class StreamTraining:
     seed: int = 0
 
 
+# The settings evaluate-stream and the shipped model's build use: chosen by the levers'
+# validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py).
+CHOSEN = StreamTraining()
+
+
 @dataclass
 class TrainingReport:
     """What training saw: the settings chosen, inner F1 (real / synthetic held-out streams)
