@@ -1,11 +1,11 @@
 """The proposal spotter: online suppression by hand, features by hand, stream edges, the shipped
-model's scorer on real skeletons, and evaluate-stream's JSON on imported UTKinect."""
+model's scorer on real skeletons. (Its full UTKinect cross-subject evaluate-stream run, many
+minutes, is benchmarks/objects_streams.py's; tests/test_decoding.py checks the command's JSON
+on a subset.)"""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,17 +166,3 @@ def test_shipped_scorer_finds_an_unseen_persons_walk_with_a_short_delay(kard: Im
             for d in quiet.push(f)] + list(quiet.finish())
     assert calm == []
     assert list(ProposalSpotter(model).finish()) == []  # empty stream
-
-
-def test_evaluate_stream_on_utkinect_writes_its_json(
-        utk: Imported, cli: Callable[[Sequence[str]], int], tmp_path: Path) -> None:
-    _, ds = utk
-    out = tmp_path / "stream.json"
-    assert cli(["evaluate-stream", str(ds.root), "--json", str(out), "--no-progress"]) == 0
-    doc = json.loads(out.read_text())
-    for key in ("precision", "recall", "f1"):
-        assert 0.0 <= doc[key] <= 1.0
-    assert doc["n_ground_truth"] == 99  # even subjects' recordings (s10_e02 carry unlabelled)
-    assert doc["f1"] > 0.45  # the voting spotter's 0.51 is the figure to beat (RESULTS.md)
-    assert doc["latency_s"] < 2.0  # wait_s (1.0 s) after a window's end, not 5-7 s
-    assert doc["options"]["spotter"] == "proposals"

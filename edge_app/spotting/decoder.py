@@ -94,8 +94,12 @@ class OnlineDecoder:
         self.late: collections.Counter[str] = collections.Counter()
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
-        self._dur = [params.durations[c] for c in self.actions]
-        self._hi_s = max(d.hi_s for d in self._dur)
+        dur = [params.durations[c] for c in self.actions]
+        self._mu = np.array([d.mu for d in dur])[:, None]
+        self._sd = np.array([d.sd for d in dur])[:, None]
+        self._lo = np.array([d.lo_s for d in dur])[:, None]
+        self._hi = np.array([d.hi_s for d in dur])[:, None]
+        self._hi_s = max(d.hi_s for d in dur)
         self._bias = np.array([params.bias + params.class_bias.get(c, 0.0)
                                for c in self.actions])
         na = len(self.actions)
@@ -104,6 +108,9 @@ class OnlineDecoder:
         self._cost = _Rows(2 * na)  # running sums of action costs and of valid counts
         self._f = _Rows(1)  # F before each frame
         self._back: collections.deque[tuple[int, int] | None] = collections.deque()
+        # per frame: the last frame up to it where the best cut ends a segment (−1: none), so
+        # the cut is walked segment by segment, not frame by frame
+        self._link: collections.deque[int] = collections.deque()
         self._sum_r = np.zeros(na)
         self._sum_c = np.zeros(2 * na)
         self._f_last = 0.0
@@ -136,7 +143,7 @@ class OnlineDecoder:
         self._count += 1
         f_after, back = self._best_end(self._t.n - 1, self._sum_r)
         self._f_last = f_after
-        self._back.append(back)
+        self._push_back(back)
         out = self._commit(t_ns, final=False)
         self._prune(t_ns)
         return out
@@ -162,12 +169,26 @@ class OnlineDecoder:
             js = np.arange(lo, li + 1)
             dur_s = (t_i - t[js, 0]) / 1e9 + t[li, 2]
             ev = sum_after[:, None] - self._cum.view()[js].T  # (A, nJ): evidence of j..li
-            lp = np.stack([d.log_prob(dur_s) for d in self._dur])
+            lp = self._log_prior(dur_s)
             s = f[js, 0][None, :] + ev + self.params.duration_weight * lp + self._bias[:, None]
             k, jj = np.unravel_index(int(np.argmax(s)), s.shape)
             if s[k, jj] > best:
                 best, arg = float(s[k, jj]), (int(k), int(js[jj]) + base)
         return best, arg
+
+    def _log_prior(self, dur_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """(A, n) duration log-prior of every action (``Duration.log_prob``, all at once)."""
+        d = np.maximum(dur_s, 1e-6)[None, :]
+        z = (np.log(d) - self._mu) / self._sd
+        out: npt.NDArray[np.float64] = np.where((d >= self._lo) & (d <= self._hi), -0.5 * z * z,
+                                                -np.inf)
+        return out
+
+    def _push_back(self, back: tuple[int, int] | None) -> None:
+        i = self._t.base + len(self._back)  # the frame this back pointer is for
+        self._back.append(back)
+        self._link.append(i if back is not None else (self._link[-1] if self._link
+                                                      else -1))
 
     def _path(self) -> list[_Seg]:
         """The best cut's segments after the anchor, in time order."""
@@ -176,13 +197,14 @@ class OnlineDecoder:
         lo = max(self._anchor, base)
         i = self._count - 1
         while i >= lo:
-            b = self._back[i - base]
-            if b is None:
-                i -= 1
-                continue
+            e = self._link[i - base]
+            if e < lo:
+                break
+            b = self._back[e - base]
+            assert b is not None
             k, j = b
             j = max(j, lo)  # a segment that began before frames were forgotten
-            segs.append(_Seg(k, j, i))
+            segs.append(_Seg(k, j, e))
             i = j - 1
         return segs[::-1]
 
@@ -212,20 +234,23 @@ class OnlineDecoder:
         la, n = anchor - base, self._t.n
         for _ in range(n - la):
             self._back.pop()
+            self._link.pop()
+        self._drop(anchor)
+        la, n = anchor - self._t.base, self._t.n
         if la < n:
             f, cum = self._f.view(), self._cum.view()
             f_prev = float(f[la, 0])
             for li in range(la, n):
                 f[li, 0] = f_prev
                 f_prev, back = self._best_end(li, cum[li + 1] if li + 1 < n else self._sum_r)
-                self._back.append(back)
+                self._push_back(back)
             self._f_last = f_prev
-        self._drop(anchor)
 
     def _drop(self, absolute: int) -> None:
         d = min(absolute - self._t.base, len(self._back))
         for _ in range(max(0, d)):
             self._back.popleft()
+            self._link.popleft()
         for rows in (self._t, self._cum, self._cost, self._f):
             rows.drop_before(min(absolute, rows.base + rows.n))
 

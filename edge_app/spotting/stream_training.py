@@ -98,9 +98,10 @@ def from_joints(subject: str, joints: FloatArray, fps: float,
 @dataclass(frozen=True)
 class StreamTraining:
     """What to train and how: frame features, PCA size, pool compression (k-means centres
-    for the background / each action, 0 = all frames), search backend, synthetic streams per
-    subject (0 = none) and whether their frames join the pools, what the settings are
-    validated on (real recordings, plus synthetic streams with ``tune_synthetic``), the lag,
+    for the background / each action, 0 = all frames), search backend, synthetic passes over
+    each subject's segments (0 = none; :func:`synthesise`) and whether their frames join the
+    pools, what the settings are validated on (real recordings, plus synthetic streams with
+    ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
     whether per-class biases and boundary shifts are fitted, the number of subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
@@ -163,12 +164,13 @@ def durations_of(samples: Sequence[Sample], vocabulary: set[str]) -> dict[str, D
     return {k: Duration.fit(v) for k, v in sorted(secs.items())}
 
 
-def synthesise(samples: Sequence[Sample], background: dict[str, list[Piece]], n: int,
+def synthesise(samples: Sequence[Sample], background: dict[str, list[Piece]], passes: int,
                joint_set: str, options: ChainOptions, seed: int,
                distractors: Sequence[Piece] = ()) -> list[LabelledStream]:
-    """``n`` chained streams per subject of ``samples``, at ``options.fps`` (0: the subject's
-    samples' own rate); joins cut from that subject's ``background`` pieces (and, for the
-    pools, ``distractors``)."""
+    """Synthetic streams of each subject of ``samples``: ``passes`` times over all its
+    segments in a new random order, cut into streams of ``options.n_actions``; at
+    ``options.fps`` (0: the subject's samples' own rate); joins cut from that subject's
+    ``background`` pieces (and, for the pools, ``distractors``)."""
     out: list[LabelledStream] = []
     by_subject: dict[str, list[Sample]] = {}
     for s in samples:
@@ -176,13 +178,16 @@ def synthesise(samples: Sequence[Sample], background: dict[str, list[Piece]], n:
     for k, (subject, group) in enumerate(sorted(by_subject.items())):
         rng = np.random.default_rng([seed, k])
         rate = options.fps or float(np.median([s.fps or 30.0 for s in group]))
-        opt = replace(options, fps=rate, n_actions=min(options.n_actions, len(group)))
         pieces = [Piece(s.joints, float(s.fps or rate), s.label) for s in group]
         bg = list(background.get(subject, [])) + list(distractors)
-        for i in range(n):
-            cs = chain(pieces, bg, joint_set, rng, opt)
-            out.append(from_joints(subject, cs.joints, rate, cs.segments, True,
-                                   f"synthetic:{subject}:{i}"))
+        for p in range(passes):
+            order = rng.permutation(len(pieces))
+            for c in range(0, len(order), options.n_actions):
+                chunk = [pieces[int(i)] for i in order[c:c + options.n_actions]]
+                cs = chain(chunk, bg, joint_set, rng,
+                           replace(options, fps=rate, n_actions=len(chunk)))
+                out.append(from_joints(subject, cs.joints, rate, cs.segments, True,
+                                       f"synthetic:{subject}:{p}:{c}"))
     return out
 
 
