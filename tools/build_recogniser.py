@@ -44,7 +44,7 @@ from edge_app.recognition.variants import BEST, make_classifier
 from edge_app.spotting import DecodingSpotter, ProposalSpotter, Recording, train_spotting_model
 from edge_app.spotting.stream_eval import read_frames, recordings, score
 from edge_app.spotting.stream_training import (
-    StreamTraining,
+    CHOSEN,
     from_recording,
     train_stream_model,
 )
@@ -74,9 +74,13 @@ LABELS: dict[str, dict[str, str | None]] = {
 # forward/side kick, tennis swing/serve, golf swing)
 MSR_BACKGROUND = ("a03", "a04", "a05", "a06", "a07", "a08", "a09", "a12", "a14", "a15", "a17",
                   "a18", "a19")
-# the decoding spotter's training: chosen by validation inside UTKinect's cross-subject
-# training subjects (benchmarks/objects_streams.py, benchmarks/RESULTS.md)
-STREAM = StreamTraining(synthetic_per_subject=4)
+# the decoding spotter's training: the settings chosen by validation inside UTKinect's
+# cross-subject training subjects (CHOSEN; benchmarks/objects_streams.py, RESULTS.md), with the
+# pools capped (random subsets of 3000 frames per class: ~45k rows, a search under 1 ms on one
+# core, where all ~300k frames of the synthetic streams would take several) and the settings
+# tuned on the real recordings plus 60 of the synthetic streams
+STREAM = replace(CHOSEN, class_rows=3000, background_rows=3000, compress="random",
+                 tune_synthetic_max=60)
 
 
 def main() -> int:

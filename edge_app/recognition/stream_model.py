@@ -57,7 +57,9 @@ class Duration:
 class DecoderParams:
     """The decoder's settings: ``tau`` (seconds of evidence per unit of score: larger, less
     eager), ``duration_weight`` (λ of the duration log-prior), ``bias`` (score added to every
-    action segment; per-class additions in ``class_bias``), ``lag_s`` (seconds after a
+    action segment; per-class additions in ``class_bias``), ``rate_bias`` (score added per
+    second of action: a per-frame threshold, which does not favour long segments over short
+    ones as ``bias`` does), ``lag_s`` (seconds after a
     segment's end before it is final), ``durations`` per action, ``shift_s`` (per action, the
     start and end offsets added to a final segment: the boundary regression), ``max_delay_s``
     (a segment final later than this after its end is not reported; None: always reported)."""
@@ -70,6 +72,7 @@ class DecoderParams:
     lag_s: float = 0.4
     shift_s: dict[str, tuple[float, float]] = field(default_factory=dict)
     max_delay_s: float | None = None
+    rate_bias: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.durations:
@@ -85,7 +88,7 @@ class DecoderParams:
                 "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
                               for k, d in self.durations.items()},
                 "shift_s": {k: list(v) for k, v in self.shift_s.items()},
-                "max_delay_s": self.max_delay_s}
+                "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
@@ -94,7 +97,8 @@ class DecoderParams:
                    {str(k): float(v) for k, v in d.get("class_bias", {}).items()},
                    float(d["lag_s"]),
                    {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
-                   None if d.get("max_delay_s") is None else float(d["max_delay_s"]))
+                   None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
+                   float(d.get("rate_bias", 0.0)))
 
 
 @dataclass(frozen=True)
@@ -195,12 +199,13 @@ class StreamModel:
 def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
               features: FrameFeatureConfig, joint_set: str, decoder: DecoderParams,
               n_components: int = 64, background_rows: int = 0, class_rows: int = 0,
-              seed: int = 0) -> StreamModel:
+              seed: int = 0, compress: str = "kmeans") -> StreamModel:
     """A stream model from frame descriptors (T_i, D) and per-frame labels (T_i,) (an action,
     or :data:`BACKGROUND`; other "_" labels are dropped): block normalisation (each block to
     unit total variance, the pose block then weighted), PCA to ``n_components``, pools per
     class; ``background_rows``/``class_rows`` (0 = all) compress the background / each action
-    pool to that many k-means centres."""
+    pool to that many rows: k-means centres (``compress="kmeans"``) or a random subset
+    (``"random"``, much cheaper to fit)."""
     from sklearn.decomposition import PCA
 
     from drivers.joints import joint_names
@@ -240,7 +245,13 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
         rows = proj[y == c]
         cap = background_rows if c == BACKGROUND else class_rows
         if cap and rows.shape[0] > cap:
-            rows = kmeans_centres(rows, cap, seed)
+            if compress == "kmeans":
+                rows = kmeans_centres(rows, cap, seed)
+            elif compress == "random":
+                pick = np.random.default_rng(seed).choice(rows.shape[0], cap, replace=False)
+                rows = rows[np.sort(pick)]
+            else:
+                raise UsageError(f"compress={compress!r}; allowed: kmeans, random")
         starts.append(n)
         n += rows.shape[0]
         pools.append(rows)
@@ -250,10 +261,11 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
 
 
 def kmeans_centres(rows: FloatArray, k: int, seed: int = 0) -> FloatArray:
-    """``k`` k-means centres of ``rows`` (mini-batch k-means, fixed seed)."""
+    """``k`` k-means centres of ``rows`` (mini-batch k-means, one k-means++ start, fixed
+    seed)."""
     from sklearn.cluster import MiniBatchKMeans
 
-    km = MiniBatchKMeans(n_clusters=k, random_state=seed, n_init=3,
-                         batch_size=max(1024, 3 * k)).fit(rows)
+    km = MiniBatchKMeans(n_clusters=k, random_state=seed, n_init=1, max_iter=30,
+                         batch_size=max(2048, 3 * k)).fit(rows)
     out: FloatArray = km.cluster_centers_.astype(np.float32)
     return out

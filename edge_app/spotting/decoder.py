@@ -3,7 +3,7 @@
 The stream is cut into background frames and action segments. A segment of action c over
 frames j..i scores
 
-    Σ_k w_k (d_bg(k) − d_c(k)) / tau  +  λ · ln p_c(duration)  +  bias + bias_c
+    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias)  +  λ · ln p_c(duration)  +  bias + bias_c
 
 (w_k: the frame's duration in seconds, so a score does not depend on the frame rate; d: the
 frame's nearest-neighbour cost per class; p_c: the action's log-normal duration model, zero
@@ -133,7 +133,8 @@ class OnlineDecoder:
             self._history.popleft()
         ca = c[self._act]
         ok = np.isfinite(ca) & np.isfinite(c[self._bg])
-        r = np.where(ok, w * (c[self._bg] - np.where(ok, ca, 0.0)) / self.params.tau, 0.0)
+        r = np.where(ok, w * ((c[self._bg] - np.where(ok, ca, 0.0)) / self.params.tau
+                              + self.params.rate_bias), 0.0)
         self._t.append((t_ns, seq, w))
         self._cum.append(self._sum_r)
         self._cost.append(self._sum_c)
@@ -218,7 +219,8 @@ class OnlineDecoder:
             end_ns = int(self._t.view()[s.i - self._t.base, 0])
             if not final and now_ns - end_ns < self.lag_ns:
                 return out
-            late = now_ns - end_ns > max(self.lag_ns, 0) + int(0.5e9 / 7.5)  # a frame or so
+            # final later than its lag plus one frame: the best cut took it up late
+            late = now_ns - end_ns > self.lag_ns + int(self._t.view()[-1, 2] * 1e9) + 1_000_000
             if late:
                 self.late["left out" if self.max_delay_ns is not None and
                           now_ns - end_ns > self.max_delay_ns else "reported"] += 1

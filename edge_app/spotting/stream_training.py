@@ -97,10 +97,11 @@ def from_joints(subject: str, joints: FloatArray, fps: float,
 
 @dataclass(frozen=True)
 class StreamTraining:
-    """What to train and how: frame features, PCA size, pool compression (k-means centres
-    for the background / each action, 0 = all frames), search backend, synthetic passes over
-    each subject's segments (0 = none; :func:`synthesise`) and whether their frames join the
-    pools, what the settings are validated on (real recordings, plus synthetic streams with
+    """What to train and how: frame features, PCA size, pool compression (at most
+    ``background_rows`` / ``class_rows`` rows for the background / each action, 0 = all
+    frames, as k-means centres or a random subset: ``compress``), search backend, synthetic
+    passes over each subject's segments (0 = none; :func:`synthesise`) and whether their frames
+    join the pools, what the settings are validated on (real recordings, plus synthetic streams with
     ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
     whether per-class biases and boundary shifts are fitted, the number of subject groups."""
 
@@ -108,10 +109,12 @@ class StreamTraining:
     n_components: int = 64
     background_rows: int = 0
     class_rows: int = 0
+    compress: str = "kmeans"
     search: str = "exact"
     synthetic_per_subject: int = 0
     synthetic_pools: bool = True
     tune_synthetic: bool = True
+    tune_synthetic_max: int = 0  # at most this many synthetic streams to tune on (0: all)
     chain: ChainOptions = field(default_factory=ChainOptions)
     lag_s: float = 0.4
     max_delay_s: float | None = None
@@ -123,7 +126,7 @@ class StreamTraining:
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
 # validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py).
-CHOSEN = StreamTraining()
+CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5)
 
 
 @dataclass
@@ -140,16 +143,19 @@ class TrainingReport:
 
 
 class DescriptorCache:
-    """Frame descriptors per stream (keyed by identity), computed once per feature config."""
+    """Frame descriptors per stream, computed once per feature config (kept with a reference
+    to the stream's joints, so an entry never answers for another stream)."""
 
     def __init__(self) -> None:
-        self._d: dict[tuple[int, FrameFeatureConfig, str], FloatArray] = {}
+        self._d: dict[tuple[int, FrameFeatureConfig, str], tuple[FloatArray, FloatArray]] = {}
 
     def get(self, s: LabelledStream, cfg: FrameFeatureConfig, joint_set: str) -> FloatArray:
         key = (id(s.joints), cfg, joint_set)
-        if key not in self._d:
-            self._d[key] = frame_descriptors(s.joints, s.times_ns / 1e9, joint_set, cfg)
-        return self._d[key]
+        hit = self._d.get(key)
+        if hit is None or hit[0] is not s.joints:
+            hit = (s.joints, frame_descriptors(s.joints, s.times_ns / 1e9, joint_set, cfg))
+            self._d[key] = hit
+        return hit[1]
 
 
 def durations_of(samples: Sequence[Sample], vocabulary: set[str]) -> dict[str, Duration]:
@@ -237,7 +243,8 @@ class _Tuner:
     GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4,
                                                             2.0, 2.8),
                                           "duration_weight": (0.5, 1.0, 2.0, 4.0),
-                                          "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0)}
+                                          "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
+                                          "rate_bias": (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5)}
 
     def __init__(self, val: Validation, classes: Sequence[str]) -> None:
         self.val = val
@@ -278,11 +285,30 @@ class _Tuner:
         return best, best_f
 
 
+def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderParams,
+                       groups: Sequence[Sequence[str]]) -> float:
+    """F1 of per-class biases fitted on the other subject groups' streams, each group's
+    streams decoded with the biases fitted without them (pooled): what the biases give on
+    streams they were not fitted on."""
+    results = []
+    for g in groups:
+        rest = [v for v in val if v[0].subject not in g]
+        own = [v for v in val if v[0].subject in g]
+        if not own or not rest:
+            continue
+        t = _Tuner(rest, classes)
+        fitted, _ = t.fit_class_bias(params, t.f1(params))
+        results += run_decoder(own, classes, fitted)
+    return score_actions(results)[0]
+
+
 def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
     if name == "tau":
         return replace(p, tau=value)
     if name == "duration_weight":
         return replace(p, duration_weight=value)
+    if name == "rate_bias":
+        return replace(p, rate_bias=value)
     return replace(p, bias=value)
 
 
@@ -356,7 +382,7 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
         descs = [cache.get(s, opt.features, joint_set) for s in streams]
         labels = [s.frame_labels(vocabulary) for s in streams]
         m = fit_pools(descs, labels, opt.features, joint_set, start, opt.n_components,
-                      opt.background_rows, opt.class_rows, opt.seed)
+                      opt.background_rows, opt.class_rows, opt.seed, opt.compress)
         return m.with_search(opt.search) if opt.search != "exact" else m
 
     subjects = sorted({s.subject for s in samples} | {r.subject for r in recordings})
@@ -386,11 +412,18 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     params = start
     t2 = time.perf_counter()
     if val_real or val_syn:
-        val = val_real + (val_syn if opt.tune_synthetic or not val_real else [])
+        syn = val_syn if opt.tune_synthetic or not val_real else []
+        if opt.tune_synthetic_max and len(syn) > opt.tune_synthetic_max:
+            pick = np.random.default_rng(opt.seed).choice(len(syn), opt.tune_synthetic_max,
+                                                          replace=False)
+            syn = [syn[int(i)] for i in sorted(pick)]
+        val = val_real + syn
         tuner = _Tuner(val, classes)
         params, f_tuned = tuner.fit(start)
         report.inner["f1_tuned"] = f_tuned
         if opt.class_bias:
+            report.inner["f1_class_bias_nested"] = _nested_class_bias(val, classes, params,
+                                                                      groups)
             params, f_cb = tuner.fit_class_bias(params, f_tuned)
             report.inner["f1_class_bias"] = f_cb
         if opt.boundary:
@@ -433,8 +466,10 @@ def replace_info(m: StreamModel, info: dict[str, Any]) -> StreamModel:
 def _options_json(o: StreamTraining) -> dict[str, Any]:
     return {"features": o.features.to_json(), "n_components": o.n_components,
             "background_rows": o.background_rows, "class_rows": o.class_rows,
+            "compress": o.compress,
             "search": o.search, "synthetic_per_subject": o.synthetic_per_subject,
             "synthetic_pools": o.synthetic_pools, "tune_synthetic": o.tune_synthetic,
+            "tune_synthetic_max": o.tune_synthetic_max,
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary,
             "n_folds": o.n_folds}
