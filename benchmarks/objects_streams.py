@@ -39,6 +39,7 @@ from edge_app.datasets.kard import import_kard
 from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import run_protocol, splits
+from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.variants import make_classifier
 from edge_app.spotting import DecodingSpotter, ProposalSpotter, VotingSpotter
@@ -98,27 +99,36 @@ def _evaluate_stream(utk: Path, out: Path, *extra: str) -> dict[str, Any]:
 
 # The levers, each measured inside the training subjects (subject groups held out in turn,
 # F1@0.5 over their real recordings); "chosen" is what evaluate-stream and the build use.
-LEVERS: list[tuple[str, str, StreamTraining]] = [
-    ("base", "frame pools of the real recordings, exact search, lag 0.4 s",
-     StreamTraining()),
-    ("chosen", "the defaults (see the text)", DEFAULT),
-    ("1 synthetic off", "no synthetic streams", replace(DEFAULT, synthetic_per_subject=0)),
-    ("1 synthetic: pools only", "synthetic streams in the pools, settings tuned on real only",
-     replace(DEFAULT, synthetic_per_subject=4, tune_synthetic=False)),
-    ("1 synthetic: tuning only", "synthetic streams only to tune the settings",
-     replace(DEFAULT, synthetic_per_subject=4, synthetic_pools=False)),
-    ("2 class biases", "per-class biases (thresholds) fitted too",
-     replace(DEFAULT, class_bias=True)),
-    ("2 boundary shifts", "per-class start/end shifts fitted too",
-     replace(DEFAULT, boundary=True)),
-    ("2 late segments left out", "max_delay 0.5 s", replace(DEFAULT, max_delay_s=0.5)),
-    ("3 background k-means 1000", "background pool → 1000 k-means centres",
-     replace(DEFAULT, background_rows=1000)),
-    ("3 background k-means 300", "background pool → 300 k-means centres",
-     replace(DEFAULT, background_rows=300)),
-    ("3 hnsw search", "hnswlib graphs instead of exact search", replace(DEFAULT, search="hnsw")),
-    ("4 lag 0.25 s", "", replace(DEFAULT, lag_s=0.25)),
-    ("4 lag 1.0 s", "", replace(DEFAULT, lag_s=1.0)),
+# (name, what, options, which inner figure is the lever's: "real" = at the tuned settings)
+LEVERS: list[tuple[str, str, StreamTraining, str]] = [
+    ("base", "real recordings only, no delay limit", StreamTraining(), "real"),
+    ("chosen", "2 synthetic passes (pools + tuning), late segments left out", DEFAULT, "real"),
+    ("1 no synthetic streams", "", replace(DEFAULT, synthetic_per_subject=0), "real"),
+    ("1 synthetic: pools only", "settings tuned on the real recordings only",
+     replace(DEFAULT, tune_synthetic=False), "real"),
+    ("1 synthetic: tuning only", "pools of the real recordings only",
+     replace(DEFAULT, synthetic_pools=False), "real"),
+    ("1 synthetic ×4", "4 passes", replace(DEFAULT, synthetic_per_subject=4), "real"),
+    ("2 per-class biases", "fitted on the other groups (nested)",
+     replace(DEFAULT, class_bias=True), "f1_class_bias_nested"),
+    ("2 boundary shifts", "per-class start/end shifts (median offsets)",
+     replace(DEFAULT, boundary=True), "real_boundary"),
+    ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
+    ("3 background: 1000 k-means centres", "",
+     replace(DEFAULT, background_rows=1000), "real"),
+    ("3 background: 1000 random frames", "",
+     replace(DEFAULT, background_rows=1000, compress="random"), "real"),
+    ("3 every pool: 500 random frames", "",
+     replace(DEFAULT, background_rows=500, class_rows=500, compress="random"), "real"),
+    ("3 hnsw search", "hnswlib graphs (M 16, ef 32)", replace(DEFAULT, search="hnsw"), "real"),
+    ("4 lag 0.25 s", "", replace(DEFAULT, lag_s=0.25), "real"),
+    ("4 lag 1.0 s", "", replace(DEFAULT, lag_s=1.0, max_delay_s=1.1), "real"),
+    ("features: pose weight 0.5", "",
+     replace(DEFAULT, features=FrameFeatureConfig(pose_weight=0.5)), "real"),
+    ("features: + 2 s lag", "",
+     replace(DEFAULT, features=FrameFeatureConfig(lags_s=(0.133, 0.5, 1.0, 2.0))), "real"),
+    ("features: body size over 10 s", "",
+     replace(DEFAULT, features=FrameFeatureConfig(scale_s=10.0)), "real"),
 ]
 
 
@@ -131,17 +141,19 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
     tr = [s for s in samples if s.subject in TRAIN]
     cache = DescriptorCache()
     out = []
-    for name, what, opt in LEVERS:
+    for name, what, opt, figure in LEVERS:
         c0, t0 = time.process_time(), time.perf_counter()
         m, rep = train_stream_model(tr, streams, js, opt, cache=cache)
         real = rep.inner["real"]
-        out.append({"lever": name, "what": what, "f1": real["f1"], "precision": real["precision"],
-                    "recall": real["recall"], "rows": int(m.train.shape[0]),
+        f1 = real["f1"] if figure == "real" else rep.inner[figure]
+        same = figure == "real"
+        out.append({"lever": name, "what": what, "f1": f1,
+                    "precision": real["precision"] if same else None,
+                    "recall": real["recall"] if same else None, "rows": int(m.train.shape[0]),
                     "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
                     "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
                     "params": rep.params, "model": m})
-        log(f"  lever {name}: inner F1 {real['f1']:.3f} (P {real['precision']:.3f}, "
-            f"R {real['recall']:.3f}), {m.train.shape[0]} rows")
+        log(f"  lever {name}: inner F1 {f1:.3f}, {m.train.shape[0]} rows")
     return out
 
 
@@ -326,8 +338,9 @@ def main() -> int:
              "recordings); rows: pool rows of the final model; CPU: the training's.", "",
              table(["lever", "what", "inner F1", "P", "R", "synthetic F1", "pool rows",
                     "CPU (s)"],
-                   [[v["lever"], v["what"], f"{v['f1']:.3f}", f"{v['precision']:.3f}",
-                     f"{v['recall']:.3f}",
+                   [[v["lever"], v["what"], f"{v['f1']:.3f}",
+                     "-" if v["precision"] is None else f"{v['precision']:.3f}",
+                     "-" if v["recall"] is None else f"{v['recall']:.3f}",
                      "-" if v["synthetic_f1"] is None else f"{v['synthetic_f1']:.3f}",
                      v["rows"], f"{v['cpu_s']:.0f}"] for v in lv]), "",
              "#### Recognition cost per frame", "",

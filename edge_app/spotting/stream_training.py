@@ -287,13 +287,13 @@ class _Tuner:
 
 def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderParams,
                        groups: Sequence[Sequence[str]]) -> float:
-    """F1 of per-class biases fitted on the other subject groups' streams, each group's
-    streams decoded with the biases fitted without them (pooled): what the biases give on
-    streams they were not fitted on."""
+    """F1 of per-class biases fitted on the other subject groups' streams, each group's real
+    recordings decoded with the biases fitted without them (pooled): what the biases give on
+    recordings they were not fitted on."""
     results = []
     for g in groups:
         rest = [v for v in val if v[0].subject not in g]
-        own = [v for v in val if v[0].subject in g]
+        own = [v for v in val if v[0].subject in g and not v[0].synthetic]
         if not own or not rest:
             continue
         t = _Tuner(rest, classes)
@@ -433,6 +433,9 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             shifted = replace(params, shift_s=shifts)
             f_b = tuner.f1(shifted)
             report.inner["f1_boundary"] = f_b
+            if val_real:
+                report.inner["real_boundary"] = score_actions(
+                    run_decoder(val_real, classes, shifted))[0]
             if f_b > tuner.f1(params):
                 params = shifted
         for name, v in (("real", val_real), ("synthetic", val_syn)):
