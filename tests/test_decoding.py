@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,8 @@ from conftest import Imported
 from test_segmentation import _frames
 
 from drivers.joints import adapt
+from edge_app.commands.run import load_default_model
+from edge_app.config import Config, ConfigError
 from edge_app.errors import UsageError
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -28,7 +31,8 @@ from edge_app.recognition.stream_model import (
     fit_pools,
     kmeans_centres,
 )
-from edge_app.spotting import SpottingError
+from edge_app.runtime.build import make_spotter
+from edge_app.spotting import ProposalSpotter, SpottingError, VotingSpotter
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
 from edge_app.spotting.stream_training import from_joints
@@ -280,6 +284,17 @@ def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
     assert old_back.stream_model_ is None
     with pytest.raises(SpottingError, match="build_recogniser"):
         DecodingSpotter(old_back)
+    # the runtime: the decoding spotter for a model with a stream model, the older spotters
+    # for files without one, and a clear refusal when the config names one it cannot run
+    cfg = Config()
+    assert isinstance(make_spotter(cfg, back), DecodingSpotter)
+    assert isinstance(make_spotter(cfg, old_back), VotingSpotter)
+    shipped = load_default_model()
+    assert isinstance(make_spotter(cfg, shipped), DecodingSpotter if shipped.stream_model_
+                      is not None else ProposalSpotter)
+    explicit = replace(cfg, recognition=replace(cfg.recognition, spotter="decoding"))
+    with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run"):
+        make_spotter(explicit, old_back, "old.npz")
 
 
 def test_evaluate_stream_on_a_utkinect_subset_writes_its_json(
