@@ -1,12 +1,17 @@
 """Object cue on KARD/Florence3D and action spotting on UTKinect's continuous recordings.
 
-    python benchmarks/objects_streams.py [--select]   # writes its section of benchmarks/RESULTS.md
+    python benchmarks/objects_streams.py [--select] [--model FILE]   # writes its section of
+                                                                      # benchmarks/RESULTS.md
 
 1. Leave-one-subject-out on KARD and Florence3D (canonical15, variant ``best``) with the object
    cue ``none`` / ``oracle`` / ``noisy:0.2`` (the paper's with/without-object comparison).
 2. UTKinect cross-subject stream spotting (PKU-MMD F1 at IoU 0.5, latency after each action's
-   end). ``--select`` re-runs the choice of the spotter's thresholds by leave-one-subject-out
-   inside the training subjects (about 10 minutes on 2 cores).
+   end): the voting spotter, and ``edge-app evaluate-stream`` with the proposal spotter
+   (today's) and the decoding spotter (new), each in its own process (wall and CPU time); the
+   decoding spotter's levers, each measured inside the training subjects; the spotters' CPU
+   per frame on the UTKinect sample capture (``--model``: also that model's). ``--select``
+   re-runs the choice of the voting spotter's thresholds by leave-one-subject-out inside the
+   training subjects (about 10 minutes on 2 cores).
 """
 
 from __future__ import annotations
