@@ -1,8 +1,11 @@
-"""``edge-app record``: write any source to a capture file (MCAP; see drivers.capture)."""
+"""``edge-app record``: write any source to a capture file (MCAP; see drivers.capture). Ctrl-C
+or SIGTERM stops it with the capture complete (exit 0)."""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +31,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--frames", type=_count, metavar="N", help="stop after N frames")
     p.add_argument("--color-format", choices=["png", "jpeg"], default="png",
                    help="color image coding (png: lossless, default)")
+    p.add_argument("--encoding", choices=["protobuf", "json"], default="protobuf",
+                   help="message encoding of the image and skeleton channels (protobuf: "
+                        "default, cheap to replay; json: what captures were before)")
     p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=run)
@@ -41,7 +47,22 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not args.force:
         raise UsageError(f"{out} exists; pass --force to overwrite it or choose another --out")
     source = create_source(args.source)
-    n = record(source, out, max_frames=args.frames, progress=not args.no_progress,
-               color_format=args.color_format, stop_on_interrupt=True)
+    # Ctrl-C and SIGTERM (systemd, kill) end the recording between two frames, so the
+    # writer is never cut inside a chunk; a second signal stops at once.
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        n = record(source, out, max_frames=args.frames, progress=not args.no_progress,
+                   color_format=args.color_format, encoding=args.encoding,
+                   stop_on_interrupt=True, stop=stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     print(f"{n} frames written to {out}")
     return 0

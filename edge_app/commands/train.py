@@ -11,14 +11,17 @@ import sys
 from functools import partial
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 from tqdm import tqdm
 
 from drivers.skeleton_dataset import load
-from edge_app.errors import SegmentError, UsageError
+from edge_app.errors import UsageError
 from edge_app.recognition.data import load_training_samples
-from edge_app.recognition.evaluation import Sample, select_classes
+from edge_app.recognition.evaluation import Sample, describe_all, select_classes
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.recognition.variants import VARIANTS, make_classifier
+from edge_app.recognition.selection import FRAMES, GRID, select_variant
+from edge_app.recognition.variants import AUTO, VARIANTS, make_classifier
 from edge_app.spotting import Recording, train_spotting_model
 from edge_app.spotting.stream_eval import read_frames
 
@@ -38,7 +41,10 @@ def add_parser(sub: Any) -> None:
                                    "that 'edge-app run --model FILE' uses as it is.")
     p.add_argument("datasets", nargs="+", metavar="DATASET")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.npz)")
-    p.add_argument("--variant", default="best", help=f"one of {', '.join(VARIANTS)}")
+    p.add_argument("--variant", default=AUTO,
+                   help=f"{AUTO} (default: chosen on the training data by leave-one-subject-out"
+                        f" over its subjects) or one of {', '.join(VARIANTS)}, with /modifiers "
+                        "(e.g. nf+td+co/fcc0.5/body/mirror)")
     p.add_argument("--classes", default="ALL", help="ALL, AS1/AS2/AS3 or label,label,...")
     p.add_argument("--exclude-subjects", default="", metavar="S,S",
                    help="subjects to hold out (e.g. for a later test)")
@@ -55,14 +61,15 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     samples, joint_set, identity = load_training_samples(args.datasets,
                                                          args.joints or "canonical15")
+    if joint_set.startswith("custom"):  # a dataset's own subset of joints (drivers.joints)
+        raise UsageError(f"--joints {args.joints}: the dataset's joints are a custom set, which "
+                         "a model cannot name; train with --joints canonical15 (the default)")
     name, samples = select_classes(samples, args.classes)
     held = {s.strip() for s in args.exclude_subjects.split(",") if s.strip()}
     samples = [s for s in samples if not _held_out(s.subject, held)]
     if not samples:
         raise UsageError(f"--exclude-subjects {args.exclude_subjects}: no training segment "
                          "left; hold out fewer subjects")
-    make = partial(make_classifier, args.variant, joint_set, n_components=args.n_components,
-                   search=args.search)
     quiet = args.no_progress or not sys.stderr.isatty()
     recs = _recordings(args.datasets, held, quiet) if args.spotter != "voting" else []
     subjects = {r.subject for r in recs}
@@ -71,6 +78,21 @@ def run(args: argparse.Namespace) -> int:
                          f"segments.csv) of two or more subjects; these datasets have "
                          f"{len(subjects)}: use --spotter voting")
     fps = _rates(samples)
+    # a segment that cannot be described is named before minutes of selection and training
+    describe_all(samples, make_classifier("eigenjoints", joint_set))
+    variant, selection = args.variant, None
+    if variant == AUTO:
+        n_subjects = len({s.subject for s in samples})
+        print(f"auto: choosing among {len(GRID) + len(FRAMES)} candidates by leave-one-subject-out"
+              f" over {n_subjects} subjects ({len(samples)} segments)...", file=sys.stderr)
+        selection = select_variant(samples, joint_set, n_components=args.n_components)
+        variant = selection.variant
+        print(f"auto: {variant} ({selection.note})" if selection.note else
+              f"auto: {variant} (inner leave-one-subject-out {100 * selection.inner_accuracy:.1f}%"
+              f" over {len(selection.subjects)} subjects, {len(selection.scores)} candidates, "
+              f"{selection.seconds:.0f} s)")
+    make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
+                   search=args.search)
     if len(subjects) >= 2 and args.spotter != "voting":
         model, inner = _train_proposals(make, samples, recs, quiet)
         spotter = f"proposals (scorer trained on {len(recs)} continuous recordings of " \
@@ -80,11 +102,14 @@ def run(args: argparse.Namespace) -> int:
         spotter = "voting (no continuous recordings to train a proposal scorer on)"
     ids = hashlib.sha256("\n".join(sorted(s.id for s in samples)).encode()).hexdigest()
     training = {"datasets": identity, "classes": name, "variant": args.variant,
-                "excluded_subjects": sorted(held), "n_segments": len(samples),
-                "segment_ids_sha256": ids, "spotter": spotter.split(" ")[0]}
+                "chosen_variant": variant, "excluded_subjects": sorted(held),
+                "n_segments": len(samples), "segment_ids_sha256": ids,
+                "spotter": spotter.split(" ")[0]}
+    if selection is not None:
+        training["selection"] = selection.to_json()
     model.save(args.out, training=training)
     counts = collections.Counter(s.label for s in samples)
-    print(f"trained {args.variant} on {len(samples)} segments, {len(counts)} classes, joint set "
+    print(f"trained {variant} on {len(samples)} segments, {len(counts)} classes, joint set "
           f"{joint_set} → {args.out}")
     print(f"spotter: {spotter}")
     print(f"use it: edge-app run --source URI --model {args.out}  (or edge-app --replay "
@@ -107,24 +132,21 @@ def _rates(samples: list[Sample]) -> list[float]:
 def _fit(model: NBNNClassifier, samples: list[Sample], fps: list[float], quiet: bool
          ) -> NBNNClassifier:
     """Describe every segment (naming the one that cannot be), then fit."""
-    descs = []
+    cache: dict[str, npt.NDArray[np.float32]] = {}
     for s in tqdm(samples, disable=quiet, unit="segment", desc="describing"):
-        try:
-            descs.append(model.describe(s.joints))
-        except SegmentError as exc:
-            raise SegmentError(f"sequence {s.id} ({s.label}): {exc}; fix or drop it") from None
-    return model.fit_descriptors(descs, [s.label for s in samples],
-                                 lengths=[s.joints.shape[0] for s in samples],
-                                 objects=[s.object for s in samples], fps=fps)
+        describe_all([s], model, cache)  # names the sequence that cannot be described
+    descs = describe_all(samples, model, cache)
+    labels = [s.label for s in samples]
+    lengths = [s.joints.shape[0] for s in samples]
+    objects = [s.object for s in samples]
+    if model.mirror:  # as fit() does: the left/right mirror images too
+        descs += describe_all(samples, model, cache, mirrored=True)
+        labels, lengths, objects, fps = labels * 2, lengths * 2, objects * 2, fps * 2
+    return model.fit_descriptors(descs, labels, lengths=lengths, objects=objects, fps=fps)
 
 
 def _train_proposals(make: Any, samples: list[Sample], recs: list[Recording], quiet: bool
                      ) -> tuple[NBNNClassifier, dict[str, float]]:
-    for s in samples:  # name a bad segment before minutes of training
-        try:
-            make().describe(s.joints)
-        except SegmentError as exc:
-            raise SegmentError(f"sequence {s.id} ({s.label}): {exc}; fix or drop it") from None
     n = len({r.subject for r in recs})
     with tqdm(total=n + 1, disable=quiet, unit="fold", desc="proposal scorer") as bar:
         def step(msg: str) -> None:

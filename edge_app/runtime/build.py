@@ -13,7 +13,7 @@ from drivers import create_source
 from drivers.errors import DriverError
 from drivers.source import FrameSource
 from drivers.types import Frame
-from edge_app.config import Config, ConfigError
+from edge_app.config import Config, ConfigError, old_thread_keys, thread_budget
 from edge_app.data import sample_capture
 from edge_app.errors import EdgeAppError
 from edge_app.events.jsonl import ConsoleSink, JsonlSink
@@ -85,12 +85,20 @@ def model_version(name: str) -> str:
         return name
 
 
-def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0) -> FrameSource:
+def _is_oni(uri: str) -> bool:
+    """An OpenNI2 recording (``openni2:FILE.oni[?...]``): played like a replay, not supervised."""
+    return uri.startswith("openni2:") and uri.partition("?")[0].lower().endswith(".oni")
+
+
+def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0,
+            depth_registered: str = "auto") -> FrameSource:
     options: dict[str, object] = {}
     if uri.startswith("replay:"):
         options = {"realtime": realtime, "loop": loop, "speed": speed}
     elif uri.startswith("dataset:"):
         options = {"realtime": realtime}
+    elif _is_oni(uri):
+        options = {"realtime": realtime, "depth_registered": depth_registered}
     else:  # a live camera: survive stalls and unplugs (drivers/supervisor.py)
         from drivers.supervised import SupervisedSource
 
@@ -98,7 +106,8 @@ def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0) -> FrameSo
             log.warning("sensor %s: %s%s", h.serial or uri, h.state,
                         f" ({h.error})" if h.error else "")
 
-        return SupervisedSource(uri, on_health=report)
+        opts = ({"depth_registered": depth_registered} if uri.startswith("openni2:") else {})
+        return SupervisedSource(uri, on_health=report, options=opts)
     return create_source(uri, **options)
 
 
@@ -129,11 +138,14 @@ def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
     from edge_app.runtime.perception import ContactStage, DetectionStage, TrackingStage
 
     if name == "tracking":
-        from edge_app.pose import PoseEstimator2D, SkeletonTracker
+        from edge_app.pose import PoseEstimator2D, SkeletonTracker, StillOptions
 
         model = cfg.models.pose or "movenet_lightning"
-        est = PoseEstimator2D(model, threads=cfg.tracking.threads).load()
-        return TrackingStage(SkeletonTracker(est), model_version(model))
+        t = cfg.tracking
+        est = PoseEstimator2D(model, threads=thread_budget(cfg.threads).pose).load()
+        still = (StillOptions(change=t.still_change, max_age_s=t.still_max_age_s)
+                 if t.still_change > 0 else None)
+        return TrackingStage(SkeletonTracker(est, still=still), model_version(model))
     if name == "detection":
         from edge_app.detection import ObjectDetector
 
@@ -142,10 +154,12 @@ def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
         det = ObjectDetector(model, classes=d.classes,
                              min_score=min(d.min_score, d.hand_min_score)
                              if d.regions == "hands" else d.min_score,
-                             threads=d.threads).load()
+                             threads=thread_budget(cfg.threads).detector).load()
         return DetectionStage(det, model_version(model), d.rate_hz, regions=d.regions,
                               synchronous=lossless,
-                              full_min_score=d.min_score, hand_min_score=d.hand_min_score)
+                              full_min_score=d.min_score, hand_min_score=d.hand_min_score,
+                              crop_detector=det.at_size(d.hand_input_px),
+                              idle_rate_hz=d.idle_rate_hz, near_m=d.near_m)
     if name == "contact":
         from edge_app.contact import ContactDetector, zone_observations
 
@@ -165,11 +179,14 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     realtime = cfg.source.realtime if ov.realtime is None else ov.realtime
     loop = cfg.source.loop if ov.loop is None else ov.loop
     notes: list[str] = []
+    budget = thread_budget(cfg.threads)
+    notes.extend(f"config: {k} (older key, still read)" for k in old_thread_keys(cfg))
     cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
     zones = cal.zones if cal is not None else ()
     # replay as fast as possible: lose nothing, and run detection in step with the stream
     # (in real time it runs beside the loop at rate_hz on the frames it can take)
-    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:"))
+    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:")
+                                 or _is_oni(uri))
     stages = _optional_stages(cfg, notes, cal, lossless)
     model_name = ov.model or cfg.models.recogniser
     model = load_model(model_name)
@@ -204,7 +221,7 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
         live = LiveView(cfg.live, zones)
         stages.append(live)
         sinks.append(live)
-    source = _source(uri, realtime, loop, cfg.source.speed)
+    source = _source(uri, realtime, loop, cfg.source.speed, cfg.source.depth_registered)
 
     def first_frame(frame: Frame) -> None:
         if console is not None:
@@ -218,7 +235,8 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     rt = Runtime(source, stages, sinks, lossless=lossless, queue_size=cfg.source.queue_size,
                  heartbeat_s=cfg.events.heartbeat_s, max_frames=ov.max_frames,
                  stats_path=ov.stats, notifier=notifier, health_notes=notes,
-                 on_first_frame=first_frame, blas_threads=cfg.recognition.blas_threads)
+                 on_first_frame=first_frame, blas_threads=budget.blas,
+                 opencv_threads=budget.opencv)
     return Built(rt, uri, model_name, model, console, notes)
 
 

@@ -65,7 +65,10 @@ class TrackingStage:
         return []
 
     def info(self) -> dict[str, Any]:
+        # frames the pose model ran on, and those that reused its keypoints (still image)
+        runs = getattr(self.tracker, "model_runs", None)
         return {"model": self.model_name, "tracked": self.tracked, "skipped": self.skipped,
+                "model_runs": runs, "reused": getattr(self.tracker, "reused", None),
                 "error": self.last_error}
 
 
@@ -77,16 +80,32 @@ class DetectionStage:
     every frame's context carries the latest result (score and box rounded as events carry
     them). The result travels on from frame to frame through the contexts, so what the contact
     stage learns of a detection comes back with it: one it marks ``held_as`` (the held cup
-    called a bowl for a moment) does not count as seeing its class."""
+    called a bowl for a moment) does not count as seeing its class.
+
+    Hand crops go to ``crop_detector`` (default ``detector``: e.g. the same model at a smaller
+    input size). With ``idle_rate_hz``, ``rate_hz`` holds only while a wrist is within
+    ``near_m`` of an object the detector found in the last ``hold_s`` seconds (where the contact
+    stage lifted it to 3D), and ``idle_rate_hz`` otherwise: the detector runs as often as the
+    contact stage needs it (a slot on the other hand's crop, which finds nothing, does not
+    make the held cup far away)."""
 
     name = "detection"
 
     def __init__(self, detector: Detector, model_name: str, rate_hz: float,
                  repeat_s: float = 30.0, join_timeout_s: float = 3.0, regions: str = "full",
                  full_min_score: float = 0.0, hand_min_score: float = 0.0,
-                 synchronous: bool = False) -> None:
+                 synchronous: bool = False, crop_detector: Detector | None = None,
+                 idle_rate_hz: float | None = None, near_m: float = 0.3,
+                 hold_s: float = 1.0) -> None:
         self.synchronous = synchronous  # detect in the loop, in step with stream time
         self.detector = detector
+        self.crop_detector = crop_detector or detector
+        self.idle_ns = int(1e9 / idle_rate_hz) if idle_rate_hz else None
+        self.near_m = near_m
+        self.hold_ns = int(hold_s * 1e9)
+        self._placed: dict[str, tuple[int, tuple[float, float, float]]] = {}  # label: t, xyz
+        self._slot_ns: int | None = None  # stream time of the last slot taken
+        self.idle_slots = 0  # slots taken at the idle rate
         self.regions = regions  # "hands": crops around the tracked hands when there are any
         self.full_min_score = full_min_score
         self.hand_min_score = hand_min_score
@@ -109,6 +128,7 @@ class DetectionStage:
         self.errors = 0
         self.last_error: str | None = None
         self.infer_ms = Series()
+        self.cpu_ms = Series()  # the worker's CPU time per run (wall time: infer_ms)
 
     def _worker(self) -> None:
         while not self._stop.is_set():
@@ -126,10 +146,10 @@ class DetectionStage:
 
     def _run(self, img: npt.NDArray[np.uint8], regions: list[Region]
              ) -> tuple[Detection2D, ...]:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         try:
             if regions:
-                found = [d for d in detect_in_regions(self.detector.detect, img, regions)
+                found = [d for d in detect_in_regions(self.crop_detector.detect, img, regions)
                          if d.score >= self.hand_min_score]
             else:
                 found = [d for d in self.detector.detect(img) if d.score >= self.full_min_score]
@@ -139,8 +159,42 @@ class DetectionStage:
             self.last_error = str(exc)
             dets = ()
         self.infer_ms.add((time.perf_counter() - t) * 1e3)
+        self.cpu_ms.add((time.thread_time() - c) * 1e3)
         self.runs += 1
         return dets
+
+    def _near(self, ctx: FrameContext) -> bool:
+        """Whether a wrist of the first person is within near_m of an object of the latest
+        result (its 3D position, as the contact stage lifted it)."""
+        t = ctx.frame.t_ns
+        for d in self._last:
+            if d.position_m is not None:
+                self._placed[d.held_as or d.label] = (self._last_t_ns, d.position_m)
+        placed = [xyz for t0, xyz in self._placed.values() if t - t0 <= self.hold_ns]
+        if not placed or not ctx.skeletons:
+            return False
+        from drivers.joints import joint_names
+
+        s = ctx.skeletons[0]
+        names = joint_names(s.joint_set)
+        wrists = [s.joints_m[names.index(n)] for n in ("left_wrist", "right_wrist")
+                  if n in names]
+        obj = np.asarray(placed, np.float64)
+        return any(bool(np.isfinite(w).all()) and float(
+            np.linalg.norm(obj - w, axis=1).min()) <= self.near_m for w in wrists)
+
+    def _due(self, ctx: FrameContext) -> bool:
+        """A slot at rate_hz is due, and (with idle_rate_hz) a wrist is near an object or the
+        idle period has passed since the last slot."""
+        t = ctx.frame.t_ns
+        if self._next_ns is not None and t < self._next_ns:
+            return False
+        if self.idle_ns is not None and self._slot_ns is not None and not self._near(ctx):
+            if t - self._slot_ns < self.idle_ns:
+                return False
+            self.idle_slots += 1
+        self._slot_ns = t
+        return True
 
     def process(self, ctx: FrameContext) -> None:
         f = ctx.frame
@@ -149,7 +203,7 @@ class DetectionStage:
         if self.synchronous:
             if f.color_bgr is None:
                 self.no_color += 1
-            elif self._next_ns is None or f.t_ns >= self._next_ns:
+            elif self._due(ctx):
                 self._next_ns = (self._next_ns or f.t_ns) + self.period_ns
                 if self._next_ns <= f.t_ns:
                     self._next_ns = f.t_ns + self.period_ns
@@ -163,7 +217,7 @@ class DetectionStage:
             result, self._result = self._result, None
             if f.color_bgr is None:
                 self.no_color += 1
-            elif self._job is None and (self._next_ns is None or f.t_ns >= self._next_ns):
+            elif self._job is None and self._due(ctx):
                 # keep the cadence: the next slot counts from this one, not from this frame
                 nxt = (self._next_ns or f.t_ns) + self.period_ns
                 self._next_ns = nxt if nxt > f.t_ns else f.t_ns + self.period_ns // 2
@@ -233,7 +287,9 @@ class DetectionStage:
     def info(self) -> dict[str, Any]:
         return {"model": self.model_name, "runs": self.runs, "frames_without_color": self.no_color,
                 "infer_mean_ms": rounded(self.infer_ms.mean()),
-                "infer_p95_ms": rounded(self.infer_ms.quantile(0.95)), "errors": self.errors,
+                "infer_p95_ms": rounded(self.infer_ms.quantile(0.95)),
+                "cpu_mean_ms": rounded(self.cpu_ms.mean()), "idle_slots": self.idle_slots,
+                "errors": self.errors,
                 "error": self.last_error}
 
 
