@@ -172,8 +172,11 @@ def per_frame(models: list[tuple[str, Any]], shipped: Any) -> list[list[Any]]:
         frames = list(src.frames())
     up = _upsample(frames, 4)
     rows = []
-    for name, make in [*models, ("proposals (current shipped model)",
-                                 lambda: ProposalSpotter(shipped))]:
+    mine: list[tuple[str, Any]] = [("proposals (shipped model)",
+                                    lambda: ProposalSpotter(shipped))]
+    if shipped.stream_model_ is not None:
+        mine.insert(0, ("decoding (shipped model)", lambda: DecodingSpotter(shipped)))
+    for name, make in [*models, *mine]:
         row: list[Any] = [name]
         for fr in (frames, up):
             sp = make()
@@ -257,6 +260,10 @@ def _row(name: str, sc: dict[str, Any], wall_s: float) -> list[Any]:
             sc["f1_at_iou"]["0.7"], sc["n_detections"], sc["n_ground_truth"], f"{wall_s:.1f}"]
 
 
+def _cls(v: dict[str, Any] | None) -> str:
+    return "-" if v is None else f"{v['f1']:.2f} ({v['precision']:.2f}, {v['recall']:.2f})"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--select", action="store_true")
@@ -277,6 +284,7 @@ def main() -> int:
     dec, prop = st["decoding"], st["proposals"]
     lv = st["levers"]
     target = dec["f1"] >= 0.8 and dec["latency_s"] <= 0.5
+    shipped_decodes = load_default_model().stream_model_ is not None
     lines = ["## Object cue and continuous streams (`benchmarks/objects_streams.py`)", "",
              stamp(command), "",
              "### Object cue (leave-one-subject-out, canonical15, variant `best`)", "",
@@ -312,9 +320,10 @@ def main() -> int:
              table(["spotter", "wait 0.25 s", "wait 0.5 s", "wait 1.0 s"],
                    [["proposals", *(prop["f1_at_wait"].get(k, "-") for k in WAIT_KEYS)],
                     ["decoding", *(dec["f1_at_wait"].get(k, "-") for k in WAIT_KEYS)]]), "",
-             "Per class (decoding, F1@0.5): " + ", ".join(
-                 f"{k} {v['f1']:.2f} (P {v['precision']:.2f} R {v['recall']:.2f})"
-                 for k, v in dec["per_class"].items()) + ".", "",
+             "Per class, F1@0.5 (P, R):", "",
+             table(["class", "proposals F1 (P, R)", "decoding F1 (P, R)"],
+                   [[k, _cls(prop["per_class"].get(k)), _cls(v)]
+                    for k, v in dec["per_class"].items()]), "",
              "Decoding spotter (`edge_app/spotting/decoding.py`, the default of "
              "`edge-app evaluate-stream` and of models that carry a stream model): each frame "
              "is described once (posture + joint displacements over 0.133, 0.5 and 1 s, body "
@@ -354,9 +363,10 @@ def main() -> int:
              "and over the same capture interpolated to 30 fps (3793 frames, the same motion), "
              "one run, one process: ", "",
              table(["spotter", "ms/frame at 7.5 fps", "ms/frame at 30 fps"], st["per_frame"]),
-             "", "The current shipped model carries no stream model yet (the runtime falls "
-             "back to its proposal spotter until it is rebuilt with "
-             "`python tools/build_recogniser.py`).", ""]
+             "", ("The shipped model carries a stream model: the runtime uses its decoding "
+                  "spotter (recognition.spotter auto)." if shipped_decodes else
+                  "The shipped model carries no stream model (the runtime uses its proposal "
+                  "spotter)."), ""]
     if st["selection"]:
         lines += ["Spotter thresholds chosen by leave-one-subject-out inside the training "
                   "subjects (F1@0.5):", "",

@@ -1,6 +1,7 @@
 """Build the shipped everyday-action recogniser ``models/recogniser_everyday.npz``.
 
-Trains the ``best`` variant on canonical15 skeletons of the everyday actions in KARD,
+Trains the variant chosen by ``auto`` (leave-one-subject-out inside the training subjects,
+``edge_app/recognition/selection.py``) on canonical15 skeletons of the everyday actions in KARD,
 Florence3D and UTKinect-Action3D (labels mapped to one vocabulary below), holding out subject 10
 of every dataset, with the decoding spotter's stream model (frame pools from UTKinect's
 continuous recordings and from synthetic streams chained from every training subject's
@@ -10,6 +11,7 @@ the continuous-stream figures on the held-out people, then registers the file in
 ``models/manifest.json`` with its sha256.
 
     python tools/build_recogniser.py [--shared ../shared/datasets] [--out FILE] [--no-proposals]
+                                     [--variant auto|VARIANT]
 
 Run it with edge-app installed (``pip install -e .``); it writes into the checkout's models/
 (a file written elsewhere with ``--out`` is not registered).
@@ -40,7 +42,8 @@ from edge_app.datasets.msr_action3d import import_msr_action3d
 from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, confusion_matrix
-from edge_app.recognition.variants import BEST, make_classifier
+from edge_app.recognition.selection import select_variant
+from edge_app.recognition.variants import AUTO, make_classifier
 from edge_app.spotting import DecodingSpotter, ProposalSpotter, Recording, train_spotting_model
 from edge_app.spotting.stream_eval import read_frames, recordings, score
 from edge_app.spotting.stream_training import (
@@ -90,6 +93,9 @@ def main() -> int:
     ap.add_argument("--no-proposals", action="store_true",
                     help="leave the proposal spotter's scorer out (its training takes most "
                          "of the build; the decoding spotter does not need it)")
+    ap.add_argument("--variant", default=AUTO,
+                    help="auto (default: chosen by leave-one-subject-out inside the training "
+                         "subjects) or a variant name, e.g. nf+td+co/fcc0.5")
     args = ap.parse_args()
     t_start = time.perf_counter()
     samples: list[Sample] = []
@@ -134,7 +140,15 @@ def main() -> int:
         isolated=[s for s in train if s.id not in from_recs], distractors=distractors,
         progress=lambda m: print(f"  {m}", file=sys.stderr))
     stream_s = time.perf_counter() - t_stream
-    make = partial(make_classifier, BEST, "canonical15")
+    variant, selection = args.variant, None
+    if variant == AUTO:
+        print(f"auto: choosing the variant by leave-one-subject-out over "
+              f"{len({s.subject for s in train})} training subjects", file=sys.stderr)
+        selection = select_variant(train, "canonical15")
+        variant = selection.variant
+        print(f"auto: {variant} (inner {100 * selection.inner_accuracy:.1f}%, "
+              f"{selection.seconds:.0f} s)", file=sys.stderr)
+    make = partial(make_classifier, variant, "canonical15")
     fps_of = lambda s: rates[s.id.split("/")[0]]  # noqa: E731
     inner_f1: dict[str, float] = {}
     if args.no_proposals:
@@ -164,7 +178,9 @@ def main() -> int:
                 "train_counts": dict(sorted(Counter(s.label for s in train).items())),
                 "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each",
                 "proposal_inner_f1": inner_f1, "stream_training": stream_report.to_json(),
-                "held_out_stream": stream, "held_out_stream_proposals": proposals}
+                "held_out_stream": stream, "held_out_stream_proposals": proposals,
+                "variant": args.variant, "chosen_variant": variant,
+                **({"selection": selection.to_json()} if selection is not None else {})}
     model.save(args.out, training=training)
     build_s = time.perf_counter() - t_start
     print(f"build took {build_s:.0f} s (decoding spotter {stream_s:.0f} s)")
@@ -175,7 +191,13 @@ def main() -> int:
 
     models.register(NAME, {
         "file": args.out.name, "kind": "nbnn-recogniser", "format": "edge-app-nbnn/1",
-        "joint_set": "canonical15", "variant": BEST, "classes": labels,
+        "joint_set": "canonical15", "variant": variant, "variant_option": args.variant,
+        **({"selection": {"inner_accuracy": round(selection.inner_accuracy, 4),
+                          "inner_subjects": len(selection.subjects),
+                          "n_candidates": len(selection.scores),
+                          "seconds": round(selection.seconds, 1)}}
+           if selection is not None else {}),
+        "classes": labels,
         "licence": "model: Apache-2.0 (this project). Trained on public research datasets "
                    "(KARD, Florence3D, UTKinect-Action3D); check their terms before commercial "
                    "use.",
