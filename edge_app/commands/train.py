@@ -1,6 +1,7 @@
 """``edge-app train DATASET... --out MODEL``: fit a recogniser and write one model file that
-``edge-app run --model`` uses as it is (with the durations its spotters need, and a proposal
-scorer when the data has continuous recordings)."""
+``edge-app run --model`` uses as it is (with the durations its spotters need, and a stream
+model for the decoding spotter or a proposal scorer when the data has continuous
+recordings)."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ from edge_app.recognition.selection import FRAMES, GRID, select_variant
 from edge_app.recognition.variants import AUTO, VARIANTS, make_classifier
 from edge_app.spotting import Recording, train_spotting_model
 from edge_app.spotting.stream_eval import read_frames
+from edge_app.spotting.stream_training import CHOSEN, from_recording, train_stream_model
+from edge_app.spotting.training import fit_model
 
 
 def add_common_model_options(p: argparse.ArgumentParser) -> None:
@@ -48,11 +51,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--classes", default="ALL", help="ALL, AS1/AS2/AS3 or label,label,...")
     p.add_argument("--exclude-subjects", default="", metavar="S,S",
                    help="subjects to hold out (e.g. for a later test)")
-    p.add_argument("--spotter", choices=("auto", "proposals", "voting"), default="auto",
-                   help="how the model spots actions in a stream: 'proposals' trains a window "
-                        "scorer on the continuous recordings (sequences with segments.csv; "
-                        "minutes), 'voting' needs none; auto (default): proposals when the data "
-                        "has continuous recordings of two or more subjects")
+    p.add_argument("--spotter", choices=("auto", "decoding", "proposals", "voting"),
+                   default="auto",
+                   help="how the model spots actions in a stream: 'decoding' trains frame "
+                        "pools and a stream decoder on the continuous recordings (sequences "
+                        "with segments.csv), 'proposals' a window scorer on them (minutes), "
+                        "'voting' needs none; auto (default): decoding when the data has "
+                        "continuous recordings of two or more subjects, else voting")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_common_model_options(p)
     p.set_defaults(handler=run)
@@ -73,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
     quiet = args.no_progress or not sys.stderr.isatty()
     recs = _recordings(args.datasets, held, quiet) if args.spotter != "voting" else []
     subjects = {r.subject for r in recs}
-    if args.spotter == "proposals" and len(subjects) < 2:
-        raise UsageError(f"--spotter proposals needs continuous recordings (sequences with "
+    if args.spotter in ("decoding", "proposals") and len(subjects) < 2:
+        raise UsageError(f"--spotter {args.spotter} needs continuous recordings (sequences with "
                          f"segments.csv) of two or more subjects; these datasets have "
                          f"{len(subjects)}: use --spotter voting")
     fps = _rates(samples)
@@ -93,13 +98,18 @@ def run(args: argparse.Namespace) -> int:
               f"{selection.seconds:.0f} s)")
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
                    search=args.search)
-    if len(subjects) >= 2 and args.spotter != "voting":
+    if len(subjects) >= 2 and args.spotter in ("auto", "decoding"):
+        model, f1 = _train_decoding(make, samples, recs, joint_set,
+                                    _continuous_ids(args.datasets), quiet)
+        spotter = f"decoding (stream model trained on {len(recs)} continuous recordings of " \
+                  f"{len(subjects)} subjects; inner F1@0.5 {f1:.3f})"
+    elif len(subjects) >= 2 and args.spotter == "proposals":
         model, inner = _train_proposals(make, samples, recs, quiet)
         spotter = f"proposals (scorer trained on {len(recs)} continuous recordings of " \
                   f"{len(subjects)} subjects; inner F1 by threshold {inner})"
     else:
         model = _fit(make(), samples, fps, quiet)
-        spotter = "voting (no continuous recordings to train a proposal scorer on)"
+        spotter = "voting (no continuous recordings of two subjects to train a stream spotter on)"
     ids = hashlib.sha256("\n".join(sorted(s.id for s in samples)).encode()).hexdigest()
     training = {"datasets": identity, "classes": name, "variant": args.variant,
                 "chosen_variant": variant, "excluded_subjects": sorted(held),
@@ -155,6 +165,34 @@ def _train_proposals(make: Any, samples: list[Sample], recs: list[Recording], qu
 
         return train_spotting_model(make, samples, recs, lambda s: float(s.fps or 0.0),
                                     progress=step)
+
+
+def _train_decoding(make: Any, samples: list[Sample], recs: list[Recording], joint_set: str,
+                    continuous: set[str], quiet: bool) -> tuple[NBNNClassifier, float]:
+    """The decoding spotter's stream model (settings validated inside the training subjects,
+    ``stream_training.CHOSEN``), fitted into the model with its background class."""
+    streams = [from_recording(r, joint_set, name=f"recording of {r.subject}") for r in recs]
+    isolated = [s for s in samples if s.id.rpartition(":")[0] not in continuous]
+    with tqdm(total=None, disable=quiet, unit="step", desc="stream model") as bar:
+        def step(msg: str) -> None:
+            bar.set_postfix_str(msg)
+            bar.update(1)
+
+        stream_model, report = train_stream_model(samples, streams, joint_set, CHOSEN,
+                                                  isolated=isolated, progress=step)
+    model = fit_model(make, samples, recs, lambda s: float(s.fps or 0.0), None, stream_model)
+    return model, float(report.inner.get("real", {}).get("f1", float("nan")))
+
+
+def _continuous_ids(roots: list[str]) -> set[str]:
+    """The ids of the continuous recordings, as load_training_samples prefixes them (their
+    segments' sample ids are ``RECORDING:START-END``)."""
+    prefix = len(roots) > 1
+    out = set()
+    for root in roots:
+        ds = load(root)
+        out |= {f"{ds.name}/{s.id}" if prefix else s.id for s in ds.sequences if not s.label}
+    return out
 
 
 def _recordings(roots: list[str], held: set[str], quiet: bool) -> list[Recording]:
