@@ -1,5 +1,6 @@
 """What a user brings: a model made with ``edge-app train`` deploys as it is (durations for the
-spotters, a proposal scorer when the data has continuous recordings), a bare capture path is
+spotters, a stream model for the decoding spotter, or on request a proposal scorer, when the
+data has continuous recordings), a bare capture path is
 ``replay:``, a model that cannot take the source's skeletons is refused in one line, and a
 recognition thread that crashes makes the process exit non-zero."""
 
@@ -47,6 +48,26 @@ def test_a_model_trained_on_segments_only_deploys_with_the_voting_spotter(
     assert any(" drink " in a and "with cup" in a for a in acts), acts
 
 
+def test_a_model_trained_on_continuous_recordings_decodes_the_stream(
+        cli: Cli, utk: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """UTKinect recordings of two subjects: the default spotter (auto) is the decoding one, its
+    stream model is in the file, and the runtime decodes the shipped UTKinect sample (subject
+    10, never seen) into actions."""
+    _, ds = utk
+    model = tmp_path / "utk.npz"
+    held = ",".join(str(s) for s in range(3, 11))
+    assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
+                "--exclude-subjects", held, "--no-progress"]) == 0
+    assert "spotter: decoding" in capsys.readouterr().out
+    m = NBNNClassifier.load(model)
+    assert m.stream_model_ is not None and m.proposal_scorer_ is None
+    assert m.n_background_ > 0
+    assert json.loads(json.dumps(m.meta_["training"]))["spotter"] == "decoding"
+    assert cli(["--replay", str(sample_capture("sample_utkinect.mcap")), "--model",
+                str(model)]) == 0
+    assert len(_actions(capsys.readouterr().out)) >= 3
+
+
 @pytest.mark.skipif(not os.environ.get("EDGE_APP_SLOW_TESTS"),
                     reason="minutes on two cores (the proposal scorer is trained by "
                            "leave-one-subject-out on UTKinect recordings); set "
@@ -59,7 +80,7 @@ def test_a_model_trained_on_continuous_recordings_gets_a_proposal_scorer(
     model = tmp_path / "utk.npz"
     held = ",".join(str(s) for s in range(3, 11))
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
-                "--exclude-subjects", held, "--no-progress"]) == 0
+                "--exclude-subjects", held, "--spotter", "proposals", "--no-progress"]) == 0
     assert "spotter: proposals" in capsys.readouterr().out
     m = NBNNClassifier.load(model)
     assert m.proposal_scorer_ is not None and m.n_background_ > 0
