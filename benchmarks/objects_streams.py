@@ -119,6 +119,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("2 boundary shifts", "per-class start/end shifts (median offsets)",
      replace(DEFAULT, boundary=True), "real_boundary"),
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
+    ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
+     replace(DEFAULT, duration_model=False), "real"),
     ("3 background: 1000 k-means centres", "",
      replace(DEFAULT, background_rows=1000), "real"),
     ("3 background: 1000 random frames", "",

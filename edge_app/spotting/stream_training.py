@@ -103,7 +103,9 @@ class StreamTraining:
     passes over each subject's segments (0 = none; :func:`synthesise`) and whether their frames
     join the pools, what the settings are validated on (real recordings, plus synthetic streams with
     ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
-    whether per-class biases and boundary shifts are fitted, the number of subject groups."""
+    whether per-class biases and boundary shifts are fitted, whether the actions' duration
+    model scores a segment (``duration_model``; off: weight 0, only its bounds kept), the number
+    of subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -120,6 +122,7 @@ class StreamTraining:
     max_delay_s: float | None = None
     class_bias: bool = False
     boundary: bool = False
+    duration_model: bool = True
     n_folds: int = 5
     seed: int = 0
 
@@ -246,10 +249,13 @@ class _Tuner:
                                           "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
                                           "rate_bias": (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5)}
 
-    def __init__(self, val: Validation, classes: Sequence[str]) -> None:
+    def __init__(self, val: Validation, classes: Sequence[str],
+                 tune_durations: bool = True) -> None:
         self.val = val
         self.classes = classes
         self.evaluations = 0
+        self.grid = {k: v for k, v in self.GRID.items()
+                     if tune_durations or k != "duration_weight"}
 
     def f1(self, params: DecoderParams) -> float:
         self.evaluations += 1
@@ -259,7 +265,7 @@ class _Tuner:
         best, best_f = params, self.f1(params)
         for _ in range(rounds):
             changed = False
-            for name, values in self.GRID.items():
+            for name, values in self.grid.items():
                 for v in values:
                     if v == getattr(best, name):
                         continue
@@ -370,6 +376,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     report.seconds["synthesise"] = time.perf_counter() - t0
     durations = durations_of(samples, vocabulary)
     start = DecoderParams(durations, lag_s=opt.lag_s, max_delay_s=opt.max_delay_s)
+    if not opt.duration_model:
+        start = replace(start, duration_weight=0.0)
     isolated_streams = [from_joints(s.subject, s.joints, float(s.fps or 30.0),
                                     [(s.label, 0, s.joints.shape[0] - 1)], name=s.id)
                         for s in isolated]
@@ -418,7 +426,7 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                                           replace=False)
             syn = [syn[int(i)] for i in sorted(pick)]
         val = val_real + syn
-        tuner = _Tuner(val, classes)
+        tuner = _Tuner(val, classes, tune_durations=opt.duration_model)
         params, f_tuned = tuner.fit(start)
         report.inner["f1_tuned"] = f_tuned
         if opt.class_bias:
@@ -474,5 +482,5 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "synthetic_pools": o.synthetic_pools, "tune_synthetic": o.tune_synthetic,
             "tune_synthetic_max": o.tune_synthetic_max,
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
-            "boundary": o.boundary,
+            "boundary": o.boundary, "duration_model": o.duration_model,
             "n_folds": o.n_folds}
