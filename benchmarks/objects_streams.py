@@ -1,7 +1,8 @@
 """Object cue on KARD/Florence3D and action spotting on UTKinect's continuous recordings.
 
-    python benchmarks/objects_streams.py [--select] [--model FILE]   # writes its section of
-                                                                      # benchmarks/RESULTS.md
+    python benchmarks/objects_streams.py [--select] [--model FILE] [--work DIR] [--levers N,N]
+    # writes its section of benchmarks/RESULTS.md; --work keeps each step's result there and
+    # a rerun with the same DIR resumes (a step whose file exists is not run again)
 
 1. Leave-one-subject-out on KARD and Florence3D (canonical15, variant ``best``) with the object
    cue ``none`` / ``oracle`` / ``noisy:0.2`` (the paper's with/without-object comparison).
@@ -62,6 +63,18 @@ from edge_app.spotting.stream_training import (
 CUES = ("none", "oracle", "noisy:0.2")
 WAIT_KEYS = ("0.25", "0.5", "1.0")
 TRAIN = {"1", "3", "5", "7", "9"}
+
+
+def _step(keep: Path | None, name: str, fn: Any) -> Any:
+    """fn() once: its JSON result kept in keep/name.json, read back on a resumed run."""
+    f = None if keep is None else keep / f"{name}.json"
+    if f is not None and f.exists():
+        log(f"  {name}: kept from {f}")
+        return json.loads(f.read_text())
+    out = fn()
+    if f is not None:
+        f.write_text(json.dumps(out, indent=1, default=float) + "\n")
+    return out
 
 
 def object_cue(work: Path) -> list[list[Any]]:
@@ -140,8 +153,11 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
 
 
 def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
-           subject: dict[str, str]) -> list[dict[str, Any]]:
-    """Each lever's inner F1 (training subjects only) and its training time."""
+           subject: dict[str, str], keep: Path | None = None,
+           which: set[str] | None = None) -> list[dict[str, Any]]:
+    """Each lever's inner F1 (training subjects only) and its training time (``which``:
+    the levers to run by name, default all; the chosen and hnsw ones always, for the per-frame
+    cost)."""
     streams = [from_joints(subject[r], ds.joints(r), ds.fps,
                            [(g.label, g.start, g.end) for g in segs], name=r)
                for r, segs in recs.items() if subject[r] in TRAIN]
@@ -149,17 +165,28 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
     cache = DescriptorCache()
     out = []
     for name, what, opt, figure in LEVERS:
+        if which is not None and name not in which | {"chosen", "3 hnsw search"}:
+            continue
+        kept = None if keep is None else keep / f"lever {name}.json"
+        needs_model = name in ("chosen", "3 hnsw search")
+        if kept is not None and kept.exists() and not needs_model:
+            out.append(json.loads(kept.read_text()))
+            log(f"  lever {name}: kept from {kept}")
+            continue
         c0, t0 = time.process_time(), time.perf_counter()
         m, rep = train_stream_model(tr, streams, js, opt, cache=cache)
         real = rep.inner["real"]
         f1 = real["f1"] if figure == "real" else rep.inner[figure]
         same = figure == "real"
-        out.append({"lever": name, "what": what, "f1": f1,
-                    "precision": real["precision"] if same else None,
-                    "recall": real["recall"] if same else None, "rows": int(m.train.shape[0]),
-                    "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
-                    "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
-                    "params": rep.params, "model": m})
+        row = {"lever": name, "what": what, "f1": f1,
+               "precision": real["precision"] if same else None,
+               "recall": real["recall"] if same else None, "rows": int(m.train.shape[0]),
+               "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
+               "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
+               "params": rep.params}
+        if kept is not None:
+            kept.write_text(json.dumps(row, indent=1, default=float) + "\n")
+        out.append({**row, "model": m})
         log(f"  lever {name}: inner F1 {f1:.3f}, {m.train.shape[0]} rows")
     return out
 
@@ -205,7 +232,8 @@ def _upsample(frames: list[Any], k: int) -> list[Any]:
     return out
 
 
-def stream(work: Path, select: bool, model_path: Path | None) -> dict[str, Any]:
+def stream(work: Path, select: bool, model_path: Path | None, keep: Path | None = None,
+           which: set[str] | None = None) -> dict[str, Any]:
     import_utkinect(SHARED / "UTKinect-Action3D", work / "utk", progress=False)
     ds = load(work / "utk")
     recs = recordings(ds)
@@ -230,15 +258,16 @@ def stream(work: Path, select: bool, model_path: Path | None) -> dict[str, Any]:
     out["score"] = score(res, ds.fps).to_json()
     out["n_frames"] = sum(ds.joints(r).shape[0] for r in recs if subject[r] not in TRAIN)
     log("  evaluate-stream --spotter decoding")
-    out["decoding"] = _evaluate_stream(work / "utk", work / "decoding.json")
+    out["decoding"] = _step(keep, "decoding", lambda: _evaluate_stream(
+        work / "utk", work / "decoding.json"))
     log(f"  decoding: F1 {out['decoding']['f1']:.3f} in {out['decoding']['bench_wall_s']:.0f} s")
+    log("  levers, inside the training subjects")
+    out["levers"] = levers(samples, js, ds, recs, subject, keep, which)
     log("  evaluate-stream --spotter proposals (today's spotter; many minutes)")
-    out["proposals"] = _evaluate_stream(work / "utk", work / "proposals.json",
-                                        "--spotter", "proposals")
+    out["proposals"] = _step(keep, "proposals", lambda: _evaluate_stream(
+        work / "utk", work / "proposals.json", "--spotter", "proposals"))
     log(f"  proposals: F1 {out['proposals']['f1']:.3f} in "
         f"{out['proposals']['bench_wall_s']:.0f} s")
-    log("  levers, inside the training subjects")
-    out["levers"] = levers(samples, js, ds, recs, subject)
     chosen = next(v["model"] for v in out["levers"] if v["lever"] == "chosen")
     hnsw = next(v["model"] for v in out["levers"] if v["lever"] == "3 hnsw search")
     spotters: list[tuple[str, Any]] = [
@@ -272,15 +301,24 @@ def main() -> int:
     ap.add_argument("--model", type=Path, default=None,
                     help="also time the decoding spotter of this model file (e.g. a test "
                          "build of tools/build_recogniser.py)")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="keep each step's result in this folder and resume from it")
+    ap.add_argument("--levers", default="",
+                    help="comma list of lever names to run (default: all)")
     args = ap.parse_args()
+    which = {x.strip() for x in args.levers.split(",") if x.strip()} or None
+    if args.work is not None:
+        args.work.mkdir(parents=True, exist_ok=True)
     warnings.simplefilter("ignore")
     command = "python benchmarks/objects_streams.py" + (" --select" if args.select else "") + \
-        (f" --model {args.model}" if args.model else "")
+        (f" --model {args.model}" if args.model else "") + \
+        (f" --work {args.work}" if args.work else "") + \
+        (f" --levers '{args.levers}'" if args.levers else "")
     with tempfile.TemporaryDirectory() as tmp:
         log("object cue")
-        cue_rows = object_cue(Path(tmp))
+        cue_rows = _step(args.work, "object_cue", lambda: object_cue(Path(tmp)))
         log("stream")
-        st = stream(Path(tmp), args.select, args.model)
+        st = stream(Path(tmp), args.select, args.model, args.work, which)
     sc = st["score"]
     d = VotingSpotter.__init__.__defaults__
     dec, prop = st["decoding"], st["proposals"]
