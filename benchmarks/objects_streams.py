@@ -68,6 +68,8 @@ TRAIN = {"1", "3", "5", "7", "9"}
 def _step(keep: Path | None, name: str, fn: Any) -> Any:
     """fn() once: its JSON result kept in keep/name.json, read back on a resumed run."""
     f = None if keep is None else keep / f"{name}.json"
+    while f is not None and f.with_suffix(".pending").exists() and not f.exists():
+        time.sleep(10)  # another process is running this step and will leave its file
     if f is not None and f.exists():
         log(f"  {name}: kept from {f}")
         return json.loads(f.read_text())

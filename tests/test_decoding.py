@@ -143,6 +143,9 @@ def test_decoder_on_a_hand_made_cost_sequence() -> None:
                                                    _params())] == [("a", 20), ("b", 60)]
     late = decode(times, range(100), _costs(), classes, _params(), lag_s=1.0)
     assert [d.t_emit_ns - d.t_end_ns for d in late] == [S, S]
+    # without the duration model (weight 0) only its bounds remain: the same two actions
+    flat = decode(times, range(100), _costs(), classes, replace(_params(), duration_weight=0.0))
+    assert [(d.label, d.seq_start, d.seq_end) for d in flat] == [("a", 20, 39), ("b", 60, 69)]
 
 
 def test_decoder_reports_an_action_running_into_the_end_and_refuses_bad_input() -> None:

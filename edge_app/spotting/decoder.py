@@ -171,7 +171,9 @@ class OnlineDecoder:
             dur_s = (t_i - t[js, 0]) / 1e9 + t[li, 2]
             ev = sum_after[:, None] - self._cum.view()[js].T  # (A, nJ): evidence of j..li
             lp = self._log_prior(dur_s)
-            s = f[js, 0][None, :] + ev + self.params.duration_weight * lp + self._bias[:, None]
+            w = self.params.duration_weight  # 0: only the bounds (never 0 × −inf = nan)
+            wlp = w * lp if w > 0 else np.where(np.isneginf(lp), -np.inf, 0.0)
+            s = f[js, 0][None, :] + ev + wlp + self._bias[:, None]
             k, jj = np.unravel_index(int(np.argmax(s)), s.shape)
             if s[k, jj] > best:
                 best, arg = float(s[k, jj]), (int(k), int(js[jj]) + base)
