@@ -228,9 +228,9 @@ def _upsample(frames: list[Any], k: int) -> list[Any]:
         for i in range(k):
             w = i / k
             sk = a.skeletons[0]
-            j = (1 - w) * sk.joints + w * b.skeletons[0].joints
+            j = (1 - w) * sk.joints_m + w * b.skeletons[0].joints_m
             out.append(dc_replace(a, seq=a.seq * k + i, t_ns=a.t_ns + (b.t_ns - a.t_ns) * i // k,
-                                  skeletons=(dc_replace(sk, joints=j.astype(np.float32)),)))
+                                  skeletons=(dc_replace(sk, joints_m=j.astype(np.float32)),)))
     return out
 
 
