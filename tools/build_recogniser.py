@@ -11,7 +11,10 @@ the continuous-stream figures on the held-out people, then registers the file in
 ``models/manifest.json`` with its sha256.
 
     python tools/build_recogniser.py [--shared ../shared/datasets] [--out FILE] [--no-proposals]
-                                     [--variant auto|VARIANT]
+                                     [--no-stream] [--variant auto|VARIANT]
+
+``--no-stream``: no stream model, so the model runs with the proposal spotter (what ships: the
+stream model scored lower on the held-out person, see benchmarks/RESULTS.md).
 
 Run it with edge-app installed (``pip install -e .``); it writes into the checkout's models/
 (a file written elsewhere with ``--out`` is not registered).
@@ -93,10 +96,16 @@ def main() -> int:
     ap.add_argument("--no-proposals", action="store_true",
                     help="leave the proposal spotter's scorer out (its training takes most "
                          "of the build; the decoding spotter does not need it)")
+    ap.add_argument("--no-stream", action="store_true",
+                    help="leave the decoding spotter's stream model out (the model then runs "
+                         "with the proposal spotter)")
     ap.add_argument("--variant", default=AUTO,
                     help="auto (default: chosen by leave-one-subject-out inside the training "
                          "subjects) or a variant name, e.g. nf+td+co/fcc0.5")
     args = ap.parse_args()
+    if args.no_stream and args.no_proposals:
+        raise SystemExit("build_recogniser: --no-stream and --no-proposals leave no spotter "
+                         "model; drop one of them")
     t_start = time.perf_counter()
     samples: list[Sample] = []
     identity = []
@@ -130,12 +139,14 @@ def main() -> int:
     # The proposal spotter: a background class from the unlabelled stretches of the training
     # subjects' continuous recordings (UTKinect), and its window scorer trained on them.
     train_recs = [r for r in recs if r.subject.split(":")[1] != HELD_OUT]
-    print(f"training the decoding spotter on {len(train_recs)} continuous recordings, "
-          f"{len(train)} segments and {len(distractors)} background movements", file=sys.stderr)
+    if not args.no_stream:
+        print(f"training the decoding spotter on {len(train_recs)} continuous recordings, "
+              f"{len(train)} segments and {len(distractors)} background movements",
+              file=sys.stderr)
     t_stream = time.perf_counter()
     streams = [from_recording(r, "canonical15") for r in train_recs]
     from_recs = {s.id for s in train if s.id.startswith("UTKinect-Action3D/")}
-    stream_model, stream_report = train_stream_model(
+    stream_model, stream_report = (None, None) if args.no_stream else train_stream_model(
         train, streams, "canonical15", STREAM,
         isolated=[s for s in train if s.id not in from_recs], distractors=distractors,
         progress=lambda m: print(f"  {m}", file=sys.stderr))
@@ -167,7 +178,7 @@ def main() -> int:
                                 if s.id.startswith(n + "/")])) for n in names}
     labels = [str(c) for c in model.classes_]
     held_recs = [r for r in recs if r.subject.split(":")[1] == HELD_OUT]
-    stream = _held_out_stream(model, held_recs, "decoding")
+    stream = None if args.no_stream else _held_out_stream(model, held_recs, "decoding")
     proposals = _held_out_stream(model, held_recs, "proposals") if not args.no_proposals \
         else None
     msr = {"key": "MSR Action3D", "role": "background movement in synthetic streams",
@@ -177,7 +188,8 @@ def main() -> int:
                 "n_train": len(train), "n_test": len(test),
                 "train_counts": dict(sorted(Counter(s.label for s in train).items())),
                 "held_out_accuracy": acc, "held_out_subjects": f"subject {HELD_OUT} of each",
-                "proposal_inner_f1": inner_f1, "stream_training": stream_report.to_json(),
+                "proposal_inner_f1": inner_f1,
+                "stream_training": stream_report.to_json() if stream_report else None,
                 "held_out_stream": stream, "held_out_stream_proposals": proposals,
                 "variant": args.variant, "chosen_variant": variant,
                 **({"selection": selection.to_json()} if selection is not None else {})}
@@ -202,13 +214,15 @@ def main() -> int:
                    "(KARD, Florence3D, UTKinect-Action3D); check their terms before commercial "
                    "use.",
         "provenance": "built by tools/build_recogniser.py from ../shared/datasets",
-        "built_by": "python tools/build_recogniser.py", "package_version": __version__,
+        "built_by": " ".join(["python tools/build_recogniser.py", *sys.argv[1:]]),
+        "package_version": __version__,
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "held_out_accuracy": round(acc, 4),
         "held_out_accuracy_per_dataset": {k: round(v, 4) for k, v in per_ds.items()},
         "n_train": len(train), "n_test": len(test),
-        "held_out_stream": stream,
-        **({"held_out_stream_proposals": proposals} if proposals else {}),
+        "held_out_stream": stream or proposals,
+        "held_out_stream_spotter": "decoding" if stream else "proposals",
+        **({"held_out_stream_proposals": proposals} if proposals and stream else {}),
     })
     _report(labels, acc, per_ds, truth, pred, stream, proposals)
     print(f"wrote {args.out} and its models/manifest.json entry")
@@ -216,7 +230,8 @@ def main() -> int:
 
 
 def _report(labels: list[str], acc: float, per_ds: dict[str, float], truth: list[str],
-            pred: Any, stream: dict[str, float], proposals: dict[str, float] | None) -> None:
+            pred: Any, stream: dict[str, float] | None,
+            proposals: dict[str, float] | None) -> None:
     cm = confusion_matrix(truth, [str(p) for p in pred], labels)
     print(f"{NAME}: {len(labels)} classes, {len(truth)} held-out samples")
     print(f"held-out (subject {HELD_OUT}) accuracy {100 * acc:.1f}%; per dataset " +
