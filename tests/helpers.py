@@ -83,3 +83,17 @@ def replayed(frame: Frame) -> Frame:
     import dataclasses
 
     return dataclasses.replace(frame, source_kind="replay")
+
+
+def held_out_model(root: Any, subject: str = "10", variant: str = "best") -> Any:
+    """A ``variant`` recogniser (canonical15, the dataset's own labels and frame rate, so it
+    knows each action's duration) trained on every subject of an imported dataset but
+    ``subject``: the spotters' tests run it on that subject's frames, whatever variant the
+    shipped model's ``auto`` build chose."""
+    from edge_app.recognition.data import load_training_samples
+    from edge_app.recognition.variants import make_classifier
+
+    samples, _, _ = load_training_samples([root], "canonical15", prefix_subjects=False)
+    train = [s for s in samples if s.subject != subject]
+    return make_classifier(variant, "canonical15").fit(
+        [s.joints for s in train], [s.label for s in train], fps=[s.fps for s in train])

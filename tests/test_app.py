@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Imported
+from helpers import held_out_model
 
 import models
 from drivers import create_source
@@ -77,10 +78,11 @@ def test_replay_of_a_file_that_is_not_a_capture_fails_in_one_line(
 
 
 def test_spotter_finds_actions_in_a_continuous_recording(utk: Imported) -> None:
-    """UTKinect s10_e01 streamed frame by frame: sit down and stand up are found where the
-    labels put them (IoU > 0.3), and the spotter never reports more than one action at a time."""
+    """UTKinect s10_e01 streamed frame by frame through rolling windows of a model that never
+    saw subject 10: walk and stand up are found where the labels put them (IoU > 0.3), and the
+    spotter never reports more than one action at a time."""
     _, ds = utk
-    model = load_default_model()
+    model = held_out_model(ds.root)  # UTKinect's subjects 1-9: s10_e01 is unseen
     spotter = RollingWindowSpotter(model)
     found = []
     with create_source(f"dataset:{ds.root}#s10_e01") as src:
@@ -95,8 +97,8 @@ def test_spotter_finds_actions_in_a_continuous_recording(utk: Imported) -> None:
                 for d in found if d.label == label]
         return max(ious, default=0.0)
 
-    assert best_iou("sit_down", truth["sitDown"]) > 0.3
-    assert best_iou("stand_up", truth["standUp"]) > 0.3
+    assert best_iou("walk", truth["walk"]) > 0.3
+    assert best_iou("standUp", truth["standUp"]) > 0.3
     ends = [d.t_end_ns for d in found]
     starts = [d.t_start_ns for d in found]
     assert all(s2 >= e1 for e1, s2 in zip(ends, starts[1:], strict=False))

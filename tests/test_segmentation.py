@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from conftest import Imported
+from helpers import held_out_model
 
 from drivers.types import Frame, Skeleton
 from edge_app.commands.run import load_default_model
@@ -69,7 +70,7 @@ def test_stream_start_and_end_are_handled(kard: Imported) -> None:
     """An action cut at the start of the stream and one running into its end are both still
     found; an empty stream and a stream shorter than any window give nothing."""
     _, ds = kard
-    model = load_default_model()
+    model = held_out_model(ds.root)  # KARD's subjects 1-9, so a14_s10_e01 is unseen
     walk = ds.joints("a14_s10_e01")
     spotter = VotingSpotter(model)
     found = []
