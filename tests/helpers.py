@@ -97,3 +97,42 @@ def held_out_model(root: Any, subject: str = "10", variant: str = "best") -> Any
     train = [s for s in samples if s.subject != subject]
     return make_classifier(variant, "canonical15").fit(
         [s.joints for s in train], [s.label for s in train], fps=[s.fps for s in train])
+
+
+def in_subprocess(code: str, timeout: float = 30.0) -> Any:
+    """Run code (which sets ``out``) in a new interpreter from the checkout's root (a native
+    library's crash or global state stays there); its JSON-encoded ``out``."""
+    import json
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    script = textwrap.dedent(code) + "\nimport json, os, sys\n" \
+        "sys.stdout.write('RESULT ' + json.dumps(out) + '\\n'); sys.stdout.flush(); os._exit(0)\n"
+    proc = subprocess.run([sys.executable, "-c", script], cwd=Path(__file__).resolve().parents[1],
+                          capture_output=True, text=True, timeout=timeout)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, f"subprocess failed (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+def write_capture(path: Any, frames: Sequence[Frame], **kwargs: object) -> Any:
+    """A capture file of these frames (CaptureWriter options as keywords); its path."""
+    from drivers.capture import CaptureWriter
+
+    with CaptureWriter(path, **kwargs) as w:  # type: ignore[arg-type]
+        for f in frames:
+            w.write_frame(f)
+    return path
+
+
+def read_capture(path: Any) -> list[Frame]:
+    """Every frame of a capture; a warning (a cut or corrupt file) is an error."""
+    import warnings
+
+    from drivers.replay import CaptureReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a complete file must not warn
+        return list(CaptureReader(path).frames())

@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 import pytest
 from helpers import PERIOD_NS, T0_NS, ListSource, make_frame, make_frames, replayed
+from helpers import read_capture as read_all
+from helpers import write_capture as write
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
@@ -46,19 +48,6 @@ from drivers.replay import CaptureReader, ReplaySource, info
 from drivers.types import Frame, Intrinsics, Skeleton
 
 SMALL_CHUNK = 8 * 1024
-
-
-def write(path: Path, frames: list[Frame], **kwargs: object) -> Path:
-    with CaptureWriter(path, **kwargs) as w:  # type: ignore[arg-type]
-        for f in frames:
-            w.write_frame(f)
-    return path
-
-
-def read_all(path: Path) -> list[Frame]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # a complete file must not warn
-        return list(CaptureReader(path).frames())
 
 
 @pytest.fixture(scope="module")

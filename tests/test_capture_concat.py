@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 from helpers import PERIOD_NS, T0_NS, make_frame, make_frames, replayed
+from helpers import read_capture as read_all
+from helpers import write_capture as write
 from mcap.reader import make_reader
 
 import drivers.capture_codec as codec
@@ -29,19 +31,6 @@ from drivers.types import Frame
 
 SAMPLE = Path(__file__).resolve().parents[1] / "edge_app" / "data" / "sample.mcap"
 SAMPLE_FRAMES = 224
-
-
-def write(path: Path, frames: list[Frame], **kwargs: object) -> Path:
-    with CaptureWriter(path, **kwargs) as w:  # type: ignore[arg-type]
-        for f in frames:
-            w.write_frame(f)
-    return path
-
-
-def read_all(path: Path) -> list[Frame]:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        return list(CaptureReader(path).frames())
 
 
 def same_but_time(a: Frame, b: Frame) -> bool:

@@ -14,31 +14,24 @@ import os
 import struct
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import in_subprocess as _in_subprocess
 
 from drivers import oni_file, openni2_lib
 
 ROOT = Path(__file__).resolve().parents[1]
 
+def in_subprocess(code: str, timeout: float = 60.0) -> Any:
+    return _in_subprocess(code, timeout)
+
+
 needs_openni2 = pytest.mark.skipif(
     not openni2_lib.is_available(),
     reason="libOpenNI2 or the openni bindings are absent; apt-get install libopenni2-0 and "
            "pip install openni==2.3.0")
-
-
-def in_subprocess(code: str, timeout: float = 60.0) -> Any:
-    """Run code (which sets ``out``) in a new interpreter; its JSON-encoded ``out``."""
-    script = textwrap.dedent(code) + "\nimport json, os, sys\n" \
-        "sys.stdout.write('RESULT ' + json.dumps(out) + '\\n'); sys.stdout.flush(); os._exit(0)\n"
-    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert lines, f"subprocess failed (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(lines[-1][len("RESULT "):])
 
 
 # -- the file's own records (no OpenNI2 needed) -----------------------------------------------

@@ -8,14 +8,12 @@ Skipped only where libOpenNI2 or the ``openni`` bindings are absent (CI installs
 from __future__ import annotations
 
 import itertools
-import json
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
-from typing import Any
 
 import pytest
+from helpers import in_subprocess
 
 from drivers import openni2_lib
 
@@ -26,17 +24,6 @@ pytestmark = pytest.mark.skipif(
     reason=f"libOpenNI2 or the openni bindings are absent (searched "
            f"{', '.join(map(str, openni2_lib.library_dirs()))}); apt-get install libopenni2-0 "
            "and pip install openni==2.3.0")
-
-
-def in_subprocess(code: str, timeout: float = 30.0) -> Any:
-    """Run code (which sets ``out``) in a new interpreter; its JSON-encoded ``out``."""
-    script = textwrap.dedent(code) + "\nimport json, os, sys\n" \
-        "sys.stdout.write('RESULT ' + json.dumps(out) + '\\n'); sys.stdout.flush(); os._exit(0)\n"
-    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
-    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert lines, f"subprocess failed (rc {proc.returncode}):\n{proc.stdout}\n{proc.stderr}"
-    return json.loads(lines[-1][len("RESULT "):])
 
 
 def test_dummy_device_frames_through_the_backend() -> None:
