@@ -134,6 +134,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("2 boundary shifts", "per-class start/end shifts (median offsets)",
      replace(DEFAULT, boundary=True), "real_boundary"),
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
+    ("2 no refractory gap", "a repeat of the action just reported is a new action",
+     replace(DEFAULT, refractory=False), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
      replace(DEFAULT, duration_model=False), "real"),
     ("3 background: 1000 k-means centres", "",
@@ -142,7 +144,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      replace(DEFAULT, background_rows=1000, compress="random"), "real"),
     ("3 every pool: 500 random frames", "",
      replace(DEFAULT, background_rows=500, class_rows=500, compress="random"), "real"),
-    ("3 hnsw search", "hnswlib graphs (M 16, ef 32)", replace(DEFAULT, search="hnsw"), "real"),
+    ("3 exact search", "the reference for the chosen hnswlib graphs (M 16, ef 32)",
+     replace(DEFAULT, search="exact"), "real"),
     ("4 lag 0.25 s", "", replace(DEFAULT, lag_s=0.25), "real"),
     ("4 lag 1.0 s", "", replace(DEFAULT, lag_s=1.0, max_delay_s=1.1), "real"),
     ("features: pose weight 0.5", "",
@@ -158,8 +161,8 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
            subject: dict[str, str], keep: Path | None = None,
            which: set[str] | None = None) -> list[dict[str, Any]]:
     """Each lever's inner F1 (training subjects only) and its training time (``which``:
-    the levers to run by name, default all; the chosen and hnsw ones always, for the per-frame
-    cost)."""
+    the levers to run by name, default all; the chosen and exact-search ones always, for the
+    per-frame cost)."""
     streams = [from_joints(subject[r], ds.joints(r), ds.fps,
                            [(g.label, g.start, g.end) for g in segs], name=r)
                for r, segs in recs.items() if subject[r] in TRAIN]
@@ -167,10 +170,10 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
     cache = DescriptorCache()
     out = []
     for name, what, opt, figure in LEVERS:
-        if which is not None and name not in which | {"chosen", "3 hnsw search"}:
+        if which is not None and name not in which | {"chosen", "3 exact search"}:
             continue
         kept = None if keep is None else keep / f"lever {name}.json"
-        needs_model = name in ("chosen", "3 hnsw search")
+        needs_model = name in ("chosen", "3 exact search")
         if kept is not None and kept.exists() and not needs_model:
             out.append(json.loads(kept.read_text()))
             log(f"  lever {name}: kept from {kept}")
@@ -271,11 +274,11 @@ def stream(work: Path, select: bool, model_path: Path | None, keep: Path | None 
     log(f"  proposals: F1 {out['proposals']['f1']:.3f} in "
         f"{out['proposals']['bench_wall_s']:.0f} s")
     chosen = next(v["model"] for v in out["levers"] if v["lever"] == "chosen")
-    hnsw = next(v["model"] for v in out["levers"] if v["lever"] == "3 hnsw search")
+    exact = next(v["model"] for v in out["levers"] if v["lever"] == "3 exact search")
     spotters: list[tuple[str, Any]] = [
-        ("decoding (UTKinect cross-subject model, exact search)",
+        ("decoding (UTKinect cross-subject model, hnsw search)",
          lambda: DecodingSpotter(chosen)),
-        ("decoding (same, hnsw search)", lambda: DecodingSpotter(hnsw))]
+        ("decoding (same, exact search)", lambda: DecodingSpotter(exact))]
     if model_path is not None:
         built = NBNNClassifier.load(model_path)
         if built.stream_model_ is not None:

@@ -148,6 +148,31 @@ def test_decoder_on_a_hand_made_cost_sequence() -> None:
     assert [(d.label, d.seq_start, d.seq_end) for d in flat] == [("a", 20, 39), ("b", 60, 69)]
 
 
+def test_decoder_refractory_gap_merges_a_repeat_of_the_same_action() -> None:
+    """a over 20-39, 0.6 s of background, a again over 46-65: two actions without the
+    refractory gap; with a 1 s gap the second is the first one's continuation (not reported,
+    counted in ``merged``); b right after a is a new action whatever the gap; a after 2 s is
+    new too."""
+    classes = ["a", "b", BACKGROUND]
+    c = np.tile([2.0, 2.0, 1.0], (120, 1))
+    c[20:40] = c[46:66] = [0.5, 2.0, 1.5]
+    c[68:78] = [2.0, 0.5, 1.5]  # b, 0.2 s after the second a
+    c[98:118] = [0.5, 2.0, 1.5]  # a again, 3.2 s after the second a's end
+    times = [i * S // 10 for i in range(120)]
+    plain = decode(times, range(120), c, classes, _params())
+    assert [(d.label, d.seq_start, d.seq_end) for d in plain] == [
+        ("a", 20, 39), ("a", 46, 65), ("b", 68, 77), ("a", 98, 117)]
+    dec = OnlineDecoder(classes, replace(_params(), refractory_s=1.0))
+    out = [d for i, row in enumerate(c) for d in dec.push(times[i], i, row)] + dec.finish()
+    assert [(d.label, d.seq_start, d.seq_end) for d in out] == [
+        ("a", 20, 39), ("b", 68, 77), ("a", 98, 117)]
+    assert dec.merged == 1
+    with pytest.raises(UsageError, match="refractory_s=-1"):
+        replace(_params(), refractory_s=-1.0)
+    p = replace(_params(), refractory_s=2.0)
+    assert DecoderParams.from_json(p.to_json()) == p
+
+
 def test_decoder_reports_an_action_running_into_the_end_and_refuses_bad_input() -> None:
     classes = ["a", "b", BACKGROUND]
     c = _costs()[:68]  # b has run 0.8 s when the stream stops

@@ -29,7 +29,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -107,33 +107,9 @@ def main() -> int:
         raise SystemExit("build_recogniser: --no-stream and --no-proposals leave no spotter "
                          "model; drop one of them")
     t_start = time.perf_counter()
-    samples: list[Sample] = []
-    identity = []
-    recs: list[Recording] = []
-    rates: dict[str, float] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, fn, src in (("KARD", import_kard, args.shared / "KARD"),
-                              ("Florence3D", import_florence3d, args.shared / "Florence3D"),
-                              ("UTKinect-Action3D", import_utkinect,
-                               args.shared / "UTKinect-Action3D")):
-            dest = Path(tmp) / name
-            fn(src, dest, progress=False)
-            got, _, ident = load_training_samples([dest], "canonical15",
-                                                          prefix_subjects=False)
-            fps = json.loads((dest / "dataset.json").read_text())["fps"]
-            rates[name] = float(fps)
-            kept = 0
-            for s in got:
-                label = LABELS[name].get(s.label)
-                if label is None:
-                    continue
-                samples.append(replace(s, id=f"{name}/{s.id}", label=label,
-                                       subject=f"{name}:{s.subject}"))
-                kept += 1
-            identity.append({**ident[0], "key": name, "path": f"../shared/datasets/{name}",
-                             "n_used": kept, "label_map": LABELS[name]})
-            recs += _recordings(dest, name)
-        distractors = _msr_background(args.shared / "MSRAction3D", Path(tmp) / "MSR")
+    data = load_inputs(args.shared)
+    samples, identity, recs, rates = data.samples, data.identity, data.recordings, data.rates
+    distractors = data.distractors
     train = [s for s in samples if s.subject.split(":")[1] != HELD_OUT]
     test = [s for s in samples if s.subject.split(":")[1] == HELD_OUT]
     # The proposal spotter: a background class from the unlabelled stretches of the training
@@ -227,6 +203,50 @@ def main() -> int:
     _report(labels, acc, per_ds, truth, pred, stream, proposals)
     print(f"wrote {args.out} and its models/manifest.json entry")
     return 0
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """What the build trains on: the everyday samples of the three datasets (subjects as
+    "DATASET:subject"), their datasets' identities, UTKinect's continuous recordings, each
+    dataset's frame rate, and MSR Action3D's background movement."""
+
+    samples: list[Sample]
+    identity: list[dict[str, Any]]
+    recordings: list[Recording]
+    rates: dict[str, float]
+    distractors: list[Piece]
+
+
+def load_inputs(shared: Path) -> Inputs:
+    """Import the datasets under ``shared`` (into a temporary folder) and map their labels."""
+    samples: list[Sample] = []
+    identity: list[dict[str, Any]] = []
+    recs: list[Recording] = []
+    rates: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, fn, src in (("KARD", import_kard, shared / "KARD"),
+                              ("Florence3D", import_florence3d, shared / "Florence3D"),
+                              ("UTKinect-Action3D", import_utkinect,
+                               shared / "UTKinect-Action3D")):
+            dest = Path(tmp) / name
+            fn(src, dest, progress=False)
+            got, _, ident = load_training_samples([dest], "canonical15",
+                                                  prefix_subjects=False)
+            rates[name] = float(json.loads((dest / "dataset.json").read_text())["fps"])
+            kept = 0
+            for s in got:
+                label = LABELS[name].get(s.label)
+                if label is None:
+                    continue
+                samples.append(replace(s, id=f"{name}/{s.id}", label=label,
+                                       subject=f"{name}:{s.subject}"))
+                kept += 1
+            identity.append({**ident[0], "key": name, "path": f"../shared/datasets/{name}",
+                             "n_used": kept, "label_map": LABELS[name]})
+            recs += _recordings(dest, name)
+        distractors = _msr_background(shared / "MSRAction3D", Path(tmp) / "MSR")
+    return Inputs(samples, identity, recs, rates, distractors)
 
 
 def _report(labels: list[str], acc: float, per_ds: dict[str, float], truth: list[str],

@@ -62,7 +62,9 @@ class DecoderParams:
     ones as ``bias`` does), ``lag_s`` (seconds after a
     segment's end before it is final), ``durations`` per action, ``shift_s`` (per action, the
     start and end offsets added to a final segment: the boundary regression), ``max_delay_s``
-    (a segment final later than this after its end is not reported; None: always reported)."""
+    (a segment final later than this after its end is not reported; None: always reported),
+    ``refractory_s`` (a segment of the action last reported, starting less than this after
+    that one's end, is taken as its continuation: fixed, not reported again; 0: off)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -73,14 +75,16 @@ class DecoderParams:
     shift_s: dict[str, tuple[float, float]] = field(default_factory=dict)
     max_delay_s: float | None = None
     rate_bias: float = 0.0
+    refractory_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.durations:
             raise UsageError("decoder needs the duration of at least one action")
-        if self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0:
+        if (self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0
+                or self.refractory_s < 0):
             raise UsageError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
-                             f"{self.duration_weight}: tau must be positive, the others not "
-                             "negative")
+                             f"{self.duration_weight}, refractory_s={self.refractory_s}: tau "
+                             "must be positive, the others not negative")
 
     def to_json(self) -> dict[str, Any]:
         return {"tau": self.tau, "duration_weight": self.duration_weight, "bias": self.bias,
@@ -88,7 +92,8 @@ class DecoderParams:
                 "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
                               for k, d in self.durations.items()},
                 "shift_s": {k: list(v) for k, v in self.shift_s.items()},
-                "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias}
+                "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
+                "refractory_s": self.refractory_s}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
@@ -98,7 +103,7 @@ class DecoderParams:
                    float(d["lag_s"]),
                    {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
                    None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
-                   float(d.get("rate_bias", 0.0)))
+                   float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)))
 
 
 @dataclass(frozen=True)

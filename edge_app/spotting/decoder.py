@@ -72,7 +72,8 @@ class OnlineDecoder:
     settings (see :class:`DecoderParams`; its ``max_delay_s``: a segment the best cut takes up
     only later than this after its end — it was not on the best cut when its lag passed — is
     fixed but not reported); lag_s overrides params.lag_s. ``late``: how many segments were
-    reported late, or left out for it.
+    reported late, or left out for it; ``merged``: segments taken as the continuation of the
+    same action reported just before (``params.refractory_s``).
     """
 
     def __init__(self, classes: Sequence[str], params: DecoderParams,
@@ -92,6 +93,9 @@ class OnlineDecoder:
         self.max_delay_ns = (None if params.max_delay_s is None
                              else max(int(params.max_delay_s * 1e9), self.lag_ns))
         self.late: collections.Counter[str] = collections.Counter()
+        self.merged = 0
+        self._refractory_ns = int(params.refractory_s * 1e9)
+        self._last: tuple[int, int] | None = None  # (action, end t_ns) of the last reported
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
         dur = [params.durations[c] for c in self.actions]
@@ -226,8 +230,15 @@ class OnlineDecoder:
             if late:
                 self.late["left out" if self.max_delay_ns is not None and
                           now_ns - end_ns > self.max_delay_ns else "reported"] += 1
-            if not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
+            start_ns = int(self._t.view()[s.j - self._t.base, 0])
+            again = (self._last is not None and self._last[0] == s.k
+                     and start_ns - self._last[1] < self._refractory_ns)
+            if again:
+                self.merged += 1
+                self._last = (s.k, end_ns)
+            elif not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
                 out.append(self._action(s, now_ns))
+                self._last = (s.k, end_ns)
             self._rebase(s.i + 1)
 
     def _rebase(self, anchor: int) -> None:

@@ -104,8 +104,9 @@ class StreamTraining:
     join the pools, what the settings are validated on (real recordings, plus synthetic streams with
     ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
     whether per-class biases and boundary shifts are fitted, whether the actions' duration
-    model scores a segment (``duration_model``; off: weight 0, only its bounds kept), the number
-    of subject groups."""
+    model scores a segment (``duration_model``; off: weight 0, only its bounds kept), whether the
+    decoder's refractory gap is tuned (``refractory``; off: 0), the number of subject
+    groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -123,13 +124,16 @@ class StreamTraining:
     class_bias: bool = False
     boundary: bool = False
     duration_model: bool = True
+    refractory: bool = True
     n_folds: int = 5
     seed: int = 0
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
-# validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py).
-CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5)
+# validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py):
+# hnsw search scored as well as exact search there (inner F1 0.660 vs 0.653) at ~1/50 of the
+# CPU per frame; the exact search stays its reference (tests/test_decoding.py).
+CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw")
 
 
 @dataclass
@@ -235,6 +239,22 @@ def score_actions(results: Sequence[tuple[Sequence[SpottedAction], Sequence[tupl
     return (2 * p * r / (p + r) if p + r else 0.0), p, r
 
 
+def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
+                                             Sequence[tuple[str, int, int]]]],
+                     theta: float = 0.5) -> dict[str, list[int]]:
+    """Per label: [matched, detections, actions] at IoU θ (where the F1 is lost)."""
+    out: dict[str, list[int]] = {}
+    for dets, truth in results:
+        d = [(x.label, x.seq_start, x.seq_end, x.confidence) for x in dets]
+        for i, _ in match(d, list(truth), theta):
+            out.setdefault(d[i][0], [0, 0, 0])[0] += 1
+        for x in d:
+            out.setdefault(x[0], [0, 0, 0])[1] += 1
+        for g in truth:
+            out.setdefault(g[0], [0, 0, 0])[2] += 1
+    return dict(sorted(out.items()))
+
+
 def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams
                 ) -> list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]:
     return [(decode(s.times_ns, s.seqs, c, classes, params), s.segments) for s, c in val]
@@ -246,16 +266,20 @@ class _Tuner:
     GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4,
                                                             2.0, 2.8),
                                           "duration_weight": (0.5, 1.0, 2.0, 4.0),
-                                          "bias": (-1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
-                                          "rate_bias": (-1.0, -0.5, -0.25, 0.0, 0.25, 0.5)}
+                                          "bias": (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5,
+                                                   1.0),
+                                          "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25,
+                                                        0.5),
+                                          "refractory_s": (0.0, 1.0, 2.0, 4.0)}
 
     def __init__(self, val: Validation, classes: Sequence[str],
-                 tune_durations: bool = True) -> None:
+                 tune_durations: bool = True, refractory: bool = True) -> None:
         self.val = val
         self.classes = classes
         self.evaluations = 0
         self.grid = {k: v for k, v in self.GRID.items()
-                     if tune_durations or k != "duration_weight"}
+                     if (tune_durations or k != "duration_weight")
+                     and (refractory or k != "refractory_s")}
 
     def f1(self, params: DecoderParams) -> float:
         self.evaluations += 1
@@ -302,7 +326,7 @@ def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderP
         own = [v for v in val if v[0].subject in g and not v[0].synthetic]
         if not own or not rest:
             continue
-        t = _Tuner(rest, classes)
+        t = _Tuner(rest, classes, refractory=params.refractory_s > 0)
         fitted, _ = t.fit_class_bias(params, t.f1(params))
         results += run_decoder(own, classes, fitted)
     return score_actions(results)[0]
@@ -315,6 +339,8 @@ def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
         return replace(p, duration_weight=value)
     if name == "rate_bias":
         return replace(p, rate_bias=value)
+    if name == "refractory_s":
+        return replace(p, refractory_s=value)
     return replace(p, bias=value)
 
 
@@ -426,7 +452,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                                           replace=False)
             syn = [syn[int(i)] for i in sorted(pick)]
         val = val_real + syn
-        tuner = _Tuner(val, classes, tune_durations=opt.duration_model)
+        tuner = _Tuner(val, classes, tune_durations=opt.duration_model,
+                       refractory=opt.refractory)
         params, f_tuned = tuner.fit(start)
         report.inner["f1_tuned"] = f_tuned
         if opt.class_bias:
@@ -448,10 +475,12 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                 params = shifted
         for name, v in (("real", val_real), ("synthetic", val_syn)):
             if v:
-                f, pr, rc = score_actions(run_decoder(v, classes, params))
+                res = run_decoder(v, classes, params)
+                f, pr, rc = score_actions(res)
                 report.inner[name] = {"f1": round(f, 4), "precision": round(pr, 4),
                                       "recall": round(rc, 4), "streams": len(v),
-                                      "actions": sum(len(s.segments) for s, _ in v)}
+                                      "actions": sum(len(s.segments) for s, _ in v),
+                                      "per_class": per_class_counts(res)}
         report.inner["evaluations"] = tuner.evaluations
     report.seconds["tuning"] = time.perf_counter() - t2
     report.params = params.to_json()
@@ -483,4 +512,5 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "tune_synthetic_max": o.tune_synthetic_max,
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary, "duration_model": o.duration_model,
+            "refractory": o.refractory,
             "n_folds": o.n_folds}
