@@ -44,8 +44,7 @@ from tools.build_recogniser import HELD_OUT, STREAM, UTK_FPS, Inputs, load_input
 # (name, what, options, extra): extra "no_distractors" leaves MSR's background movement out,
 # "utk_only" trains on UTKinect alone
 LEVERS: list[tuple[str, str, StreamTraining, str]] = [
-    ("build", "the first build: pools of 3000 random frames per class, exact search", STREAM,
-     ""),
+    ("build", "the build's settings: pools of 3000 random frames per class", STREAM, ""),
     ("k-means 3000", "pools of 3000 k-means centres per class", replace(STREAM, compress="kmeans"),
      ""),
     ("hnsw all frames", "every training frame pooled, hnswlib search",
@@ -59,8 +58,13 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      "no_distractors"),
     ("per-class biases", "fitted on the other groups (nested)",
      replace(STREAM, class_bias=True), ""),
+    ("real only + per-class biases", "tuned on the real recordings, then per-class biases "
+     "fitted on the other groups (nested)",
+     replace(STREAM, tune_synthetic=False, class_bias=True), ""),
     ("no refractory gap", "a repeat of the action just reported is a new action",
      replace(STREAM, refractory=False), ""),
+    ("9 subject groups", "inner folds of one subject per dataset (8/9 of the subjects pool, as "
+     "in the proposal scorer's leave-one-subject-out)", replace(STREAM, n_folds=9), ""),
     ("UTKinect only", "UTKinect's segments and recordings only (9 of the 15 actions)", STREAM,
      "utk_only"),
     ("boundary shifts", "per-class start/end shifts (median offsets)",
@@ -139,7 +143,7 @@ def main() -> int:
             continue
         kept = None if args.work is None else args.work / f"{name}.json"
         if kept is not None and kept.exists():
-            r = json.loads(kept.read_text())
+            r = {**json.loads(kept.read_text()), "what": what}
             log(f"  {name}: kept from {kept}")
         else:
             log(f"  lever {name}")
@@ -162,7 +166,9 @@ def main() -> int:
              "tuned on them (what the build chooses by). Held-out: the decoded UTKinect "
              "recordings of subject 10, for information (one person, 19 actions; not used "
              "to choose). Search + decoder: CPU ms per frame over the held-out recordings "
-             "(7.5 fps). "
+             "(7.5 fps), their costs searched in one batch (the exact search's matrix product is "
+             "at its best there; frame by frame, as in the loop, see the UTKinect per-frame "
+             "table). "
              f"Load average at the start: {load0:.1f} (2 cores).", "",
              table(["lever", "what", "inner F1", "P", "R", "held-out F1 (det / actions)",
                     "pool rows", "search + decoder ms/frame", "training wall (s)"],
