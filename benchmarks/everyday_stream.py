@@ -11,6 +11,8 @@ Action3D's other actions as background movement). Each lever trains the stream m
 training subjects with one change from the build's settings and reports F1@0.5 over the
 training subjects' real recordings, each scored by pools of the other subject groups (what
 the build chooses by), and, for information only, over the held-out subject's recordings.
+The section's text below its table (per-class findings, the decision, the first grid's table)
+is written by hand: a re-run replaces the section, so carry that text over.
 """
 
 from __future__ import annotations
@@ -21,25 +23,31 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import models
 from benchmarks.common import SHARED, log, stamp, table, write_section
 from drivers.skeleton_dataset import Segment
+from edge_app.recognition.evaluation import Sample
+from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.stream_model import StreamModel
+from edge_app.recognition.variants import make_classifier
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.stream_eval import score
 from edge_app.spotting.stream_training import (
     DescriptorCache,
     LabelledStream,
+    Relabeller,
     StreamTraining,
     from_recording,
     train_stream_model,
 )
-from tools.build_recogniser import HELD_OUT, STREAM, UTK_FPS, Inputs, load_inputs
+from tools.build_recogniser import HELD_OUT, NAME, STREAM, UTK_FPS, Inputs, load_inputs
 
 # (name, what, options, extra): extra "no_distractors" leaves MSR's background movement out,
 # "utk_only" trains on UTKinect alone
@@ -61,6 +69,12 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("real only + per-class biases", "tuned on the real recordings, then per-class biases "
      "fitted on the other groups (nested)",
      replace(STREAM, tune_synthetic=False, class_bias=True), ""),
+    ("relabel by the segment classifier", "each decoded segment labelled by the shipped "
+     "variant's NBNN classifier (fitted without the held-out group in validation)",
+     replace(STREAM, relabel=True), "relabel"),
+    ("real only + relabel", "each decoded segment labelled by the shipped variant's NBNN "
+     "classifier, settings tuned on the real recordings only",
+     replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
     ("no refractory gap", "a repeat of the action just reported is a new action",
      replace(STREAM, refractory=False), ""),
     ("9 subject groups", "inner folds of one subject per dataset (8/9 of the subjects pool, as "
@@ -72,18 +86,29 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
 ]
 
 
-def _held_out(m: StreamModel, streams: list[LabelledStream], cache: DescriptorCache
-              ) -> dict[str, Any]:
+def _held_out(m: StreamModel, streams: list[LabelledStream], cache: DescriptorCache,
+              clf: NBNNClassifier | None = None) -> dict[str, Any]:
     results = []
+    relabel = None if clf is None else Relabeller({s.subject: clf for s in streams})
     for s in streams:
         c = m.costs(cache.get(s, m.features, m.joint_set))
         dets = decode(s.times_ns, s.seqs, c, m.classes, m.decoder)
+        if relabel is not None:
+            dets = [relabel(s, d) for d in dets]
         results.append((dets, [Segment(s.subject, lab, a, b) for lab, a, b in s.segments]))
     sc = score(results, UTK_FPS)
     return {"f1": sc.f1, "precision": sc.precision, "recall": sc.recall,
             "per_class": {k: v for k, v in sc.to_json().get("per_class", {}).items()},
             "latency_s": sc.latency_s, "n_detections": sc.n_detections,
             "n_actions": sc.n_ground_truth}
+
+
+def _classifier(samples: Sequence[Sample]) -> NBNNClassifier:
+    """The shipped model's variant (models/manifest.json) fitted on ``samples``."""
+    variant = models.entry(NAME)["variant"]
+    return make_classifier(variant, "canonical15").fit(
+        [s.joints for s in samples], [s.label for s in samples],
+        fps=[float(s.fps or 30.0) for s in samples])
 
 
 def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
@@ -100,21 +125,26 @@ def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
                                 isolated=[s for s in train if s.id not in from_recs],
                                 distractors=[] if extra in ("no_distractors", "utk_only")
                                 else data.distractors,
-                                cache=cache, progress=lambda x: log(f"    {name}: {x}"))
+                                cache=cache, progress=lambda x: log(f"    {name}: {x}"),
+                                classifier=_classifier if extra == "relabel" else None,
+                                measure_only=True)
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     real = rep.inner["real"]
+    extra_inner = {k: rep.inner[k] for k in ("real_decoder_labels", "relabelled_segments")
+                   if k in rep.inner}
     f1 = (rep.inner["f1_class_bias_nested"] if opt.class_bias else
           rep.inner["real_boundary"] if opt.boundary else real["f1"])
     for s in held:  # descriptors first: the timing is the search and the decoder
         cache.get(s, m.features, m.joint_set)
+    clf = _classifier(train) if extra == "relabel" else None
     q0 = time.process_time()
-    ho = _held_out(m, held, cache)
+    ho = _held_out(m, held, cache, clf)
     n_frames = sum(s.seqs.shape[0] for s in held)
     return {"lever": name, "inner_f1": f1, "precision": real["precision"],
             "recall": real["recall"], "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
             "held_out": ho, "rows": int(m.train.shape[0]), "cpu_s": cpu, "wall_s": wall,
             "seconds": rep.seconds, "inner_per_class": real.get("per_class"),
-            "evaluations": rep.inner.get("evaluations"),
+            "evaluations": rep.inner.get("evaluations"), **extra_inner,
             "spot_ms_per_frame": 1000 * (time.process_time() - q0) / max(n_frames, 1),
             "params": rep.params}
 

@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -105,8 +105,10 @@ class StreamTraining:
     ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
     whether per-class biases and boundary shifts are fitted, whether the actions' duration
     model scores a segment (``duration_model``; off: weight 0, only its bounds kept), whether the
-    decoder's refractory gap is tuned (``refractory``; off: 0), the number of subject
-    groups."""
+    decoder's refractory gap is tuned (``refractory``; off: 0), whether each decoded segment takes
+    the label of the segment classifier (``relabel``: validated with classifiers fitted without
+    the held-out group; a measurement lever only — the decoder does not relabel at run time,
+    so a model trained with it is refused), the number of subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -125,6 +127,7 @@ class StreamTraining:
     boundary: bool = False
     duration_model: bool = True
     refractory: bool = True
+    relabel: bool = False
     n_folds: int = 5
     seed: int = 0
 
@@ -226,6 +229,40 @@ def background_pieces(stream: LabelledStream, fps: float, min_frames: int = 4) -
 Validation = list[tuple[LabelledStream, FloatArray]]  # a held-out stream and its costs
 
 
+class SegmentClassifier(Protocol):
+    """What relabelling needs of a segment classifier (``NBNNClassifier``)."""
+
+    def predict_with_confidence(self, segments: Sequence[npt.ArrayLike]
+                                ) -> tuple[npt.NDArray[np.str_], npt.NDArray[np.float32]]:
+        ...
+
+
+Relabel = Callable[[LabelledStream, SpottedAction], SpottedAction]
+
+
+class Relabeller:
+    """A decoded segment relabelled by the segment classifier of its stream's subject (one
+    fitted without that subject's group), cached per stream and span."""
+
+    def __init__(self, by_subject: dict[str, SegmentClassifier]) -> None:
+        self.by_subject = by_subject
+        self._cache: dict[tuple[int, int, int], tuple[str, float]] = {}
+        self.calls = 0
+
+    def __call__(self, s: LabelledStream, d: SpottedAction) -> SpottedAction:
+        key = (id(s.joints), d.seq_start, d.seq_end)
+        hit = self._cache.get(key)
+        if hit is None:
+            m = (s.seqs >= d.seq_start) & (s.seqs <= d.seq_end)
+            if int(m.sum()) < 2:
+                return d
+            self.calls += 1
+            labels, conf = self.by_subject[s.subject].predict_with_confidence([s.joints[m]])
+            hit = (str(labels[0]), float(conf[0]))
+            self._cache[key] = hit
+        return replace(d, label=hit[0], confidence=hit[1])
+
+
 def score_actions(results: Sequence[tuple[Sequence[SpottedAction], Sequence[tuple[str, int, int]]]],
                   theta: float = 0.5) -> tuple[float, float, float]:
     """Pooled (F1, precision, recall) at IoU θ."""
@@ -255,9 +292,16 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
     return dict(sorted(out.items()))
 
 
-def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams
+def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
+                relabel: Relabel | None = None
                 ) -> list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]:
-    return [(decode(s.times_ns, s.seqs, c, classes, params), s.segments) for s, c in val]
+    out = []
+    for s, c in val:
+        dets = decode(s.times_ns, s.seqs, c, classes, params)
+        if relabel is not None:
+            dets = [relabel(s, d) for d in dets]
+        out.append((dets, s.segments))
+    return out
 
 
 class _Tuner:
@@ -273,9 +317,11 @@ class _Tuner:
                                           "refractory_s": (0.0, 1.0, 2.0, 4.0)}
 
     def __init__(self, val: Validation, classes: Sequence[str],
-                 tune_durations: bool = True, refractory: bool = True) -> None:
+                 tune_durations: bool = True, refractory: bool = True,
+                 relabel: Relabel | None = None) -> None:
         self.val = val
         self.classes = classes
+        self.relabel = relabel
         self.evaluations = 0
         self.grid = {k: v for k, v in self.GRID.items()
                      if (tune_durations or k != "duration_weight")
@@ -283,7 +329,7 @@ class _Tuner:
 
     def f1(self, params: DecoderParams) -> float:
         self.evaluations += 1
-        return score_actions(run_decoder(self.val, self.classes, params))[0]
+        return score_actions(run_decoder(self.val, self.classes, params, self.relabel))[0]
 
     def fit(self, params: DecoderParams, rounds: int = 2) -> tuple[DecoderParams, float]:
         best, best_f = params, self.f1(params)
@@ -366,7 +412,9 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                        joint_set: str, options: StreamTraining | None = None, *,
                        isolated: Sequence[Sample] = (), distractors: Sequence[Piece] = (),
                        cache: DescriptorCache | None = None,
-                       progress: Callable[[str], None] | None = None
+                       progress: Callable[[str], None] | None = None,
+                       classifier: Callable[[Sequence[Sample]], SegmentClassifier] | None = None,
+                       measure_only: bool = False
                        ) -> tuple[StreamModel, TrainingReport]:
     """A stream model with validated decoder settings.
 
@@ -374,10 +422,16 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     segments synthetic streams are chained from); recordings: continuous recordings of the
     training subjects with truth (pools and validation); isolated: samples whose frames are in
     no recording (pooled as they are, or through synthetic streams); distractors: background
-    movement for the pools' synthetic joins.
+    movement for the pools' synthetic joins; classifier: fits a segment classifier on samples
+    (needed by ``relabel``: one per subject group, fitted without it); measure_only: the
+    model is for measuring inner figures, never deployed (``relabel`` needs it).
     """
     opt = options or StreamTraining()
     opt.features.validate()
+    if opt.relabel and not measure_only:
+        raise UsageError("relabel is a validation lever (benchmarks/everyday_stream.py): "
+                         "the decoding spotter does not relabel at run time; train "
+                         "without it")
     cache = cache or DescriptorCache()
     report = TrainingReport()
     vocabulary = {s.label for s in samples}
@@ -439,6 +493,19 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             if s.subject in g:
                 val_syn.append((s, m.costs(cache.get(s, opt.features, joint_set))))
     report.seconds["inner_folds"] = time.perf_counter() - t1
+    relabel: Relabeller | None = None
+    if opt.relabel:
+        if classifier is None:
+            raise UsageError("relabel needs a segment classifier to fit per subject group")
+        t_r = time.perf_counter()
+        by_subject: dict[str, SegmentClassifier] = {}
+        for g in groups:
+            if progress:
+                progress(f"segment classifier without subjects {','.join(g)}")
+            clf = classifier([s for s in samples if s.subject not in g])
+            by_subject.update({subject: clf for subject in g})
+        relabel = Relabeller(by_subject)
+        report.seconds["relabel_fit"] = time.perf_counter() - t_r
     classes = list(pools_classes(vocabulary))
     if fold_classes and fold_classes != classes:
         raise UsageError(f"an inner fold lacks frames of some actions: {fold_classes} vs "
@@ -453,7 +520,7 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             syn = [syn[int(i)] for i in sorted(pick)]
         val = val_real + syn
         tuner = _Tuner(val, classes, tune_durations=opt.duration_model,
-                       refractory=opt.refractory)
+                       refractory=opt.refractory, relabel=relabel)
         params, f_tuned = tuner.fit(start)
         report.inner["f1_tuned"] = f_tuned
         if opt.class_bias:
@@ -462,7 +529,7 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             params, f_cb = tuner.fit_class_bias(params, f_tuned)
             report.inner["f1_class_bias"] = f_cb
         if opt.boundary:
-            res = run_decoder(val, classes, params)
+            res = run_decoder(val, classes, params, relabel)
             shifts = boundary_shifts(res, [dict(zip(s.seqs.tolist(), s.times_ns.tolist(),
                                                     strict=True)) for s, _ in val])
             shifted = replace(params, shift_s=shifts)
@@ -470,17 +537,21 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             report.inner["f1_boundary"] = f_b
             if val_real:
                 report.inner["real_boundary"] = score_actions(
-                    run_decoder(val_real, classes, shifted))[0]
+                    run_decoder(val_real, classes, shifted, relabel))[0]
             if f_b > tuner.f1(params):
                 params = shifted
         for name, v in (("real", val_real), ("synthetic", val_syn)):
             if v:
-                res = run_decoder(v, classes, params)
+                res = run_decoder(v, classes, params, relabel)
                 f, pr, rc = score_actions(res)
                 report.inner[name] = {"f1": round(f, 4), "precision": round(pr, 4),
                                       "recall": round(rc, 4), "streams": len(v),
                                       "actions": sum(len(s.segments) for s, _ in v),
                                       "per_class": per_class_counts(res)}
+        if relabel is not None and val_real:
+            report.inner["real_decoder_labels"] = round(
+                score_actions(run_decoder(val_real, classes, params))[0], 4)
+            report.inner["relabelled_segments"] = relabel.calls
         report.inner["evaluations"] = tuner.evaluations
     report.seconds["tuning"] = time.perf_counter() - t2
     report.params = params.to_json()
@@ -512,5 +583,5 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "tune_synthetic_max": o.tune_synthetic_max,
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary, "duration_model": o.duration_model,
-            "refractory": o.refractory,
+            "refractory": o.refractory, "relabel": o.relabel,
             "n_folds": o.n_folds}
