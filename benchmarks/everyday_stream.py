@@ -75,6 +75,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("real only + relabel", "each decoded segment labelled by the shipped variant's NBNN "
      "classifier, settings tuned on the real recordings only",
      replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
+    ("no minimum confidence", "every final segment reported, whatever its margin",
+     replace(STREAM, min_confidence=False), ""),
     ("no refractory gap", "a repeat of the action just reported is a new action",
      replace(STREAM, refractory=False), ""),
     ("9 subject groups", "inner folds of one subject per dataset (8/9 of the subjects pool, as "

@@ -136,6 +136,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
     ("2 no refractory gap", "a repeat of the action just reported is a new action",
      replace(DEFAULT, refractory=False), "real"),
+    ("2 no minimum confidence", "every final segment reported, whatever its margin",
+     replace(DEFAULT, min_confidence=False), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
      replace(DEFAULT, duration_model=False), "real"),
     ("3 background: 1000 k-means centres", "",

@@ -149,6 +149,14 @@ def test_decoder_on_a_hand_made_cost_sequence() -> None:
                                                    _params())] == [("a", 20), ("b", 60)]
     late = decode(times, range(100), _costs(), classes, _params(), lag_s=1.0)
     assert [d.t_emit_ns - d.t_end_ns for d in late] == [S, S]
+    # a minimum confidence above theirs (0.75) fixes both segments but reports neither
+    dec = OnlineDecoder(classes, replace(_params(), min_confidence=0.8))
+    assert [d for i, row in enumerate(_costs()) for d in dec.push(times[i], i, row)] == []
+    assert dec.finish() == [] and dec.unsure == 2
+    assert len(decode(times, range(100), _costs(), classes,
+                      replace(_params(), min_confidence=0.7))) == 2
+    with pytest.raises(UsageError, match="min_confidence=1.5"):
+        replace(_params(), min_confidence=1.5)
     # without the duration model (weight 0) only its bounds remain: the same two actions
     flat = decode(times, range(100), _costs(), classes, replace(_params(), duration_weight=0.0))
     assert [(d.label, d.seq_start, d.seq_end) for d in flat] == [("a", 20, 39), ("b", 60, 69)]
@@ -175,7 +183,7 @@ def test_decoder_refractory_gap_merges_a_repeat_of_the_same_action() -> None:
     assert dec.merged == 1
     with pytest.raises(UsageError, match="refractory_s=-1"):
         replace(_params(), refractory_s=-1.0)
-    p = replace(_params(), refractory_s=2.0)
+    p = replace(_params(), refractory_s=2.0, min_confidence=0.1)
     assert DecoderParams.from_json(p.to_json()) == p
 
 

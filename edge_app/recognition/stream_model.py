@@ -64,7 +64,9 @@ class DecoderParams:
     start and end offsets added to a final segment: the boundary regression), ``max_delay_s``
     (a segment final later than this after its end is not reported; None: always reported),
     ``refractory_s`` (a segment of the action last reported, starting less than this after
-    that one's end, is taken as its continuation: fixed, not reported again; 0: off)."""
+    that one's end, is taken as its continuation: fixed, not reported again; 0: off),
+    ``min_confidence`` (a final segment whose confidence — the relative margin of its mean
+    costs — is below this is fixed but not reported; 0: off)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -76,15 +78,17 @@ class DecoderParams:
     max_delay_s: float | None = None
     rate_bias: float = 0.0
     refractory_s: float = 0.0
+    min_confidence: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.durations:
             raise UsageError("decoder needs the duration of at least one action")
         if (self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0
-                or self.refractory_s < 0):
+                or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1):
             raise UsageError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
-                             f"{self.duration_weight}, refractory_s={self.refractory_s}: tau "
-                             "must be positive, the others not negative")
+                             f"{self.duration_weight}, refractory_s={self.refractory_s}, "
+                             f"min_confidence={self.min_confidence}: tau must be positive, "
+                             "min_confidence in [0, 1], the others not negative")
 
     def to_json(self) -> dict[str, Any]:
         return {"tau": self.tau, "duration_weight": self.duration_weight, "bias": self.bias,
@@ -93,7 +97,7 @@ class DecoderParams:
                               for k, d in self.durations.items()},
                 "shift_s": {k: list(v) for k, v in self.shift_s.items()},
                 "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
-                "refractory_s": self.refractory_s}
+                "refractory_s": self.refractory_s, "min_confidence": self.min_confidence}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
@@ -103,7 +107,8 @@ class DecoderParams:
                    float(d["lag_s"]),
                    {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
                    None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
-                   float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)))
+                   float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)),
+                   float(d.get("min_confidence", 0.0)))
 
 
 @dataclass(frozen=True)

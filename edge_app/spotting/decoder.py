@@ -73,7 +73,8 @@ class OnlineDecoder:
     only later than this after its end — it was not on the best cut when its lag passed — is
     fixed but not reported); lag_s overrides params.lag_s. ``late``: how many segments were
     reported late, or left out for it; ``merged``: segments taken as the continuation of the
-    same action reported just before (``params.refractory_s``).
+    same action reported just before (``params.refractory_s``); ``unsure``: final segments
+    not reported for a confidence below ``params.min_confidence``.
     """
 
     def __init__(self, classes: Sequence[str], params: DecoderParams,
@@ -94,6 +95,7 @@ class OnlineDecoder:
                              else max(int(params.max_delay_s * 1e9), self.lag_ns))
         self.late: collections.Counter[str] = collections.Counter()
         self.merged = 0
+        self.unsure = 0
         self._refractory_ns = int(params.refractory_s * 1e9)
         self._last: tuple[int, int] | None = None  # (action, end t_ns) of the last reported
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
@@ -237,8 +239,12 @@ class OnlineDecoder:
                 self.merged += 1
                 self._last = (s.k, end_ns)
             elif not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
-                out.append(self._action(s, now_ns))
-                self._last = (s.k, end_ns)
+                a = self._action(s, now_ns)
+                if a.confidence >= self.params.min_confidence:
+                    out.append(a)
+                    self._last = (s.k, end_ns)
+                else:
+                    self.unsure += 1
             self._rebase(s.i + 1)
 
     def _rebase(self, anchor: int) -> None:

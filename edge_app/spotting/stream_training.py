@@ -105,7 +105,8 @@ class StreamTraining:
     ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
     whether per-class biases and boundary shifts are fitted, whether the actions' duration
     model scores a segment (``duration_model``; off: weight 0, only its bounds kept), whether the
-    decoder's refractory gap is tuned (``refractory``; off: 0), whether each decoded segment takes
+    decoder's refractory gap is tuned (``refractory``; off: 0), whether its minimum confidence
+    is (``min_confidence``; off: 0), whether each decoded segment takes
     the label of the segment classifier (``relabel``: validated with classifiers fitted without
     the held-out group; a measurement lever only — the decoder does not relabel at run time,
     so a model trained with it is refused), the number of subject groups."""
@@ -127,6 +128,7 @@ class StreamTraining:
     boundary: bool = False
     duration_model: bool = True
     refractory: bool = True
+    min_confidence: bool = True
     relabel: bool = False
     n_folds: int = 5
     seed: int = 0
@@ -314,18 +316,20 @@ class _Tuner:
                                                    1.0),
                                           "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25,
                                                         0.5),
-                                          "refractory_s": (0.0, 1.0, 2.0, 4.0)}
+                                          "refractory_s": (0.0, 1.0, 2.0, 4.0),
+                                          "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
 
     def __init__(self, val: Validation, classes: Sequence[str],
                  tune_durations: bool = True, refractory: bool = True,
-                 relabel: Relabel | None = None) -> None:
+                 relabel: Relabel | None = None, min_confidence: bool = True) -> None:
         self.val = val
         self.classes = classes
         self.relabel = relabel
         self.evaluations = 0
         self.grid = {k: v for k, v in self.GRID.items()
                      if (tune_durations or k != "duration_weight")
-                     and (refractory or k != "refractory_s")}
+                     and (refractory or k != "refractory_s")
+                     and (min_confidence or k != "min_confidence")}
 
     def f1(self, params: DecoderParams) -> float:
         self.evaluations += 1
@@ -387,6 +391,8 @@ def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
         return replace(p, rate_bias=value)
     if name == "refractory_s":
         return replace(p, refractory_s=value)
+    if name == "min_confidence":
+        return replace(p, min_confidence=value)
     return replace(p, bias=value)
 
 
@@ -520,7 +526,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             syn = [syn[int(i)] for i in sorted(pick)]
         val = val_real + syn
         tuner = _Tuner(val, classes, tune_durations=opt.duration_model,
-                       refractory=opt.refractory, relabel=relabel)
+                       refractory=opt.refractory, relabel=relabel,
+                       min_confidence=opt.min_confidence)
         params, f_tuned = tuner.fit(start)
         report.inner["f1_tuned"] = f_tuned
         if opt.class_bias:
@@ -583,5 +590,6 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "tune_synthetic_max": o.tune_synthetic_max,
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary, "duration_model": o.duration_model,
-            "refractory": o.refractory, "relabel": o.relabel,
+            "refractory": o.refractory, "min_confidence": o.min_confidence,
+            "relabel": o.relabel,
             "n_folds": o.n_folds}
