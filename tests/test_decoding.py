@@ -155,7 +155,7 @@ def test_decoder_on_a_hand_made_cost_sequence() -> None:
     assert dec.finish() == [] and dec.unsure == 2
     assert len(decode(times, range(100), _costs(), classes,
                       replace(_params(), min_confidence=0.7))) == 2
-    with pytest.raises(UsageError, match="min_confidence=1.5"):
+    with pytest.raises(UsageError, match=r"min_confidence=1\.5"):
         replace(_params(), min_confidence=1.5)
     # without the duration model (weight 0) only its bounds remain: the same two actions
     flat = decode(times, range(100), _costs(), classes, replace(_params(), duration_weight=0.0))

@@ -136,8 +136,9 @@ class StreamTraining:
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
 # validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py):
-# hnsw search scored as well as exact search there (inner F1 0.660 vs 0.653) at ~1/50 of the
-# CPU per frame; the exact search stays its reference (tests/test_decoding.py).
+# hnsw search scored as well as exact search there (inner F1 0.684 vs 0.653) at 1/2-1/4 of its
+# CPU per frame on those pools (less as pools grow); the exact search stays its reference
+# (tests/test_decoding.py).
 CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw")
 
 
