@@ -136,6 +136,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
     ("2 no refractory gap", "a repeat of the action just reported is a new action",
      replace(DEFAULT, refractory=False), "real"),
+    ("2 verifier", "a logistic verifier of decoded segments (nested over the groups)",
+     replace(DEFAULT, verifier=True), "f1_verifier_nested"),
     ("2 no minimum confidence", "every final segment reported, whatever its margin",
      replace(DEFAULT, min_confidence=False), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
@@ -181,7 +183,7 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
             log(f"  lever {name}: kept from {kept}")
             continue
         c0, t0 = time.process_time(), time.perf_counter()
-        m, rep = train_stream_model(tr, streams, js, opt, cache=cache)
+        m, rep = train_stream_model(tr, streams, js, opt, cache=cache, measure_only=True)
         real = rep.inner["real"]
         f1 = real["f1"] if figure == "real" else rep.inner[figure]
         same = figure == "real"

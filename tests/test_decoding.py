@@ -49,6 +49,13 @@ from edge_app.spotting.synthetic_streams import (
     at_rate,
     chain,
 )
+from edge_app.spotting.verifier import (
+    N_FEATURES,
+    THRESHOLDS,
+    hits,
+    nested_f1,
+    segment_features,
+)
 
 S = 1_000_000_000
 
@@ -185,6 +192,29 @@ def test_decoder_refractory_gap_merges_a_repeat_of_the_same_action() -> None:
         replace(_params(), refractory_s=-1.0)
     p = replace(_params(), refractory_s=2.0, min_confidence=0.1)
     assert DecoderParams.from_json(p.to_json()) == p
+
+
+def test_verifier_features_hits_and_nested_f1() -> None:
+    """Hand-computed features of the decoded a (frames 20-39 of the hand-made costs: margin
+    0.75, (1.5 − 0.5) / 1.5 per frame, 1.9 s under a's log-normal of median 2 s and sd 0.3);
+    its hit against the truth; and a nested verifier that keeps exactly the true detections
+    when one feature separates them in every group."""
+    classes = ["a", "b", BACKGROUND]
+    times = [i * S // 10 for i in range(100)]
+    dets = decode(times, range(100), _costs(), classes, _params())
+    f = segment_features(np.arange(100), _costs(), classes, _params(), dets[0])
+    z = (math.log(1.9) - math.log(2.0)) / 0.3
+    np.testing.assert_allclose(f, [0.75, 1 / 1.5, z, abs(z), math.log(1.9)], rtol=1e-9)
+    assert hits(dets, [("a", 20, 39), ("b", 0, 5)]).tolist() == [True, False]
+    rng = np.random.default_rng(0)
+    rows = []
+    for g in range(3):
+        y = np.array([True, False] * 5)
+        x = rng.normal(size=(10, N_FEATURES))
+        x[:, 0] = np.where(y, 0.8, 0.1) + rng.normal(0, 0.02, 10)  # the margin separates
+        rows.append((str(g), True, x, y, 6))
+    f1, th = nested_f1(rows)
+    assert f1 == pytest.approx(2 * 1.0 * (15 / 18) / (1.0 + 15 / 18)) and th in THRESHOLDS
 
 
 def test_decoder_reports_an_action_running_into_the_end_and_refuses_bad_input() -> None:

@@ -38,6 +38,7 @@ from edge_app.spotting.interface import SpottedAction
 from edge_app.spotting.stream_eval import match
 from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
 from edge_app.spotting.training import Recording
+from edge_app.spotting.verifier import N_FEATURES, hits, nested_f1, segment_features
 
 OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
 FloatArray = npt.NDArray[np.float32]
@@ -109,7 +110,9 @@ class StreamTraining:
     is (``min_confidence``; off: 0), whether each decoded segment takes
     the label of the segment classifier (``relabel``: validated with classifiers fitted without
     the held-out group; a measurement lever only — the decoder does not relabel at run time,
-    so a model trained with it is refused), the number of subject groups."""
+    so a model trained with it is refused), whether a decoded-segment verifier is measured
+    (``verifier``: ``edge_app.spotting.verifier``, nested over the groups; measurement only,
+    as relabel), the number of subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -130,6 +133,7 @@ class StreamTraining:
     refractory: bool = True
     min_confidence: bool = True
     relabel: bool = False
+    verifier: bool = False
     n_folds: int = 5
     seed: int = 0
 
@@ -383,6 +387,22 @@ def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderP
     return score_actions(results)[0]
 
 
+def _verifier_f1(val: Validation, classes: Sequence[str], params: DecoderParams,
+                 groups: Sequence[Sequence[str]], relabel: Relabel | None
+                 ) -> tuple[float, float]:
+    """Nested F1 of the decoded-segment verifier over the real held-out streams (fitted on
+    the other groups' real and synthetic detections) and its threshold."""
+    group_of = {subject: k for k, g in enumerate(groups) for subject in g}
+    rows = []
+    for (s, c), (dets, truth) in zip(val, run_decoder(val, classes, params, relabel),
+                                     strict=True):
+        x = (np.stack([segment_features(s.seqs, c, classes, params, d) for d in dets])
+             if dets else np.zeros((0, N_FEATURES)))
+        rows.append((str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
+                     len(truth)))
+    return nested_f1(rows)
+
+
 def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
     if name == "tau":
         return replace(p, tau=value)
@@ -435,10 +455,10 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     """
     opt = options or StreamTraining()
     opt.features.validate()
-    if opt.relabel and not measure_only:
-        raise UsageError("relabel is a validation lever (benchmarks/everyday_stream.py): "
-                         "the decoding spotter does not relabel at run time; train "
-                         "without it")
+    if (opt.relabel or opt.verifier) and not measure_only:
+        raise UsageError("relabel and verifier are validation levers "
+                         "(benchmarks/everyday_stream.py): the decoding spotter does not run "
+                         "them at run time; train without them")
     cache = cache or DescriptorCache()
     report = TrainingReport()
     vocabulary = {s.label for s in samples}
@@ -556,6 +576,9 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                       "recall": round(rc, 4), "streams": len(v),
                                       "actions": sum(len(s.segments) for s, _ in v),
                                       "per_class": per_class_counts(res)}
+        if opt.verifier:
+            report.inner["f1_verifier_nested"], report.inner["verifier_threshold"] = \
+                _verifier_f1(val, classes, params, groups, relabel)
         if relabel is not None and val_real:
             report.inner["real_decoder_labels"] = round(
                 score_actions(run_decoder(val_real, classes, params))[0], 4)
@@ -592,5 +615,5 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary, "duration_model": o.duration_model,
             "refractory": o.refractory, "min_confidence": o.min_confidence,
-            "relabel": o.relabel,
+            "relabel": o.relabel, "verifier": o.verifier,
             "n_folds": o.n_folds}
