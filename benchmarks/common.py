@@ -72,15 +72,22 @@ def log(msg: str) -> None:
 RESULTS = ROOT / "benchmarks" / "RESULTS.md"
 
 
+KEEP = "<!-- KEEP: written by hand, carried over when the section is rewritten -->"
+
+
 def write_section(name: str, markdown: str, path: Path = RESULTS) -> None:
     """Replace (or append) the section ``name`` of RESULTS.md, delimited by HTML comments, so
-    every benchmark script owns its part of one results file."""
+    every benchmark script owns its part of one results file. Text of the old section from a
+    :data:`KEEP` line on (run notes, earlier runs kept beside the new one) is carried over."""
     begin, end = f"<!-- BEGIN {name} -->", f"<!-- END {name} -->"
     text = path.read_text() if path.is_file() else "# Benchmark results\n\n"
     block = f"{begin}\n{markdown.rstrip()}\n{end}\n"
     if begin in text and end in text:
         head, rest = text.split(begin, 1)
-        _, tail = rest.split(end, 1)
+        old, tail = rest.split(end, 1)
+        if KEEP in old:
+            kept = KEEP + old.split(KEEP, 1)[1]
+            block = f"{begin}\n{markdown.rstrip()}\n\n{kept.strip()}\n{end}\n"
         text = head + block + tail.lstrip("\n")
     else:
         text = text.rstrip() + "\n\n" + block

@@ -12,7 +12,7 @@ training subjects with one change from the build's settings and reports F1@0.5 o
 training subjects' real recordings, each scored by pools of the other subject groups (what
 the build chooses by), and, for information only, over the held-out subject's recordings.
 The section's text below its table (per-class findings, the decision, the first grid's table)
-is written by hand: a re-run replaces the section, so carry that text over.
+is written by hand, after a KEEP line (``benchmarks.common.KEEP``) that a re-run carries over.
 """
 
 from __future__ import annotations
