@@ -273,12 +273,8 @@ class Relabeller:
 def score_actions(results: Sequence[tuple[Sequence[SpottedAction], Sequence[tuple[str, int, int]]]],
                   theta: float = 0.5) -> tuple[float, float, float]:
     """Pooled (F1, precision, recall) at IoU θ."""
-    tp = n_det = n_gt = 0
-    for dets, truth in results:
-        d = [(x.label, x.seq_start, x.seq_end, x.confidence) for x in dets]
-        tp += len(match(d, list(truth), theta))
-        n_det += len(d)
-        n_gt += len(truth)
+    counts = per_class_counts(results, theta).values()
+    tp, n_det, n_gt = (sum(c[k] for c in counts) for k in range(3))
     p, r = tp / max(n_det, 1), tp / max(n_gt, 1)
     return (2 * p * r / (p + r) if p + r else 0.0), p, r
 
@@ -381,7 +377,7 @@ def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderP
         own = [v for v in val if v[0].subject in g and not v[0].synthetic]
         if not own or not rest:
             continue
-        t = _Tuner(rest, classes, refractory=params.refractory_s > 0)
+        t = _Tuner(rest, classes)
         fitted, _ = t.fit_class_bias(params, t.f1(params))
         results += run_decoder(own, classes, fitted)
     return score_actions(results)[0]
