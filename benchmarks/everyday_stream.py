@@ -44,6 +44,7 @@ from edge_app.spotting.stream_training import (
     LabelledStream,
     Relabeller,
     StreamTraining,
+    deployed_f1,
     from_recording,
     train_stream_model,
 )
@@ -75,8 +76,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("real only + relabel", "each decoded segment labelled by the shipped variant's NBNN "
      "classifier, settings tuned on the real recordings only",
      replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
-    ("verifier", "a logistic verifier of decoded segments (nested over the groups)",
-     replace(STREAM, verifier=True), ""),
+    ("no verifier", "no logistic verifier of decoded segments (the build keeps it where its "
+     "nested F1 wins)", replace(STREAM, verifier=False), ""),
     ("no minimum confidence", "every final segment reported, whatever its margin",
      replace(STREAM, min_confidence=False), ""),
     ("no refractory gap", "a repeat of the action just reported is a new action",
@@ -135,11 +136,12 @@ def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     real = rep.inner["real"]
     extra_inner = {k: rep.inner[k] for k in ("real_decoder_labels", "relabelled_segments",
-                                             "verifier_threshold", "f1_tuned")
+                                             "verifier_threshold", "f1_tuned",
+                                             "verifier_kept", "verifier_features",
+                                             "verifier_by_features", "f1_verifier_nested")
                    if k in rep.inner}
-    f1 = (rep.inner["f1_verifier_nested"] if opt.verifier else
-          rep.inner["f1_class_bias_nested"] if opt.class_bias else
-          rep.inner["real_boundary"] if opt.boundary else real["f1"])
+    f1 = (rep.inner["f1_class_bias_nested"] if opt.class_bias else
+          rep.inner["real_boundary"] if opt.boundary else deployed_f1(rep))
     for s in held:  # descriptors first: the timing is the search and the decoder
         cache.get(s, m.features, m.joint_set)
     clf = _classifier(train) if extra == "relabel" else None

@@ -56,6 +56,7 @@ from edge_app.spotting.stream_training import (
 from edge_app.spotting.stream_training import (
     DescriptorCache,
     StreamTraining,
+    deployed_f1,
     from_joints,
     train_stream_model,
 )
@@ -122,7 +123,8 @@ def _evaluate_stream(utk: Path, out: Path, *extra: str) -> dict[str, Any]:
 # (name, what, options, which inner figure is the lever's: "real" = at the tuned settings)
 LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("base", "real recordings only, no delay limit", StreamTraining(), "real"),
-    ("chosen", "2 synthetic passes (pools + tuning), late segments left out", DEFAULT, "real"),
+    ("chosen", "2 synthetic passes (pools + tuning), late segments left out, verifier where "
+     "it wins", DEFAULT, "deployed"),
     ("1 no synthetic streams", "", replace(DEFAULT, synthetic_per_subject=0), "real"),
     ("1 synthetic: pools only", "settings tuned on the real recordings only",
      replace(DEFAULT, tune_synthetic=False), "real"),
@@ -136,8 +138,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
     ("2 no refractory gap", "a repeat of the action just reported is a new action",
      replace(DEFAULT, refractory=False), "real"),
-    ("2 verifier", "a logistic verifier of decoded segments (nested over the groups)",
-     replace(DEFAULT, verifier=True), "f1_verifier_nested"),
+    ("2 no verifier", "no logistic verifier of decoded segments (chosen: kept where its "
+     "nested F1 wins)", replace(DEFAULT, verifier=False), "real"),
     ("2 no minimum confidence", "every final segment reported, whatever its margin",
      replace(DEFAULT, min_confidence=False), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
@@ -185,7 +187,8 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
         c0, t0 = time.process_time(), time.perf_counter()
         m, rep = train_stream_model(tr, streams, js, opt, cache=cache, measure_only=True)
         real = rep.inner["real"]
-        f1 = real["f1"] if figure == "real" else rep.inner[figure]
+        f1 = (real["f1"] if figure == "real" else deployed_f1(rep) if figure == "deployed"
+              else rep.inner[figure])
         same = figure == "real"
         row = {"lever": name, "what": what, "f1": f1,
                "precision": real["precision"] if same else None,

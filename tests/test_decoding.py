@@ -19,15 +19,17 @@ from test_segmentation import _frames
 from drivers.joints import adapt
 from edge_app.commands.run import load_default_model
 from edge_app.config import Config, ConfigError
-from edge_app.errors import UsageError
+from edge_app.errors import ModelFormatError, UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch, HnswSearch
 from edge_app.recognition.stream_model import (
     BACKGROUND,
+    VERIFIER_FEATURES,
     DecoderParams,
     Duration,
+    SegmentVerifier,
     StreamModel,
     fit_pools,
     kmeans_centres,
@@ -52,6 +54,7 @@ from edge_app.spotting.synthetic_streams import (
 from edge_app.spotting.verifier import (
     N_FEATURES,
     THRESHOLDS,
+    fit_verifier,
     hits,
     nested_f1,
     segment_features,
@@ -204,7 +207,11 @@ def test_verifier_features_hits_and_nested_f1() -> None:
     dets = decode(times, range(100), _costs(), classes, _params())
     f = segment_features(np.arange(100), _costs(), classes, _params(), dets[0])
     z = (math.log(1.9) - math.log(2.0)) / 0.3
-    np.testing.assert_allclose(f, [0.75, 1 / 1.5, z, abs(z), math.log(1.9)], rtol=1e-9)
+    np.testing.assert_allclose(f, [0.75, 1 / 1.5, z, abs(z), math.log(1.9), 1.0,
+                                   math.log(30.1), 0.0, 1.0, 0.0], rtol=1e-9)
+    f = segment_features(np.arange(100), _costs(), classes, _params(), dets[1],
+                         prev=("a", dets[0].t_end_ns))  # b starts 2.1 s after a's end
+    np.testing.assert_allclose(f[5:], [1.0, math.log(2.2), 0.0, 0.0, 1.0], rtol=1e-9)
     assert hits(dets, [("a", 20, 39), ("b", 0, 5)]).tolist() == [True, False]
     rng = np.random.default_rng(0)
     rows = []
@@ -215,6 +222,68 @@ def test_verifier_features_hits_and_nested_f1() -> None:
         rows.append((str(g), True, x, y, 6))
     f1, th = nested_f1(rows)
     assert f1 == pytest.approx(2 * 1.0 * (15 / 18) / (1.0 + 15 / 18)) and th in THRESHOLDS
+
+
+def test_decoder_verifier_features_from_running_sums_equal_the_direct_ones() -> None:
+    """The features the decoder computes from its running sums (what the verifier sees at run
+    time) against :func:`segment_features` computed from the costs of each reported segment,
+    on random costs with gaps (NaN rows) and a frame rate that varies."""
+    rng = np.random.default_rng(5)
+    classes = ["a", "b", BACKGROUND]
+    n = 400
+    c = np.tile([2.0, 2.0, 1.0], (n, 1)) + rng.uniform(0, 0.3, (n, 3))
+    for a, b in ((30, 50), (120, 131), (200, 225), (300, 309)):
+        c[a:b, int(rng.integers(2))] = 0.4 + rng.uniform(0, 0.2, b - a)
+        c[a:b, 2] = 1.6
+    c[40:43] = np.nan
+    times = np.cumsum(rng.integers(80, 130, n)) * 1_000_000
+    feats: list[np.ndarray] = []
+    dets = decode(times, np.arange(n), c, classes, _params(), features=feats)
+    assert len(dets) >= 3 and len(feats) == len(dets)
+    prev = None
+    for d, x in zip(dets, feats, strict=True):
+        np.testing.assert_allclose(x, segment_features(np.arange(n), c, classes, _params(), d,
+                                                       prev), rtol=1e-9, atol=1e-12)
+        prev = (d.label, d.t_end_ns)
+
+
+def test_decoder_runs_the_verifier_and_its_file_round_trip() -> None:
+    """A verifier that trusts only segments longer than 1.5 s (p = σ(10 (ln d − ln 1.5)))
+    reports the 1.9 s a and rejects the 0.9 s b; one fitted on detections whose first feature
+    separates the hits keeps its threshold and says so on the right side; DecoderParams with a
+    verifier round-trips through JSON, and a malformed one names the remedy."""
+    classes = ["a", "b", BACKGROUND]
+    times = [i * S // 10 for i in range(100)]
+    v = SegmentVerifier(("log_duration_s",), (10.0,), 0.0, (math.log(1.5),), (1.0,), 0.5)
+    p = replace(_params(), verifier=v)
+    dec = OnlineDecoder(classes, p)
+    out = [d for i, row in enumerate(_costs()) for d in dec.push(times[i], i, row)]
+    out += dec.finish()
+    assert [(d.label, d.seq_start, d.seq_end) for d in out] == [("a", 20, 39)]
+    assert dec.rejected == 1
+    assert DecoderParams.from_json(json.loads(json.dumps(p.to_json()))) == p
+    rng = np.random.default_rng(1)
+    y = np.array([True, False] * 20)
+    x = rng.normal(size=(40, N_FEATURES))
+    x[:, 0] = np.where(y, 0.7, 0.2)
+    rows = [("0", True, x[:20], y[:20], 10), ("1", False, x[20:], y[20:], 10)]
+    fitted = fit_verifier(rows, 0.4, ["a", "b"], [0, 1])
+    assert fitted is not None and fitted.threshold == 0.4 and fitted.coef[0] > 0
+    assert fitted.features == VERIFIER_FEATURES[:2]
+    assert fitted.probability(x[0, :2]) > 0.5 > fitted.probability(x[1, :2])
+    assert fit_verifier([("0", True, x, np.ones(40, bool), 40)], 0.4, ["a", "b"], [0]) is None
+    bad = p.to_json()
+    del bad["verifier"]["coef"]
+    with pytest.raises(ModelFormatError, match="rebuild the model"):
+        DecoderParams.from_json(bad)
+    with pytest.raises(UsageError, match="one coefficient"):
+        SegmentVerifier(("confidence",), (1.0, 2.0), 0.0, (0.0,), (1.0,), 0.5)
+    other = replace(p, verifier=replace(v, features=("label=c",)))
+    with pytest.raises(SpottingError, match="rebuild the model"):
+        OnlineDecoder(classes, other)
+    with_label = replace(p, verifier=replace(v, features=("label=b",), mean=(0.5,)))
+    out = decode(times, range(100), _costs(), classes, with_label)  # b only: σ(10 (1 − 0.5))
+    assert [d.label for d in out] == ["b"]
 
 
 def test_decoder_reports_an_action_running_into_the_end_and_refuses_bad_input() -> None:

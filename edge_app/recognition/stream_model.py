@@ -53,6 +53,63 @@ class Duration:
                    float(min(seconds) / widen), float(max(seconds) * widen))
 
 
+# what the decoder knows of a final segment (edge_app.spotting.decoder), in this order, then
+# one indicator per action ("label=<action>"); a verifier uses a subset of them by name
+VERIFIER_FEATURES = ("confidence", "relative_evidence", "duration_z", "abs_duration_z",
+                     "log_duration_s", "frames_won", "log_gap_s", "same_as_previous")
+
+
+def verifier_feature_names(actions: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Every feature the decoder computes for a segment, in its order, for these actions."""
+    return VERIFIER_FEATURES + tuple(f"label={a}" for a in actions)
+
+
+@dataclass(frozen=True)
+class SegmentVerifier:
+    """A logistic model of whether a final segment is a whole true action, from the named
+    ``features`` x (F,) (of :func:`verifier_feature_names`): p = σ(coef · (x − mean) / sd +
+    intercept). A segment with p below ``threshold`` is fixed but not reported."""
+
+    features: tuple[str, ...]
+    coef: tuple[float, ...]
+    intercept: float
+    mean: tuple[float, ...]
+    sd: tuple[float, ...]
+    threshold: float
+
+    def __post_init__(self) -> None:
+        n = len(self.features)
+        if not n or not (len(self.coef) == len(self.mean) == len(self.sd) == n):
+            raise UsageError(f"verifier needs one coefficient, mean and deviation per feature "
+                             f"({n} features); got {len(self.coef)}, {len(self.mean)}, "
+                             f"{len(self.sd)}: rebuild the model")
+        if min(self.sd) <= 0 or not 0 <= self.threshold <= 1:
+            raise UsageError(f"verifier sd={self.sd}, threshold={self.threshold}: deviations "
+                             "must be positive and the threshold in [0, 1]; rebuild the model")
+
+    def probability(self, x: npt.ArrayLike) -> float:
+        """P(a whole true action) of features x (F,), in ``features`` order."""
+        z = (np.asarray(x, np.float64) - np.asarray(self.mean)) / np.asarray(self.sd)
+        return float(1.0 / (1.0 + np.exp(-(float(np.dot(self.coef, z)) + self.intercept))))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"features": list(self.features), "coef": list(self.coef),
+                "intercept": self.intercept, "mean": list(self.mean), "sd": list(self.sd),
+                "threshold": self.threshold}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> SegmentVerifier:
+        try:
+            return cls(tuple(str(x) for x in d["features"]),
+                       tuple(float(x) for x in d["coef"]), float(d["intercept"]),
+                       tuple(float(x) for x in d["mean"]), tuple(float(x) for x in d["sd"]),
+                       float(d["threshold"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ModelFormatError(f"the stream model's verifier is malformed ({e!r}): "
+                                   "rebuild the model with 'python tools/build_recogniser.py'"
+                                   ) from e
+
+
 @dataclass(frozen=True)
 class DecoderParams:
     """The decoder's settings: ``tau`` (seconds of evidence per unit of score: larger, less
@@ -66,7 +123,8 @@ class DecoderParams:
     ``refractory_s`` (a segment of the action last reported, starting less than this after
     that one's end, is taken as its continuation: fixed, not reported again; 0: off),
     ``min_confidence`` (a final segment whose confidence — the relative margin of its mean
-    costs — is below this is fixed but not reported; 0: off)."""
+    costs — is below this is fixed but not reported; 0: off), ``verifier`` (a final segment
+    it rejects is fixed but not reported; None: off)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -79,6 +137,7 @@ class DecoderParams:
     rate_bias: float = 0.0
     refractory_s: float = 0.0
     min_confidence: float = 0.0
+    verifier: SegmentVerifier | None = None
 
     def __post_init__(self) -> None:
         if not self.durations:
@@ -97,7 +156,8 @@ class DecoderParams:
                               for k, d in self.durations.items()},
                 "shift_s": {k: list(v) for k, v in self.shift_s.items()},
                 "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
-                "refractory_s": self.refractory_s, "min_confidence": self.min_confidence}
+                "refractory_s": self.refractory_s, "min_confidence": self.min_confidence,
+                "verifier": None if self.verifier is None else self.verifier.to_json()}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
@@ -108,7 +168,9 @@ class DecoderParams:
                    {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
                    None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
                    float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)),
-                   float(d.get("min_confidence", 0.0)))
+                   float(d.get("min_confidence", 0.0)),
+                   None if d.get("verifier") is None
+                   else SegmentVerifier.from_json(d["verifier"]))
 
 
 @dataclass(frozen=True)

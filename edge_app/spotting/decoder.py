@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.recognition.stream_model import BACKGROUND, DecoderParams
+from edge_app.recognition.stream_model import BACKGROUND, DecoderParams, verifier_feature_names
 from edge_app.spotting.interface import SpottedAction, SpottingError
 
 MAX_FRAME_S = 0.25  # a gap in the stream counts as at most this much evidence
@@ -74,11 +74,15 @@ class OnlineDecoder:
     fixed but not reported); lag_s overrides params.lag_s. ``late``: how many segments were
     reported late, or left out for it; ``merged``: segments taken as the continuation of the
     same action reported just before (``params.refractory_s``); ``unsure``: final segments
-    not reported for a confidence below ``params.min_confidence``.
+    not reported for a confidence below ``params.min_confidence``; ``rejected``: final
+    segments the ``params.verifier`` did not report. keep_features: keep each reported
+    segment's verifier features (all of ``verifier_feature_names(actions)``, (F,)) in
+    ``features``, in report order (for training the verifier; off in the service, where it
+    would grow).
     """
 
     def __init__(self, classes: Sequence[str], params: DecoderParams,
-                 lag_s: float | None = None) -> None:
+                 lag_s: float | None = None, keep_features: bool = False) -> None:
         names = [str(c) for c in classes]
         if BACKGROUND not in names:
             raise SpottingError(f"decoder needs a {BACKGROUND!r} cost column; got {names}")
@@ -96,6 +100,19 @@ class OnlineDecoder:
         self.late: collections.Counter[str] = collections.Counter()
         self.merged = 0
         self.unsure = 0
+        self.rejected = 0
+        self.features: list[npt.NDArray[np.float64]] | None = [] if keep_features else None
+        self._prev: tuple[int, int] | None = None  # (action, end t_ns) of the last final one
+        self._verify_idx: npt.NDArray[np.intp] | None = None
+        if params.verifier is not None:
+            known = verifier_feature_names(self.actions)
+            unknown = [f for f in params.verifier.features if f not in known]
+            if unknown:
+                raise SpottingError(f"the model's verifier uses features {unknown} this "
+                                    f"decoder does not compute (actions {self.actions}): "
+                                    "rebuild the model with 'python tools/build_recogniser.py'")
+            self._verify_idx = np.array([known.index(f) for f in params.verifier.features],
+                                        np.intp)
         self._refractory_ns = int(params.refractory_s * 1e9)
         self._last: tuple[int, int] | None = None  # (action, end t_ns) of the last reported
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
@@ -111,14 +128,16 @@ class OnlineDecoder:
         na = len(self.actions)
         self._t = _Rows(3)  # t_ns, seq, w (s)
         self._cum = _Rows(na)  # running sum of evidence up to (not including) each frame
-        self._cost = _Rows(2 * na)  # running sums of action costs and of valid counts
+        # running sums of action costs, of valid counts, of (d_bg − d_c) / d_bg and of frames
+        # each action won (lowest action cost, below the background's)
+        self._cost = _Rows(4 * na)
         self._f = _Rows(1)  # F before each frame
         self._back: collections.deque[tuple[int, int] | None] = collections.deque()
         # per frame: the last frame up to it where the best cut ends a segment (−1: none), so
         # the cut is walked segment by segment, not frame by frame
         self._link: collections.deque[int] = collections.deque()
         self._sum_r = np.zeros(na)
-        self._sum_c = np.zeros(2 * na)
+        self._sum_c = np.zeros(4 * na)
         self._f_last = 0.0
         self._anchor = 0  # no segment may start before this frame (absolute)
         self._count = 0  # frames pushed
@@ -146,7 +165,13 @@ class OnlineDecoder:
         self._cost.append(self._sum_c)
         self._f.append((self._f_last,))
         self._sum_r = self._sum_r + r
-        self._sum_c = self._sum_c + np.concatenate([np.where(ok, ca, 0.0), ok])
+        rel = np.where(ok, (c[self._bg] - np.where(ok, ca, 0.0))
+                       / np.maximum(np.where(ok, c[self._bg], 1.0), 1e-9), 0.0)
+        won = np.zeros(len(ca))
+        if ok.any():
+            k = int(np.argmin(np.where(ok, ca, np.inf)))
+            won[k] = float(ca[k] < c[self._bg])
+        self._sum_c = self._sum_c + np.concatenate([np.where(ok, ca, 0.0), ok, rel, won])
         self._count += 1
         f_after, back = self._best_end(self._t.n - 1, self._sum_r)
         self._f_last = f_after
@@ -239,12 +264,19 @@ class OnlineDecoder:
                 self.merged += 1
                 self._last = (s.k, end_ns)
             elif not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
-                a = self._action(s, now_ns)
-                if a.confidence >= self.params.min_confidence:
-                    out.append(a)
-                    self._last = (s.k, end_ns)
-                else:
+                a, x = self._action(s, now_ns)
+                v = self.params.verifier
+                if a.confidence < self.params.min_confidence:
                     self.unsure += 1
+                elif (v is not None and self._verify_idx is not None
+                      and v.probability(x[self._verify_idx]) < v.threshold):
+                    self.rejected += 1
+                else:
+                    out.append(a)
+                    if self.features is not None:
+                        self.features.append(x)
+                    self._last = (s.k, end_ns)
+            self._prev = (s.k, end_ns)
             self._rebase(s.i + 1)
 
     def _rebase(self, anchor: int) -> None:
@@ -290,7 +322,9 @@ class OnlineDecoder:
             self._drop(cut)
 
     # -- reporting ------------------------------------------------------------------------------
-    def _action(self, s: _Seg, now_ns: int) -> SpottedAction:
+    def _action(self, s: _Seg, now_ns: int
+                ) -> tuple[SpottedAction, npt.NDArray[np.float64]]:
+        """The final segment as reported, and its verifier features (F,)."""
         t = self._t.view()
         base = self._t.base
         label = self.actions[s.k]
@@ -298,13 +332,14 @@ class OnlineDecoder:
         na = len(self.actions)
         end = cs[s.i + 1 - base] if s.i + 1 - base < self._cost.n else self._sum_c
         tot = end - cs[s.j - base]
-        mean = tot[:na] / np.maximum(tot[na:], 1)
+        mean = tot[:na] / np.maximum(tot[na:2 * na], 1)
         conf = 0.0
-        if tot[na:].max() > 0 and int(np.argmin(mean)) == s.k:
+        if tot[na:2 * na].max() > 0 and int(np.argmin(mean)) == s.k:
             second = float(np.partition(mean, 1)[1])
             conf = float(np.clip((second - mean[s.k]) / max(second, 1e-12), 0.0, 1.0))
         t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
         s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
+        x = self._verifier_features(s.k, conf, tot, t0, t1)
         shift = self.params.shift_s.get(label)
         if shift is not None:
             (t0, s0), (t1, s1) = self._snap(t0 + int(shift[0] * 1e9)), \
@@ -312,7 +347,28 @@ class OnlineDecoder:
             if t1 <= t0:
                 t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
                 s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
-        return SpottedAction(label, t0, t1, conf, s0, s1, t_emit_ns=now_ns)
+        return SpottedAction(label, t0, t1, conf, s0, s1, t_emit_ns=now_ns), x
+
+    def _verifier_features(self, k: int, conf: float, tot: npt.NDArray[np.float64],
+                           t0_ns: int, t1_ns: int) -> npt.NDArray[np.float64]:
+        """Every verifier feature of a segment of action k from t0_ns to t1_ns (its first and
+        last frame), in ``verifier_feature_names`` order: its confidence; the mean of
+        (d_bg − d_c) / d_bg over its valid frames; its duration's z-score under k's model and
+        the z-score's magnitude; ln of its duration (s, ≥ 1 ms); the share of its valid frames
+        k won; ln(0.1 + the gap in s from the last final segment's end, at most 30); whether
+        that segment was also k; one indicator per action."""
+        na = len(self.actions)
+        n_ok = tot[na + k]
+        rel = float(tot[2 * na + k] / n_ok) if n_ok > 0 else 0.0
+        won = float(tot[3 * na + k] / n_ok) if n_ok > 0 else 0.0
+        d = max((t1_ns - t0_ns) / 1e9, 1e-3)
+        z = float((np.log(d) - self._mu[k, 0]) / self._sd[k, 0])
+        gap = 30.0 if self._prev is None else min(max((t0_ns - self._prev[1]) / 1e9, 0.0), 30.0)
+        same = float(self._prev is not None and self._prev[0] == k)
+        onehot = np.zeros(na)
+        onehot[k] = 1.0
+        return np.concatenate([[conf, rel, z, abs(z), np.log(d), won, np.log(0.1 + gap), same],
+                               onehot])
 
     def _snap(self, t_ns: int) -> tuple[int, int]:
         """The kept frame nearest to ``t_ns``: (t_ns, seq)."""
@@ -322,12 +378,16 @@ class OnlineDecoder:
 
 def decode(times_ns: Sequence[int] | npt.NDArray[np.int64],
            seqs: Sequence[int] | npt.NDArray[np.int64], costs: npt.ArrayLike,
-           classes: Sequence[str], params: DecoderParams, lag_s: float | None = None
-           ) -> list[SpottedAction]:
-    """The online decoder run over a whole recorded stream: costs (T, C) per frame."""
-    dec = OnlineDecoder(classes, params, lag_s)
+           classes: Sequence[str], params: DecoderParams, lag_s: float | None = None,
+           features: list[npt.NDArray[np.float64]] | None = None) -> list[SpottedAction]:
+    """The online decoder run over a whole recorded stream: costs (T, C) per frame.
+    features: if given, each reported action's verifier features (F,) are appended to it."""
+    dec = OnlineDecoder(classes, params, lag_s, keep_features=features is not None)
     c = np.asarray(costs)
     out: list[SpottedAction] = []
     for t, q, row in zip(times_ns, seqs, c, strict=True):
         out += dec.push(int(t), int(q), row)
-    return out + dec.finish()
+    out += dec.finish()
+    if features is not None and dec.features is not None:
+        features.extend(dec.features)
+    return out

@@ -30,6 +30,7 @@ from edge_app.recognition.stream_model import (
     BACKGROUND,
     DecoderParams,
     Duration,
+    SegmentVerifier,
     StreamModel,
     fit_pools,
 )
@@ -38,7 +39,14 @@ from edge_app.spotting.interface import SpottedAction
 from edge_app.spotting.stream_eval import match
 from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
 from edge_app.spotting.training import Recording
-from edge_app.spotting.verifier import N_FEATURES, hits, nested_f1, segment_features
+from edge_app.spotting.verifier import (
+    FEATURE_SETS,
+    N_FEATURES,
+    columns,
+    fit_verifier,
+    hits,
+    nested_f1,
+)
 
 OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
 FloatArray = npt.NDArray[np.float32]
@@ -110,9 +118,10 @@ class StreamTraining:
     is (``min_confidence``; off: 0), whether each decoded segment takes
     the label of the segment classifier (``relabel``: validated with classifiers fitted without
     the held-out group; a measurement lever only — the decoder does not relabel at run time,
-    so a model trained with it is refused), whether a decoded-segment verifier is measured
-    (``verifier``: ``edge_app.spotting.verifier``, nested over the groups; measurement only,
-    as relabel), the number of subject groups."""
+    so a model trained with it is refused), whether a decoded-segment verifier is fitted
+    (``verifier``: ``edge_app.spotting.verifier``, validated nested over the groups and kept
+    only if that beats the decoder without it on the real held-out recordings), the number of
+    subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -142,8 +151,9 @@ class StreamTraining:
 # validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py):
 # hnsw search scored as well as exact search there (inner F1 0.684 vs 0.653) at 1/2-1/4 of its
 # CPU per frame on those pools (less as pools grow); the exact search stays its reference
-# (tests/test_decoding.py).
-CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw")
+# (tests/test_decoding.py). The verifier is fitted and kept only where it wins inside the
+# training subjects (its nested F1 against the decoder's own).
+CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw", verifier=True)
 
 
 @dataclass
@@ -157,6 +167,14 @@ class TrainingReport:
 
     def to_json(self) -> dict[str, Any]:
         return {"params": self.params, "inner": self.inner, "seconds": self.seconds}
+
+
+def deployed_f1(report: TrainingReport) -> float:
+    """Inner F1 of what training deployed: the verifier's nested F1 if it was kept, else the
+    decoder's own on the real held-out recordings."""
+    if report.inner.get("verifier_kept"):
+        return float(report.inner["f1_verifier_nested"])
+    return float(report.inner["real"]["f1"])
 
 
 class DescriptorCache:
@@ -296,11 +314,18 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
 
 
 def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
-                relabel: Relabel | None = None
+                relabel: Relabel | None = None,
+                features: list[npt.NDArray[np.float64]] | None = None
                 ) -> list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]:
+    """Each held-out stream decoded: (detections, truth) per stream; features: if given, each
+    stream's detections' verifier features (n, F) are appended to it."""
     out = []
     for s, c in val:
-        dets = decode(s.times_ns, s.seqs, c, classes, params)
+        x: list[npt.NDArray[np.float64]] | None = [] if features is not None else None
+        dets = decode(s.times_ns, s.seqs, c, classes, params, features=x)
+        if features is not None and x is not None:
+            width = N_FEATURES + len(classes) - 1  # and one indicator per action
+            features.append(np.stack(x) if x else np.zeros((0, width)))
         if relabel is not None:
             dets = [relabel(s, d) for d in dets]
         out.append((dets, s.segments))
@@ -383,20 +408,25 @@ def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderP
     return score_actions(results)[0]
 
 
-def _verifier_f1(val: Validation, classes: Sequence[str], params: DecoderParams,
-                 groups: Sequence[Sequence[str]], relabel: Relabel | None
-                 ) -> tuple[float, float]:
-    """Nested F1 of the decoded-segment verifier over the real held-out streams (fitted on
-    the other groups' real and synthetic detections) and its threshold."""
+def _verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
+              groups: Sequence[Sequence[str]], relabel: Relabel | None
+              ) -> tuple[dict[str, float], str, float, SegmentVerifier | None]:
+    """The decoded-segment verifier: the nested F1 over the real held-out streams of each of
+    :data:`FEATURE_SETS` (each group's detections judged by one fitted on the other groups'
+    real and synthetic detections), the best set and its threshold, and the verifier of that
+    set fitted on every group's detections. The features are the decoder's own (what it
+    computes at run time)."""
     group_of = {subject: k for k, g in enumerate(groups) for subject in g}
-    rows = []
-    for (s, c), (dets, truth) in zip(val, run_decoder(val, classes, params, relabel),
-                                     strict=True):
-        x = (np.stack([segment_features(s.seqs, c, classes, params, d) for d in dets])
-             if dets else np.zeros((0, N_FEATURES)))
-        rows.append((str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
-                     len(truth)))
-    return nested_f1(rows)
+    feats: list[npt.NDArray[np.float64]] = []
+    res = run_decoder(val, classes, replace(params, verifier=None), relabel, feats)
+    rows = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth), len(truth))
+            for (s, _), (dets, truth), x in zip(val, res, feats, strict=True)]
+    actions = [c for c in classes if c != BACKGROUND]
+    scores = {name: nested_f1(rows, columns(name, len(actions))) for name in FEATURE_SETS}
+    best = max(scores, key=lambda k: scores[k][0])  # the first (smallest) set on a tie
+    th = scores[best][1]
+    return ({k: round(v[0], 4) for k, v in scores.items()}, best, th,
+            fit_verifier(rows, th, actions, columns(best, len(actions))))
 
 
 def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
@@ -451,10 +481,9 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     """
     opt = options or StreamTraining()
     opt.features.validate()
-    if (opt.relabel or opt.verifier) and not measure_only:
-        raise UsageError("relabel and verifier are validation levers "
-                         "(benchmarks/everyday_stream.py): the decoding spotter does not run "
-                         "them at run time; train without them")
+    if opt.relabel and not measure_only:
+        raise UsageError("relabel is a validation lever (benchmarks/everyday_stream.py): the "
+                         "decoding spotter does not relabel at run time; train without it")
     cache = cache or DescriptorCache()
     report = TrainingReport()
     vocabulary = {s.label for s in samples}
@@ -572,9 +601,17 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                       "recall": round(rc, 4), "streams": len(v),
                                       "actions": sum(len(s.segments) for s, _ in v),
                                       "per_class": per_class_counts(res)}
-        if opt.verifier:
-            report.inner["f1_verifier_nested"], report.inner["verifier_threshold"] = \
-                _verifier_f1(val, classes, params, groups, relabel)
+        if opt.verifier and val_real and len(groups) >= 2:
+            by_set, best, th, verifier = _verifier(val, classes, params, groups, relabel)
+            f_v = by_set[best]
+            kept = verifier is not None and f_v > report.inner["real"]["f1"] + 1e-9
+            report.inner.update(f1_verifier_nested=f_v, verifier_threshold=th,
+                                verifier_features=best, verifier_by_features=by_set,
+                                verifier_kept=kept)
+            if kept:
+                params = replace(params, verifier=verifier)
+                report.inner["real_verified"] = round(score_actions(
+                    run_decoder(val_real, classes, params, relabel))[0], 4)
         if relabel is not None and val_real:
             report.inner["real_decoder_labels"] = round(
                 score_actions(run_decoder(val_real, classes, params))[0], 4)
