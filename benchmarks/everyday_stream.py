@@ -78,6 +78,9 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
     ("no verifier", "no logistic verifier of decoded segments (the build keeps it where its "
      "nested F1 wins)", replace(STREAM, verifier=False), ""),
+    ("verifier, no re-tuning", "the verifier on the decoder as tuned without it (the build "
+     "tunes bias, rate bias and minimum confidence again on the verifier's nested F1)",
+     replace(STREAM, verifier_tune=False), ""),
     ("no minimum confidence", "every final segment reported, whatever its margin",
      replace(STREAM, min_confidence=False), ""),
     ("no refractory gap", "a repeat of the action just reported is a new action",
@@ -88,6 +91,10 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      "utk_only"),
     ("boundary shifts", "per-class start/end shifts (median offsets)",
      replace(STREAM, boundary=True), ""),
+    ("proposals (same groups)", "the proposal spotter (shipped variant, its scorer and "
+     "threshold) validated as the stream model is: each subject group's recordings by a "
+     "classifier fitted without it, windows scored by a scorer fitted on the other groups; "
+     "held-out: the shipped model's proposal spotter", STREAM, "proposals"),
 ]
 
 
@@ -116,8 +123,40 @@ def _classifier(samples: Sequence[Sample]) -> NBNNClassifier:
         fps=[float(s.fps or 30.0) for s in samples])
 
 
+def run_proposals(data: Inputs, name: str, opt: StreamTraining) -> dict[str, Any]:
+    """The proposal spotter nested over the stream model's subject groups (the same split)."""
+    from edge_app.spotting.training import nested_proposal_f1
+    from tools.build_recogniser import _held_out_stream
+
+    train = [s for s in data.samples if s.subject.split(":")[1] != HELD_OUT]
+    recs = [r for r in data.recordings if r.subject.split(":")[1] != HELD_OUT]
+    held = [r for r in data.recordings if r.subject.split(":")[1] == HELD_OUT]
+    subjects = sorted({s.subject for s in train} | {r.subject for r in recs})
+    groups = [subjects[i::opt.n_folds] for i in range(opt.n_folds)]
+    variant = models.entry(NAME)["variant"]
+    c0, t0 = time.process_time(), time.perf_counter()
+    by_th = nested_proposal_f1(lambda: make_classifier(variant, "canonical15"), train, recs,
+                               lambda s: data.rates[s.id.split("/")[0]], groups,
+                               progress=lambda x: log(f"    {name}: {x}"))
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+    th = max(by_th, key=lambda k: by_th[k][0])
+    f1, pr, rc = by_th[th]
+    shipped = NBNNClassifier.load(models.path(NAME))
+    q0 = time.process_time()
+    ho = _held_out_stream(shipped, held, "proposals")
+    n_frames = sum(len(r.frames) for r in held)
+    return {"lever": name, "inner_f1": f1, "precision": pr, "recall": rc,
+            "synthetic_f1": None, "held_out": ho, "rows": int(shipped.train_.shape[0]),
+            "cpu_s": cpu, "wall_s": wall, "threshold": float(th),
+            "by_threshold": {k: [round(x, 4) for x in v] for k, v in by_th.items()},
+            "spot_ms_per_frame": 1000 * (time.process_time() - q0) / max(n_frames, 1),
+            "params": {}}
+
+
 def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
               cache: DescriptorCache) -> dict[str, Any]:
+    if extra == "proposals":
+        return run_proposals(data, name, opt)
     train = [s for s in data.samples if s.subject.split(":")[1] != HELD_OUT
              and (extra != "utk_only" or s.id.startswith("UTKinect-Action3D/"))]
     recs = [r for r in data.recordings if r.subject.split(":")[1] != HELD_OUT]
@@ -148,8 +187,11 @@ def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
     q0 = time.process_time()
     ho = _held_out(m, held, cache, clf)
     n_frames = sum(s.seqs.shape[0] for s in held)
-    return {"lever": name, "inner_f1": f1, "precision": real["precision"],
-            "recall": real["recall"], "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
+    verified = bool(rep.inner.get("verifier_kept")) and not (opt.class_bias or opt.boundary)
+    return {"lever": name, "inner_f1": f1,
+            "precision": rep.inner["verifier_precision"] if verified else real["precision"],
+            "recall": rep.inner["verifier_recall"] if verified else real["recall"],
+            "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
             "held_out": ho, "rows": int(m.train.shape[0]), "cpu_s": cpu, "wall_s": wall,
             "seconds": rep.seconds, "inner_per_class": real.get("per_class"),
             "evaluations": rep.inner.get("evaluations"), **extra_inner,

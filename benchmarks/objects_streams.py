@@ -120,11 +120,12 @@ def _evaluate_stream(utk: Path, out: Path, *extra: str) -> dict[str, Any]:
 
 # The levers, each measured inside the training subjects (subject groups held out in turn,
 # F1@0.5 over their real recordings); "chosen" is what evaluate-stream and the build use.
-# (name, what, options, which inner figure is the lever's: "real" = at the tuned settings)
+# (name, what, options, which inner figure is the lever's: "real" = at the tuned settings, with
+# the verifier's nested figure where training kept it)
 LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("base", "real recordings only, no delay limit", StreamTraining(), "real"),
     ("chosen", "2 synthetic passes (pools + tuning), late segments left out, verifier where "
-     "it wins", DEFAULT, "deployed"),
+     "it wins", DEFAULT, "real"),
     ("1 no synthetic streams", "", replace(DEFAULT, synthetic_per_subject=0), "real"),
     ("1 synthetic: pools only", "settings tuned on the real recordings only",
      replace(DEFAULT, tune_synthetic=False), "real"),
@@ -140,6 +141,8 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      replace(DEFAULT, refractory=False), "real"),
     ("2 no verifier", "no logistic verifier of decoded segments (chosen: kept where its "
      "nested F1 wins)", replace(DEFAULT, verifier=False), "real"),
+    ("2 verifier, no re-tuning", "the verifier on the decoder as tuned without it",
+     replace(DEFAULT, verifier_tune=False), "real"),
     ("2 no minimum confidence", "every final segment reported, whatever its margin",
      replace(DEFAULT, min_confidence=False), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
@@ -187,12 +190,15 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
         c0, t0 = time.process_time(), time.perf_counter()
         m, rep = train_stream_model(tr, streams, js, opt, cache=cache, measure_only=True)
         real = rep.inner["real"]
-        f1 = (real["f1"] if figure == "real" else deployed_f1(rep) if figure == "deployed"
-              else rep.inner[figure])
-        same = figure == "real"
+        same = figure == "real"  # what training deployed (with the verifier if kept)
+        verified = bool(rep.inner.get("verifier_kept"))
+        f1 = deployed_f1(rep) if same else rep.inner[figure]
         row = {"lever": name, "what": what, "f1": f1,
-               "precision": real["precision"] if same else None,
-               "recall": real["recall"] if same else None, "rows": int(m.train.shape[0]),
+               "precision": (rep.inner["verifier_precision"] if verified else real["precision"])
+               if same else None,
+               "recall": (rep.inner["verifier_recall"] if verified else real["recall"])
+               if same else None, "rows": int(m.train.shape[0]),
+               "verifier": rep.inner.get("verifier_features") if verified else None,
                "synthetic_f1": rep.inner.get("synthetic", {}).get("f1"),
                "cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - t0,
                "params": rep.params}

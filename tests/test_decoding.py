@@ -220,7 +220,7 @@ def test_verifier_features_hits_and_nested_f1() -> None:
         x = rng.normal(size=(10, N_FEATURES))
         x[:, 0] = np.where(y, 0.8, 0.1) + rng.normal(0, 0.02, 10)  # the margin separates
         rows.append((str(g), True, x, y, 6))
-    f1, th = nested_f1(rows)
+    f1, th, _, _ = nested_f1(rows)
     assert f1 == pytest.approx(2 * 1.0 * (15 / 18) / (1.0 + 15 / 18)) and th in THRESHOLDS
 
 

@@ -42,6 +42,7 @@ from edge_app.spotting.training import Recording
 from edge_app.spotting.verifier import (
     FEATURE_SETS,
     N_FEATURES,
+    NestedScore,
     columns,
     fit_verifier,
     hits,
@@ -120,8 +121,9 @@ class StreamTraining:
     the held-out group; a measurement lever only — the decoder does not relabel at run time,
     so a model trained with it is refused), whether a decoded-segment verifier is fitted
     (``verifier``: ``edge_app.spotting.verifier``, validated nested over the groups and kept
-    only if that beats the decoder without it on the real held-out recordings), the number of
-    subject groups."""
+    only if that beats the decoder without it on the real held-out recordings; with
+    ``verifier_tune`` the decoder's eagerness is tuned again on the verifier's nested F1), the
+    number of subject groups."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -143,6 +145,7 @@ class StreamTraining:
     min_confidence: bool = True
     relabel: bool = False
     verifier: bool = False
+    verifier_tune: bool = False
     n_folds: int = 5
     seed: int = 0
 
@@ -151,9 +154,11 @@ class StreamTraining:
 # validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py):
 # hnsw search scored as well as exact search there (inner F1 0.684 vs 0.653) at 1/2-1/4 of its
 # CPU per frame on those pools (less as pools grow); the exact search stays its reference
-# (tests/test_decoding.py). The verifier is fitted and kept only where it wins inside the
-# training subjects (its nested F1 against the decoder's own).
-CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw", verifier=True)
+# (tests/test_decoding.py). The verifier, with the decoder's eagerness tuned again for it, is
+# fitted and kept only where it wins inside the training subjects (its nested F1 against the
+# decoder's own).
+CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw", verifier=True,
+                        verifier_tune=True)
 
 
 @dataclass
@@ -408,14 +413,34 @@ def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderP
     return score_actions(results)[0]
 
 
+class _VerifierTuner(_Tuner):
+    """Coordinate ascent of the decoder's eagerness (``bias``, ``rate_bias``,
+    ``min_confidence``) on the verifier's nested F1: a decoder that finds more, for the
+    verifier to sort."""
+
+    EAGERNESS = ("bias", "rate_bias", "min_confidence")
+
+    def __init__(self, val: Validation, classes: Sequence[str],
+                 groups: Sequence[Sequence[str]], relabel: Relabel | None) -> None:
+        super().__init__(val, classes, relabel=relabel)
+        self.groups = groups
+        self.grid = {k: v for k, v in self.grid.items() if k in self.EAGERNESS}
+
+    def f1(self, params: DecoderParams) -> float:
+        self.evaluations += 1
+        by_set, best, _ = _verifier(self.val, self.classes, params, self.groups, self.relabel,
+                                    fit=False)
+        return by_set[best].f1
+
+
 def _verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
-              groups: Sequence[Sequence[str]], relabel: Relabel | None
-              ) -> tuple[dict[str, float], str, float, SegmentVerifier | None]:
+              groups: Sequence[Sequence[str]], relabel: Relabel | None, fit: bool = True
+              ) -> tuple[dict[str, NestedScore], str, SegmentVerifier | None]:
     """The decoded-segment verifier: the nested F1 over the real held-out streams of each of
     :data:`FEATURE_SETS` (each group's detections judged by one fitted on the other groups'
-    real and synthetic detections), the best set and its threshold, and the verifier of that
-    set fitted on every group's detections. The features are the decoder's own (what it
-    computes at run time)."""
+    real and synthetic detections, at the threshold best for it), the best set, and the
+    verifier of that set fitted on every group's detections. The features are the decoder's
+    own (what it computes at run time)."""
     group_of = {subject: k for k, g in enumerate(groups) for subject in g}
     feats: list[npt.NDArray[np.float64]] = []
     res = run_decoder(val, classes, replace(params, verifier=None), relabel, feats)
@@ -423,10 +448,9 @@ def _verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
             for (s, _), (dets, truth), x in zip(val, res, feats, strict=True)]
     actions = [c for c in classes if c != BACKGROUND]
     scores = {name: nested_f1(rows, columns(name, len(actions))) for name in FEATURE_SETS}
-    best = max(scores, key=lambda k: scores[k][0])  # the first (smallest) set on a tie
-    th = scores[best][1]
-    return ({k: round(v[0], 4) for k, v in scores.items()}, best, th,
-            fit_verifier(rows, th, actions, columns(best, len(actions))))
+    best = max(scores, key=lambda k: scores[k].f1)  # the first (smallest) set on a tie
+    return scores, best, (fit_verifier(rows, scores[best].threshold, actions,
+                                       columns(best, len(actions))) if fit else None)
 
 
 def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
@@ -602,14 +626,26 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
                                       "actions": sum(len(s.segments) for s, _ in v),
                                       "per_class": per_class_counts(res)}
         if opt.verifier and val_real and len(groups) >= 2:
-            by_set, best, th, verifier = _verifier(val, classes, params, groups, relabel)
-            f_v = by_set[best]
-            kept = verifier is not None and f_v > report.inner["real"]["f1"] + 1e-9
-            report.inner.update(f1_verifier_nested=f_v, verifier_threshold=th,
-                                verifier_features=best, verifier_by_features=by_set,
+            vparams = params
+            if opt.verifier_tune:
+                vt = _VerifierTuner(val, classes, groups, relabel)
+                vparams, _ = vt.fit(params)
+                report.inner["verifier_evaluations"] = vt.evaluations
+            by_set, best, verifier = _verifier(val, classes, vparams, groups, relabel)
+            vs = by_set[best]
+            kept = verifier is not None and vs.f1 > report.inner["real"]["f1"] + 1e-9
+            report.inner.update(f1_verifier_nested=round(vs.f1, 4),
+                                verifier_precision=round(vs.precision, 4),
+                                verifier_recall=round(vs.recall, 4),
+                                verifier_threshold=vs.threshold, verifier_features=best,
+                                verifier_by_features={k: round(x.f1, 4)
+                                                      for k, x in by_set.items()},
                                 verifier_kept=kept)
             if kept:
-                params = replace(params, verifier=verifier)
+                if vparams != params:
+                    report.inner["verifier_retuned"] = {k: getattr(vparams, k)
+                                                        for k in _VerifierTuner.EAGERNESS}
+                params = replace(vparams, verifier=verifier)
                 report.inner["real_verified"] = round(score_actions(
                     run_decoder(val_real, classes, params, relabel))[0], 4)
         if relabel is not None and val_real:
@@ -648,5 +684,5 @@ def _options_json(o: StreamTraining) -> dict[str, Any]:
             "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
             "boundary": o.boundary, "duration_model": o.duration_model,
             "refractory": o.refractory, "min_confidence": o.min_confidence,
-            "relabel": o.relabel, "verifier": o.verifier,
+            "relabel": o.relabel, "verifier": o.verifier, "verifier_tune": o.verifier_tune,
             "n_folds": o.n_folds}

@@ -183,23 +183,74 @@ def train_spotting_model(make_model: Callable[[], NBNNClassifier], samples: Sequ
     clf = LogisticRegression(C=1.0, max_iter=3000).fit(x_all, y_all)
     coef = tuple(float(v) for v in clf.coef_[0])
     intercept = float(clf.intercept_[0])
-    inner: dict[str, float] = {}
-    for th in THRESHOLDS:
-        sc = ProposalScorer(coef, intercept, th, lengths, stride_s, wait_s)
-        tp = n_det = n_gt = 0
-        for sp, x, lab, segs, times in rows:
-            dets = simulate(sp, lab, sc.probability(x), th, wait_s, times)
-            d = [(c.label, c.seq_start, c.seq_end, c.p) for c in dets]
-            tp += len(match(d, segs, 0.5))
-            n_det += len(d)
-            n_gt += len(segs)
-        pr, rc = tp / max(n_det, 1), tp / max(n_gt, 1)
-        inner[f"{th:.1f}"] = 2 * pr * rc / (pr + rc) if pr + rc else 0.0
+    sc = ProposalScorer(coef, intercept, 0.5, lengths, stride_s, wait_s)
+    probs = [sc.probability(row[1]) for row in rows]
+    inner = {f"{th:.1f}": _pooled(rows, probs, th, wait_s)[0] for th in THRESHOLDS}
     best_th = float(max(inner, key=lambda k: inner[k]))
     if progress:
         progress("final model")
     scorer = ProposalScorer(coef, intercept, best_th, lengths, stride_s, wait_s)
     return fit_model(make_model, samples, recs, fps, scorer, stream_model), inner
+
+
+Rows = list[tuple[list[tuple[int, int, int, int]], npt.NDArray[np.float64], list[str],
+                  list[tuple[str, int, int]], list[int]]]
+
+
+def _pooled(rows: Rows, probs: Sequence[npt.NDArray[np.float64]], threshold: float,
+            wait_s: float) -> tuple[float, float, float]:
+    """Pooled (F1, precision, recall) at IoU 0.5 of the online emitter over held-out
+    recordings' windows (spans, features, labels, truth, frame times) with these window
+    probabilities."""
+    tp = n_det = n_gt = 0
+    for (sp, _x, lab, segs, times), p in zip(rows, probs, strict=True):
+        dets = simulate(sp, lab, p, threshold, wait_s, times)
+        d = [(c.label, c.seq_start, c.seq_end, c.p) for c in dets]
+        tp += len(match(d, segs, 0.5))
+        n_det += len(d)
+        n_gt += len(segs)
+    pr, rc = tp / max(n_det, 1), tp / max(n_gt, 1)
+    return (2 * pr * rc / (pr + rc) if pr + rc else 0.0), pr, rc
+
+
+def nested_proposal_f1(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
+                       recs: Sequence[Recording], fps: Fps,
+                       groups: Sequence[Sequence[str]], *, stride_s: float = 0.25,
+                       wait_s: float = 1.0, progress: Callable[[str], None] | None = None
+                       ) -> dict[str, tuple[float, float, float]]:
+    """The proposal spotter validated as the decoding spotter is (``stream_training``): each
+    group of subjects' recordings streamed by a model fitted without that group, each window
+    scored by a logistic scorer fitted on the other groups' windows; per threshold, the pooled
+    (F1, precision, recall) over all the recordings."""
+    from sklearn.linear_model import LogisticRegression
+
+    lengths = window_lengths_s(mean_durations_s(samples, fps))
+    rows: Rows = []
+    group_of: list[int] = []
+    for k, g in enumerate(groups):
+        mine = [r for r in recs if r.subject in g]
+        if not mine:
+            continue
+        if progress:
+            progress(f"proposals without subjects {','.join(g)}")
+        m = fit_model(make_model, [s for s in samples if s.subject not in g],
+                      [r for r in recs if r.subject not in g], fps)
+        classes = [str(c) for c in m.classes_]
+        for r in mine:
+            spans, x, best = _windows(m, r, lengths, stride_s)
+            rows.append((spans, x, [classes[i] for i in best], r.segments,
+                         [f.t_ns for f in r.frames]))
+            group_of.append(k)
+    if len(set(group_of)) < 2:
+        raise UsageError("nested proposal validation needs recordings in two or more groups")
+    probs = []
+    for k, row in zip(group_of, rows, strict=True):
+        other = [i for i, kk in enumerate(group_of) if kk != k]
+        clf = LogisticRegression(C=1.0, max_iter=3000).fit(
+            np.vstack([rows[i][1] for i in other]),
+            np.concatenate([_hits(rows[i][0], rows[i][2], rows[i][3]) for i in other]))
+        probs.append(clf.predict_proba(row[1])[:, 1] if row[1].shape[0] else np.zeros(0))
+    return {f"{th:.1f}": _pooled(rows, probs, th, wait_s) for th in THRESHOLDS}
 
 
 def _hits(spans: Sequence[tuple[int, int, int, int]], labels: Sequence[str],

@@ -16,6 +16,7 @@ costs directly (the reference). :data:`FEATURE_SETS` are the subsets training ch
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -109,7 +110,16 @@ def fit_verifier(rows: Sequence[Row], threshold: float, actions: Sequence[str],
                         [names[c] for c in cols])
 
 
-def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> tuple[float, float]:
+class NestedScore(NamedTuple):
+    """Pooled F1@0.5 (and its precision and recall) over the real streams at the threshold."""
+
+    f1: float
+    threshold: float
+    precision: float = 0.0
+    recall: float = 0.0
+
+
+def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> NestedScore:
     """Pooled F1@0.5 over the real streams when each group's detections are kept only if the
     logistic model fitted on the other groups' detections gives them a probability ≥ the
     threshold (the best of :data:`THRESHOLDS`, chosen on these nested scores), and that
@@ -130,7 +140,7 @@ def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> tuple[f
         v = fitted[g]
         probs.append(np.ones(x.shape[0]) if v is None or x.shape[0] == 0
                      else np.array([v.probability(r) for r in x]))
-    best = (0.0, THRESHOLDS[0])
+    best = NestedScore(0.0, THRESHOLDS[0])
     for th in THRESHOLDS:
         tp = n_det = n_gt = 0
         for (_, real, _x, y, n), p in zip(rows, probs, strict=True):
@@ -142,6 +152,6 @@ def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> tuple[f
             n_gt += n
         pr, rc = tp / max(n_det, 1), tp / max(n_gt, 1)
         f = 2 * pr * rc / (pr + rc) if pr + rc else 0.0
-        if f > best[0]:
-            best = (f, th)
+        if f > best.f1:
+            best = NestedScore(f, th, pr, rc)
     return best
