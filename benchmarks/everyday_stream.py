@@ -78,7 +78,7 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
     ("no verifier", "no logistic verifier of decoded segments (the build keeps it where its "
      "nested F1 wins)", replace(STREAM, verifier=False), ""),
-    ("verifier, no re-tuning", "the verifier on the decoder as tuned without it (the build "
+    ("verifier without re-tuning", "the verifier on the decoder as tuned without it (the build "
      "tunes bias, rate bias and minimum confidence again on the verifier's nested F1)",
      replace(STREAM, verifier_tune=False), ""),
     ("no minimum confidence", "every final segment reported, whatever its margin",

@@ -141,7 +141,7 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      replace(DEFAULT, refractory=False), "real"),
     ("2 no verifier", "no logistic verifier of decoded segments (chosen: kept where its "
      "nested F1 wins)", replace(DEFAULT, verifier=False), "real"),
-    ("2 verifier, no re-tuning", "the verifier on the decoder as tuned without it",
+    ("2 verifier without re-tuning", "the verifier on the decoder as tuned without it",
      replace(DEFAULT, verifier_tune=False), "real"),
     ("2 no minimum confidence", "every final segment reported, whatever its margin",
      replace(DEFAULT, min_confidence=False), "real"),

@@ -629,7 +629,9 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
             vparams = params
             if opt.verifier_tune:
                 vt = _VerifierTuner(val, classes, groups, relabel)
-                vparams, _ = vt.fit(params)
+                # one round: a second changed nothing on the everyday build (19 against 36
+                # evaluations, the same settings) and costs evaluate-stream ~13 s
+                vparams, _ = vt.fit(params, rounds=1)
                 report.inner["verifier_evaluations"] = vt.evaluations
             by_set, best, verifier = _verifier(val, classes, vparams, groups, relabel)
             vs = by_set[best]
