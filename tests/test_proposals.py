@@ -166,3 +166,53 @@ def test_shipped_scorer_finds_an_unseen_persons_walk_with_a_short_delay(kard: Im
             for d in quiet.push(f)] + list(quiet.finish())
     assert calm == []
     assert list(ProposalSpotter(model).finish()) == []  # empty stream
+
+
+def test_nested_proposal_validation_fits_without_each_group(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """The proposal spotter validated over subject groups: each group's recordings are
+    windowed by a classifier fitted without any sample or recording of that group, and each
+    window is scored by a scorer fitted on the other groups' windows only. Windows here are
+    hand-made (the classifier and its windows are spied on, the scorer and the emitter are
+    real): per action one true window and one wrong-labelled one, told apart by feature 0 in
+    every group, so the middle threshold keeps exactly the true ones (F1 1)."""
+    import edge_app.spotting.training as tr
+    from edge_app.recognition.evaluation import Sample
+    from edge_app.spotting.proposals import N_FEATURES
+
+    fitted_without: list[set[str]] = []
+
+    class _Model:
+        classes_ = np.array(["a", "b", BACKGROUND])
+
+    def fake_fit(make: object, samples: list[Sample], recs: list[Recording], fps: object
+                 ) -> _Model:
+        fitted_without.append({s.subject for s in samples} | {r.subject for r in recs})
+        return _Model()
+
+    def fake_windows(m: _Model, rec: Recording, lengths: object, stride: object
+                     ) -> tuple[list[tuple[int, int, int, int]], np.ndarray, np.ndarray]:
+        spans, xs, best = [], [], []
+        for label, a, b in rec.segments:
+            spans += [(a * S, b * S, a, b), ((b + 2) * S, (b + 3) * S, b + 2, b + 3)]
+            x = np.zeros((2, N_FEATURES))
+            x[0, 0], x[1, 0] = 3.0, -3.0
+            xs.append(x)
+            best += [["a", "b"].index(label), 1 - ["a", "b"].index(label)]
+        return spans, np.vstack(xs), np.array(best)
+
+    monkeypatch.setattr(tr, "fit_model", fake_fit)
+    monkeypatch.setattr(tr, "_windows", fake_windows)
+    joints = np.zeros((4, 15, 3), np.float32)
+    samples = [Sample(f"{s}-{k}", lab, s, "e1", joints, fps=10.0)
+               for s in ("p1", "p2", "p3", "p4") for k, lab in enumerate("ab")]
+    frames = list(_frames(np.zeros((60, 15, 3), np.float32), 1.0, "canonical15"))
+    recs = [Recording(s, frames, [("a", 5, 10), ("b", 20, 30), ("a", 40, 45)])
+            for s in ("p1", "p2", "p3", "p4")]
+    groups = [["p1", "p3"], ["p2", "p4"]]
+    by_th = tr.nested_proposal_f1(lambda: None, samples, recs, 10.0, groups)  # type: ignore
+    assert fitted_without == [{"p2", "p4"}, {"p1", "p3"}]
+    assert set(by_th) == {"0.3", "0.4", "0.5", "0.6", "0.7", "0.8"}
+    assert by_th["0.5"] == pytest.approx((1.0, 1.0, 1.0))
+    with pytest.raises(UsageError, match="two or more groups"):
+        tr.nested_proposal_f1(lambda: None, samples, recs[:1], 10.0, groups)  # type: ignore
