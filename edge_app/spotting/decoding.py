@@ -41,12 +41,17 @@ class DecodingSpotter:
     """Frames in, final actions out (the ``push``/``finish`` contract of the other spotters).
 
     lag_s overrides the model's (seconds after an action's decoded end before it is final).
+    Constructing one builds the model's search index (about 3 s of CPU for the shipped model's
+    hnsw graphs over 37k pool rows, once per model).
     """
 
     def __init__(self, model: NBNNClassifier | StreamModel, *, lag_s: float | None = None
                  ) -> None:
         self.model = stream_model_of(model)
         self.decoder = OnlineDecoder(self.model.classes, self.model.decoder, lag_s)
+        # the search index (hnsw graphs: seconds for the shipped model's pools) is built here,
+        # at start-up, not at the first skeleton in the running loop
+        self.model.index()
         self._horizon_ns = int((self.model.features.horizon_s + 0.5) * 1e9)
         self._rows: collections.deque[tuple[int, npt.NDArray[np.float32]]] = \
             collections.deque()
