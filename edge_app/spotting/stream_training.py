@@ -152,7 +152,7 @@ class StreamTraining:
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
 # validation inside UTKinect's cross-subject training subjects (benchmarks/objects_streams.py):
-# hnsw search scored as well as exact search there (inner F1 0.684 vs 0.653) at 1/2-1/4 of its
+# hnsw search scored as well as exact search there (inner F1 0.688 vs 0.670) at 1/2-1/4 of its
 # CPU per frame on those pools (less as pools grow); the exact search stays its reference
 # (tests/test_decoding.py). The verifier, with the decoder's eagerness tuned again for it, is
 # fitted and kept only where it wins inside the training subjects (its nested F1 against the
