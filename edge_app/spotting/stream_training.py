@@ -33,6 +33,7 @@ from edge_app.recognition.stream_model import (
     SegmentVerifier,
     StreamModel,
     fit_pools,
+    verifier_feature_names,
 )
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.interface import SpottedAction
@@ -41,7 +42,6 @@ from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
 from edge_app.spotting.training import Recording
 from edge_app.spotting.verifier import (
     FEATURE_SETS,
-    N_FEATURES,
     NestedScore,
     columns,
     fit_verifier,
@@ -329,7 +329,7 @@ def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
         x: list[npt.NDArray[np.float64]] | None = [] if features is not None else None
         dets = decode(s.times_ns, s.seqs, c, classes, params, features=x)
         if features is not None and x is not None:
-            width = N_FEATURES + len(classes) - 1  # and one indicator per action
+            width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
             features.append(np.stack(x) if x else np.zeros((0, width)))
         if relabel is not None:
             dets = [relabel(s, d) for d in dets]
