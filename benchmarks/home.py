@@ -3,17 +3,17 @@ variant, with mirroring and the body frame, and ``auto``; tilted cameras; the co
 
 Imports the datasets from ../shared/datasets into a temporary folder (or reads already imported
 copies with ``--imported DIR``: DIR/kard, DIR/flo, DIR/utk, DIR/msr), works on canonical15
-skeletons (what the live app uses) and writes the ``home`` section of benchmarks/RESULTS.md and
-benchmarks/home.json.
+skeletons (what the live app uses) and writes benchmarks/home.json and, from it, the ``home``
+section of benchmarks/RESULTS.md.
 
-    python benchmarks/home.py [--imported /work/data]
+    python benchmarks/home.py [--imported /work/data] [--resume]
+    python benchmarks/home.py --render      # the section from the committed home.json only
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import tempfile
 import time
@@ -29,7 +29,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, SHARED, log, stamp, table, write_section
+from benchmarks.common import (
+    ROOT,
+    SHARED,
+    fmt_load,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.msr_action3d import import_msr_action3d
@@ -179,10 +190,11 @@ def pct(x: float) -> str:
     return f"{100 * x:.1f}"
 
 
-def markdown(res: dict[str, Any], command: str) -> str:
+def render(res: dict[str, Any]) -> str:
+    """The section from the measurements alone (what they mean is in its hand-written tail)."""
     names = [d[0] for d in DATASETS]
     lines = ["## Daily activities: variants, mirroring, body frame, `auto` "
-             "(`benchmarks/home.py`)", "", stamp(command), ""]
+             "(`benchmarks/home.py`)", "", stamp_md(res["meta"]), ""]
     lines += ["Leave-one-subject-out on every labelled segment (canonical15 joints, no object "
               "cue), pooled over the 10 folds. Shared pre-processing of "
               "`edge_app/recognition/variants.py`; `/mirror` also trains on left/right-mirrored "
@@ -194,8 +206,15 @@ def markdown(res: dict[str, Any], command: str) -> str:
                   f"{v} {pct(a)}" + (" (the same)" if abs(a - res[n]["grid"]["scores"][v]) < 1e-9
                                      else f" (table: {pct(res[n]['grid']['scores'][v])})")
                   for v, a in res[n]["check"].items()) for n in names) + ".", ""]
+    load = res["meta"]["load"]
     lines += [f"Load average of this shared machine (1/5/15 min, at the start and end of the "
-              f"run that wrote this): {res['load']}.", ""]
+              f"run that wrote this): {fmt_load(load['start'])}, {fmt_load(load['end'])}.", ""]
+    lines += targets_md(res) + per_dataset_md(res) + tilt_md(res) + cost_md(res)
+    return "\n".join(lines) + "\n" + footer(res)
+
+
+def targets_md(res: dict[str, Any]) -> list[str]:
+    names = [d[0] for d in DATASETS]
     rows = []
     for n in names:
         g, a = res[n]["grid"]["scores"], res[n]["auto"]["accuracy"]
@@ -205,11 +224,16 @@ def markdown(res: dict[str, Any], command: str) -> str:
                      f"{pct(ej)} ({'met' if a >= ej - 1e-9 else 'missed'})",
                      f"{pct(tilt)} (−{100 * (a - tilt):.2f} points: "
                      f"{'met' if a - tilt <= 0.02 + 1e-9 else 'missed'})"])
-    lines += ["Against the issue's targets (`auto` ≥ the best of the 28 single variants − 1 point, "
+    return ["Against the issue's targets (`auto` ≥ the best of the 28 single variants − 1 point, "
               "never below eigenjoints; tilted within 2 points of untilted):", "",
               table(["dataset", "auto %", "best single %", "eigenjoints %",
                      "auto, per-person tilt %"], rows), ""]
-    for n in names:
+
+
+def per_dataset_md(res: dict[str, Any]) -> list[str]:
+    """Each dataset's channels × toggles table and what `auto` chose in its folds."""
+    lines: list[str] = []
+    for n in (d[0] for d in DATASETS):
         g = res[n]["grid"]["scores"]
         rows = [[c, *[pct(g[c + t]) for t in TOGGLES]] for c in CHANNEL_SETS]
         best_single = max(g.values())
@@ -226,7 +250,12 @@ def markdown(res: dict[str, Any], command: str) -> str:
                   f"{a['wall_s']:.0f} s wall / {a['cpu_s']:.0f} s CPU for the 10 folds. "
                   "Choices: " + ", ".join(f"`{v}` ×{k}" for v, k in counts.most_common()) + ".",
                   ""]
-    lines += ["### Tilted cameras", "",
+    return lines
+
+
+def tilt_md(res: dict[str, Any]) -> list[str]:
+    names = [d[0] for d in DATASETS]
+    lines = ["### Tilted cameras", "",
               "Per person: each subject's segments seen by a camera pitched by its own angle "
               "(0/10/20/30° in turn, `geometry.tilted`), for training and test alike (the "
               "issue's setting); leave-one-subject-out as above.", ""]
@@ -248,7 +277,12 @@ def markdown(res: dict[str, Any], command: str) -> str:
             for v in TILT_VARIANTS]
     lines += [table(["variant", *[f"{n} % at {'/'.join(map(str, TILTS))}°" for n in names]],
                     rows), ""]
-    lines += ["### The cost of `auto`", "",
+    return lines
+
+
+def cost_md(res: dict[str, Any]) -> list[str]:
+    """One selection's wall and CPU time, and `best` against `auto` on MSR Action3D T3."""
+    lines = ["### The cost of `auto`", "",
               "One selection (what `edge-app train` runs) on a whole training set; the machine "
               "is shared, so wall time depends on the load (CPU time is the process's).", ""]
     lines += [table(["training set", "segments", "subjects", "candidates", "wall s", "CPU s",
@@ -267,7 +301,7 @@ def markdown(res: dict[str, Any], command: str) -> str:
               table(["variant", "AS1", "AS2", "AS3", "ALL", "mean AS1-3"], rows), "",
               "`auto` chose: " + ", ".join(f"{cs} `{m[cs]['auto_choice']}`"
                                            for cs in ("AS1", "AS2", "AS3", "ALL")) + ".", ""]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def footer(res: dict[str, Any]) -> str:
@@ -288,27 +322,31 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
     ap.add_argument("--resume", action="store_true",
                     help="keep the steps already in benchmarks/home.json")
-    ap.add_argument("--markdown-only", metavar="COMMAND",
-                    help="rewrite the section from benchmarks/home.json of the run COMMAND")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/home.json; measures nothing")
     args = ap.parse_args()
-    command = "python benchmarks/home.py" + "".join(f" {a}" for a in sys.argv[1:])
-    if args.markdown_only:
-        res = json.loads((args.out / "home.json").read_text())
-        text = markdown(res, args.markdown_only)
-        text += footer(res)
-        write_section("home", text, args.out / "RESULTS.md")
-        print(text)
-        return 0
-    warnings.simplefilter("ignore")
-    step = Steps(args.out / "home.json", args.resume)
-    t0 = time.perf_counter()
-    load0 = os.getloadavg()
+    if not args.render:
+        command = "python benchmarks/home.py" + "".join(f" {a}" for a in sys.argv[1:])
+        warnings.simplefilter("ignore")
+        load0 = load_average()
+        t0 = time.perf_counter()
+        step = Steps(args.out / "home.json", args.resume)
+        measure(step, args.imported)
+        res = {k: v for k, v in step.res.items() if k != "meta"}
+        res["total_wall_s"] = res.get("total_wall_s", 0.0) + time.perf_counter() - t0
+        save_results("home", {"meta": run_meta(command, load0), **res}, args.out)
+    print(render_section("home", render, out_dir=args.out))
+    return 0
+
+
+def measure(step: Steps, imported: Path | None) -> None:
+    """Every step of the section into ``step`` (steps it already holds are kept)."""
     with tempfile.TemporaryDirectory() as tmp:
         roots: dict[str, Path] = {}
         for name, short, fn, src in (*DATASETS, ("MSR", "msr", import_msr_action3d,
                                                  "MSRAction3D")):
-            if args.imported is not None:
-                roots[name] = args.imported / short
+            if imported is not None:
+                roots[name] = imported / short
             else:
                 roots[name] = Path(tmp) / short
                 fn(SHARED / src, roots[name], progress=False)
@@ -324,15 +362,6 @@ def main() -> int:
         step(("cost", "everyday"), lambda: cost(everything, js, "KARD + Florence3D + UTKinect"))
         log("MSR T3")
         step(("msr_t3",), lambda: msr_t3(roots["MSR"]))
-    res = step.res
-    res["load"] = ", ".join(f"{x:.1f}" for x in (*load0, *os.getloadavg()))
-    res["total_wall_s"] = res.get("total_wall_s", 0.0) + time.perf_counter() - t0
-    step.path.write_text(json.dumps(res, indent=1) + "\n")
-    text = markdown(res, command) + footer(res)
-    write_section("home", text, args.out / "RESULTS.md")
-    print(text)
-    return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -6,7 +6,8 @@ T1/T2/T3 × AS1/AS2/AS3/ALL × variants, draws the cross-subject AS2 confusion m
 leave-one-subject-out inside the training subjects, times NBNN (exact vs scikit-learn vs FLANN),
 and evaluates the shipped defaults leave-one-subject-out on Florence3D and KARD.
 
-    python benchmarks/msr_action3d.py            # writes benchmarks/RESULTS.md (+ .json, PNGs)
+    python benchmarks/msr_action3d.py            # msr_action3d.json, the PNGs, RESULTS.md
+    python benchmarks/msr_action3d.py --render   # RESULTS.md from the committed JSON only
 """
 
 from __future__ import annotations
@@ -25,7 +26,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, SHARED, log, median_time, stamp, table, write_section
+from benchmarks.common import (
+    ROOT,
+    SHARED,
+    load_average,
+    log,
+    median_time,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.msr_action3d import import_msr_action3d
@@ -171,47 +183,17 @@ def generalisation(work: Path) -> dict[str, Any]:
     return out
 
 
-def markdown(res: dict[str, Any], command: str) -> str:
+def render(res: dict[str, Any]) -> str:
+    """The section from the measurements alone (what they mean is in its hand-written tail)."""
     lines = ["## MSR Action3D: the PETRA 2017 table (`benchmarks/msr_action3d.py`)", "",
-             stamp(command), ""]
+             stamp_md(res["meta"]), ""]
     lines += ["Protocols: T1 = episode 1 trains, episodes 2-3 test; T2 = episodes 1-2 train, 3 "
               "tests; T3 = cross-subject (subjects 1,3,5,7,9 train). Native 20-joint skeletons. "
               "All variants share the pre-processing of `edge_app/recognition/variants.py` "
               "(hip-centred, torso-scaled, resampled to 20 frames, block normalisation, PCA 128, "
               f"exact NBNN). `best` = `{res['best']}` (chosen below, without test subjects).", ""]
     for subset, title in (("all", "all usable sequences"), ("cvpr12", "the standard 557 list")):
-        g = res["grid"][subset]
-        n = res["n_sequences"][subset]
-        lines += [f"### {title} ({n} sequences; grid took {res['grid_s'][subset]:.1f} s)", ""]
-        rows = []
-        for variant in MAIN_VARIANTS:
-            for test in TESTS:
-                cells = [f"{100 * g[variant][test][cs]['accuracy']:.1f}" for cs in SETS]
-                mean = np.mean([g[variant][test][cs]["accuracy"] for cs in SETS[:3]]) * 100
-                rows.append([variant, test, *cells, f"{mean:.1f}"])
-        rows += [["EigenJoints (published)", t, *[f"{v:.1f}" for v in PUBLISHED[t]], "–",
-                  f"{np.mean(PUBLISHED[t]):.1f}"] for t in TESTS]
-        lines += [table(["variant", "test", *SETS, "mean AS1-3"], rows), ""]
-        verdict = []
-        for t in TESTS:
-            for k, cs in enumerate(SETS[:3]):
-                cell = g["nf+td+co"][t][cs]
-                acc = 100 * cell["accuracy"]
-                per_seq = 100 / max(1, cell["n_test"])
-                if acc + 1e-9 >= PUBLISHED[t][k]:
-                    continue
-                within = "within one test sequence" if PUBLISHED[t][k] - acc <= per_seq + 1e-9 \
-                    else "below"
-                verdict.append(f"{t} {cs}: {acc:.1f} < {PUBLISHED[t][k]} ({within}; one "
-                               f"sequence = {per_seq:.1f} points, {cell['errors']} errors of "
-                               f"{cell['n_test']})")
-        lines += ["`nf+td+co` vs EigenJoints' published figures: " +
-                  ("at or above in all 9 cells." if not verdict else
-                   "at or above except " + "; ".join(verdict) + "."), ""]
-        b = g["best"]["T3"]
-        mean_as = np.mean([b[cs]["accuracy"] for cs in SETS[:3]]) * 100
-        lines += [f"`best` cross-subject: mean AS1-3 {mean_as:.1f}% (target ≥ 94), all 20 classes "
-                  f"{100 * b['ALL']['accuracy']:.1f}% (target ≥ 92).", ""]
+        lines += grid_md(res, subset, title)
     lines += ["Figures 2 and 3 of the paper (cross-subject AS2, all sequences): "
               "![eigenjoints](figures/msr_as2_eigenjoints.png) "
               "![nf+td+co](figures/msr_as2_nf+td+co.png)", ""]
@@ -223,28 +205,8 @@ def markdown(res: dict[str, Any], command: str) -> str:
               "classes, all sequences; the highest pooled accuracy wins (ties: the earlier, "
               "simpler candidate).", "",
               table(["candidate", "inner LOSO accuracy %"], res["selection"]), "",
-              f"Selected: `{res['best']}`" + ("" if res["best"] == V.BEST else
-                                              f" (variants.BEST says `{V.BEST}`: update it)"),
-              ""]
-    sp = res["speed"]
-    lines += ["### Speed (one 40-frame segment, 20-class cross-subject training set)", ""]
-    rows = []
-    for v in ("nf+td+co", "best"):
-        s = sp[v]
-        rows.append([v, s["train_rows"], s["dims"], f"{s['exact_ms']:.3f}",
-                     f"{s['sklearn_ms']:.2f}", f"{s['ratio_sklearn_over_exact']:.1f}×",
-                     f"{s['flann_ms']:.2f}", f"{100 * s['acc_exact']:.1f}",
-                     f"{100 * s['acc_flann']:.1f}"])
-    lines += [table(["variant", "train rows", "dims", "exact ms", "sklearn NN ms",
-                     "sklearn/exact", "FLANN ms", "acc exact %", "acc FLANN %"], rows), ""]
-    lines += ["Search alone for one 20-frame query as the training set grows (real descriptors "
-              "replicated with noise; FLANN 4 trees, 128 checks):", ""]
-    lines += [table(["train rows", "exact ms", "FLANN ms", "FLANN = exact NN"],
-                    [[c["train_rows"], f"{c['exact_ms']:.2f}", f"{c['flann_ms']:.2f}",
-                      f"{100 * c['flann_exact_match']:.0f}%"] for c in sp["crossover"]]), ""]
-    lines += [f"Rule used by the app (`edge_app.recognition.search.choose_search`): exact below "
-              f"{res['flann_threshold']} training rows, FLANN above (the measured crossover).",
-              ""]
+              f"Selected: `{res['best']}`", ""]
+    lines += speed_md(res["speed"])
     ge = res["generalisation"]
     lines += ["### Generalisation: shipped defaults, unchanged, leave-one-subject-out", "",
               "canonical15 joints (what the live app uses), every sequence, pooled over folds.",
@@ -256,22 +218,52 @@ def markdown(res: dict[str, Any], command: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--src", type=Path, default=SHARED / "MSRAction3D")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
-    ap.add_argument("--skip-generalisation", action="store_true")
-    args = ap.parse_args()
-    command = "python benchmarks/msr_action3d.py" + " ".join(sys.argv[1:])
-    warnings.simplefilter("ignore")
+def grid_md(res: dict[str, Any], subset: str, title: str) -> list[str]:
+    """One subset's T1/T2/T3 × action-set table, the published EigenJoints rows below."""
+    g = res["grid"][subset]
+    lines = [f"### {title} ({res['n_sequences'][subset]} sequences; grid took "
+             f"{res['grid_s'][subset]:.1f} s)", ""]
+    rows = []
+    for variant in MAIN_VARIANTS:
+        for test in TESTS:
+            cells = [f"{100 * g[variant][test][cs]['accuracy']:.1f}" for cs in SETS]
+            mean = np.mean([g[variant][test][cs]["accuracy"] for cs in SETS[:3]]) * 100
+            rows.append([variant, test, *cells, f"{mean:.1f}"])
+    rows += [["EigenJoints (published)", t, *[f"{v:.1f}" for v in PUBLISHED[t]], "–",
+              f"{np.mean(PUBLISHED[t]):.1f}"] for t in TESTS]
+    return [*lines, table(["variant", "test", *SETS, "mean AS1-3"], rows), ""]
+
+
+def speed_md(sp: dict[str, Any]) -> list[str]:
+    rows = []
+    for v in ("nf+td+co", "best"):
+        s = sp[v]
+        rows.append([v, s["train_rows"], s["dims"], f"{s['exact_ms']:.3f}",
+                     f"{s['sklearn_ms']:.2f}", f"{s['ratio_sklearn_over_exact']:.1f}×",
+                     f"{s['flann_ms']:.2f}", f"{100 * s['acc_exact']:.1f}",
+                     f"{100 * s['acc_flann']:.1f}"])
+    return ["### Speed (one 40-frame segment, 20-class cross-subject training set)", "",
+            table(["variant", "train rows", "dims", "exact ms", "sklearn NN ms",
+                   "sklearn/exact", "FLANN ms", "acc exact %", "acc FLANN %"], rows), "",
+            "Search alone for one 20-frame query as the training set grows (real descriptors "
+            "replicated with noise; FLANN 4 trees, 128 checks):", "",
+            table(["train rows", "exact ms", "FLANN ms", "FLANN = exact NN"],
+                  [[c["train_rows"], f"{c['exact_ms']:.2f}", f"{c['flann_ms']:.2f}",
+                    f"{100 * c['flann_exact_match']:.0f}%"] for c in sp["crossover"]]), ""]
+
+
+def measure(src: Path, figs: Path, skip_generalisation: bool) -> dict[str, Any]:
+    """Every figure of the section (and the confusion-matrix PNGs in ``figs``)."""
     res: dict[str, Any] = {"grid": {}, "grid_s": {}, "n_sequences": {}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         for subset in ("all", "cvpr12"):
-            import_msr_action3d(args.src, work / subset, progress=False, subset=subset)
+            import_msr_action3d(src, work / subset, progress=False, subset=subset)
         samples_all, js, _ = load_training_samples([work / "all"], "native")
         log("selecting best (inner LOSO on training subjects)")
         best, rows = select_best(samples_all, js)
+        if best != V.BEST:
+            log(f"the selection chose `{best}`, variants.BEST says `{V.BEST}`: update it")
         V.VARIANTS["best"] = V.BEST_CANDIDATES[best]
         res["best"], res["selection"] = best, rows
         for subset in ("all", "cvpr12"):
@@ -279,7 +271,6 @@ def main() -> int:
             res["n_sequences"][subset] = len(samples)
             log(f"grid on {subset} ({len(samples)} sequences)")
             res["grid"][subset], res["grid_s"][subset] = grid(samples, js)
-        figs = args.out / "figures"
         res["draw_x"] = {}
         for v in ("eigenjoints", "nf+td+co"):
             cell = res["grid"]["all"][v]["T3"]["AS2"]
@@ -293,19 +284,32 @@ def main() -> int:
         from edge_app.recognition.search import FLANN_MIN_ROWS
 
         res["flann_threshold"] = FLANN_MIN_ROWS
-        res["generalisation"] = {} if args.skip_generalisation else generalisation(work)
-    slim = json.loads(json.dumps(res))
-    for subset in slim["grid"].values():
-        for v in subset.values():
+        res["generalisation"] = {} if skip_generalisation else generalisation(work)
+    slim: dict[str, Any] = json.loads(json.dumps(res))
+    for sub in slim["grid"].values():
+        for v in sub.values():
             for t in v.values():
                 for cell in t.values():
                     cell.pop("labels")
-    (args.out / "msr_action3d.json").write_text(json.dumps(slim, indent=1) + "\n")
-    text = markdown(res, command)
-    write_section("msr_action3d", text, args.out / "RESULTS.md")
-    print(text)
-    return 0
+    return slim
 
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--src", type=Path, default=SHARED / "MSRAction3D")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    ap.add_argument("--skip-generalisation", action="store_true")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/msr_action3d.json; measures nothing")
+    args = ap.parse_args()
+    if not args.render:
+        command = " ".join(["python benchmarks/msr_action3d.py", *sys.argv[1:]])
+        warnings.simplefilter("ignore")
+        load0 = load_average()
+        res = measure(args.src, args.out / "figures", args.skip_generalisation)
+        save_results("msr_action3d", {"meta": run_meta(command, load0), **res}, args.out)
+    print(render_section("msr_action3d", render, out_dir=args.out))
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -8,14 +8,14 @@ temporary folder, then evaluates every variant of ``--variants``:
   UTKinect → NW-UCLA and NW-UCLA → UTKinect, next to each dataset's own cross-subject figure on
   the same shared actions (what the issue's target compares).
 
-    python benchmarks/nw_ucla.py                       # writes benchmarks/RESULTS.md (+ .json)
+    python benchmarks/nw_ucla.py                       # writes benchmarks/nw_ucla.json, RESULTS.md
+    python benchmarks/nw_ucla.py --render              # RESULTS.md from the committed JSON only
     python benchmarks/nw_ucla.py --variants best auto  # any variant edge-app evaluate knows
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -26,7 +26,17 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, SHARED, log, stamp, table, write_section
+from benchmarks.common import (
+    ROOT,
+    SHARED,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 from edge_app.datasets.label_map import shared_action
 from edge_app.datasets.nw_ucla import import_nw_ucla
 from edge_app.datasets.utkinect import import_utkinect
@@ -127,11 +137,11 @@ def recall(c: dict[str, Any]) -> dict[str, float | None]:
     return out
 
 
-def markdown(res: dict[str, Any], command: str) -> str:
-    variants = res["variants"]
+def render(res: dict[str, Any]) -> str:
+    """The section from the measurements alone (what they mean is in its hand-written tail)."""
     imp = res["import"]
     lines = ["## NW-UCLA: cross-view, cross-subject, cross-dataset (`benchmarks/nw_ucla.py`)", "",
-             stamp(command), ""]
+             stamp_md(res["meta"]), ""]
     lines += [f"Data: `edge-app dataset import --format nw-ucla` of the shared archive: "
               f"{imp['sequences']} clips ({imp['frames']} frames) of 10 actions, 10 subjects, "
               f"views {imp['per_view']}. The importer drops {imp['copies']} view-3 clips of "
@@ -141,50 +151,49 @@ def markdown(res: dict[str, Any], command: str) -> str:
               "`edge_app/recognition/variants.py` (hip-centred, torso-scaled, resampled to 20 "
               "frames, block normalisation, PCA 128, exact NBNN). Cross-view: views 1, 2 "
               "train, view 3 tests; cross-subject: subjects 1, 3, 5, 7, 9 train, all views.", ""]
-    rows = []
-    w = res["within"]
-    for v in variants:
-        rows.append([v, *[f"{100 * w[j][v][p]['accuracy']:.1f}"
-                          for p in ("cross-view", "cross-subject") for j in JOINT_SETS]])
+    lines += within_md(res) + across_md(res)
+    lines += [f"Run time: {res['seconds']:.0f} s in all (imports {res['import_s']:.0f} s).", ""]
+    return "\n".join(lines) + "\n"
+
+
+def within_md(res: dict[str, Any]) -> list[str]:
+    """Cross-view and cross-subject accuracy per variant, auto's choices, per-class recall."""
+    variants, w = res["variants"], res["within"]
+    rows = [[v, *[f"{100 * w[j][v][p]['accuracy']:.1f}"
+                  for p in ("cross-view", "cross-subject") for j in JOINT_SETS]]
+            for v in variants]
     cv = w["native"][variants[0]]["cross-view"]
     cs = w["native"][variants[0]]["cross-subject"]
-    lines += [table(["variant", "cross-view, 20 joints %", "cross-view, canonical15 %",
-                     "cross-subject, 20 joints %", "cross-subject, canonical15 %"], rows), "",
-              f"Test samples: cross-view {cv['n_test']} (training {cv['n_train']}), "
-              f"cross-subject {cs['n_test']} (training {cs['n_train']}).", ""]
-    best_cv = max(variants, key=lambda v: w["native"][v]["cross-view"]["accuracy"])
-    acc = w["native"][best_cv]["cross-view"]["accuracy"]
-    n = cv["n_test"]
-    leaked = (acc * n + imp["copies"]) / (n + imp["copies"])
-    target = ("`auto` is not among the variants run" if "auto" not in variants else
-              f"`auto` {100 * w['native']['auto']['cross-view']['accuracy']:.1f}%")
+    lines = [table(["variant", "cross-view, 20 joints %", "cross-view, canonical15 %",
+                    "cross-subject, 20 joints %", "cross-subject, canonical15 %"], rows), "",
+             f"Test samples: cross-view {cv['n_test']} (training {cv['n_train']}), "
+             f"cross-subject {cs['n_test']} (training {cs['n_train']}).", ""]
     if "auto" in variants:
         lines += ["`auto` chose (inner folds: leave-one-view-out over views 1, 2 for "
                   "cross-view, leave-one-subject-out for the others): " + "; ".join(
                       f"{p}, {j}: `{', '.join(w[j]['auto'][p].get('chosen', []))}`"
                       for j in JOINT_SETS for p in ("cross-view", "cross-subject")), ""]
-    lines += [f"Target: cross-view ≥ 85 % with `auto` — {target}; the best variant run here "
-              f"(`{best_cv}`) reaches {100 * acc:.1f}%. (Had the {imp['copies']} copied clips been "
-              "kept in the test, each would be recognised exactly — its twin is in training, "
-              f"NBNN distance 0 — and the same run would read {100 * leaked:.1f}%, computed, "
-              "not run.)", ""]
-    classes = list(w["native"][variants[0]]["cross-view"]["labels"])
+    classes = list(cv["labels"])
     per = {v: recall(w["native"][v]["cross-view"]) for v in variants}
-    lines += ["Cross-view, 20 joints: fraction of each class's view-3 clips recognised", "",
-              table(["class", *variants],
-                    [[c, *[("–" if per[v][c] is None else f"{per[v][c]:.2f}")
-                           for v in variants]] for c in classes]), ""]
-    a = res["across"]
+    return [*lines, "Cross-view, 20 joints: fraction of each class's view-3 clips recognised", "",
+            table(["class", *variants],
+                  [[c, *[("–" if per[v][c] is None else f"{per[v][c]:.2f}")
+                         for v in variants]] for c in classes]), ""]
+
+
+def across_md(res: dict[str, Any]) -> list[str]:
+    """UTKinect ↔ NW-UCLA on the shared actions, both ways, against each one's own figure."""
+    variants, a = res["variants"], res["across"]
     sh = a["utk_to_nw"]["shared"]
-    lines += ["### UTKinect ↔ NW-UCLA on the shared actions (canonical15)", "",
-              f"Shared actions ({len(sh['shared_classes'])}): " + "; ".join(
-                  f"`{c}` = " + " / ".join(
-                      f"{d} {', '.join(k for k, x in m.items() if x == c)}"
-                      for d, m in sh["label_map"].items() if c in m.values())
-                  for c in sh["shared_classes"]) + ". Cross-dataset: every labelled action of "
-              "one dataset in those classes trains, every one of the other tests. The own "
-              "cross-subject figure is the test dataset alone on the same classes (odd "
-              "subjects train).", ""]
+    lines = ["### UTKinect ↔ NW-UCLA on the shared actions (canonical15)", "",
+             f"Shared actions ({len(sh['shared_classes'])}): " + "; ".join(
+                 f"`{c}` = " + " / ".join(
+                     f"{d} {', '.join(k for k, x in m.items() if x == c)}"
+                     for d, m in sh["label_map"].items() if c in m.values())
+                 for c in sh["shared_classes"]) + ". Cross-dataset: every labelled action of "
+             "one dataset in those classes trains, every one of the other tests. The own "
+             "cross-subject figure is the test dataset alone on the same classes (odd "
+             "subjects train).", ""]
     rows = []
     for v in variants:
         u, nwd = a["utk_to_nw"]["variants"][v], a["nw_to_utk"]["variants"][v]
@@ -196,44 +205,25 @@ def markdown(res: dict[str, Any], command: str) -> str:
                      f"{100 * nwd['own_cross_subject']['accuracy']:.1f}"])
     u0 = a["utk_to_nw"]["variants"][variants[0]]
     n0 = a["nw_to_utk"]["variants"][variants[0]]
-    lines += [table(["variant", "UTKinect → NW-UCLA %", "NW-UCLA own cross-subject %",
-                     "gap (points)", "within 10", "NW-UCLA → UTKinect %",
-                     "UTKinect own cross-subject %"], rows), "",
-              f"Samples: UTKinect → NW-UCLA trains on {u0['cross_dataset']['n_train']}, tests "
-              f"{u0['cross_dataset']['n_test']} (NW-UCLA own: {u0['own_cross_subject']['n_train']}"
-              f" / {u0['own_cross_subject']['n_test']}); NW-UCLA → UTKinect trains on "
-              f"{n0['cross_dataset']['n_train']}, tests {n0['cross_dataset']['n_test']} "
-              f"(UTKinect own: {n0['own_cross_subject']['n_train']} / "
-              f"{n0['own_cross_subject']['n_test']}).", ""]
-    lines += ["Frame rates: UTKinect's stored skeletons are about 7.5 fps (every 4th Kinect "
-              "frame on average, dataset.json), NW-UCLA's are nominally 30 fps (the files give "
-              "none). Every variant resamples each segment to 20 frames evenly in time and TD "
-              "is per-joint relative progress, so the descriptors do not depend on the frame "
-              "rate; no extra resampling is done.", ""]
-    lines += [f"Run time: {res['seconds']:.0f} s in all (imports {res['import_s']:.0f} s).", ""]
-    return "\n".join(lines) + "\n"
+    return [*lines, table(["variant", "UTKinect → NW-UCLA %", "NW-UCLA own cross-subject %",
+                           "gap (points)", "within 10", "NW-UCLA → UTKinect %",
+                           "UTKinect own cross-subject %"], rows), "",
+            f"Samples: UTKinect → NW-UCLA trains on {u0['cross_dataset']['n_train']}, tests "
+            f"{u0['cross_dataset']['n_test']} (NW-UCLA own: {u0['own_cross_subject']['n_train']}"
+            f" / {u0['own_cross_subject']['n_test']}); NW-UCLA → UTKinect trains on "
+            f"{n0['cross_dataset']['n_train']}, tests {n0['cross_dataset']['n_test']} "
+            f"(UTKinect own: {n0['own_cross_subject']['n_train']} / "
+            f"{n0['own_cross_subject']['n_test']}).", ""]
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    ap.add_argument("--src", type=Path, default=SHARED / "NW-UCLA" / "nw_ucla_skeletons.tar.xz")
-    ap.add_argument("--utk", type=Path, default=SHARED / "UTKinect-Action3D")
-    ap.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), metavar="NAME",
-                    help="variants to evaluate (any name edge-app evaluate --variant takes; "
-                         f"default {' '.join(DEFAULT_VARIANTS)})")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
-    args = ap.parse_args()
-    for v in args.variants:
-        if v != V.AUTO:
-            V.variant_config(v)  # unknown names fail before any work
-    command = " ".join(["python benchmarks/nw_ucla.py", *sys.argv[1:]])
-    warnings.simplefilter("ignore")
+def measure(src: Path, utk_src: Path, variants: list[str]) -> dict[str, Any]:
+    """Import both datasets into a temporary folder and run every evaluation of the section."""
     t_start = time.perf_counter()
-    res: dict[str, Any] = {"variants": args.variants}
+    res: dict[str, Any] = {"variants": variants}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        report = import_nw_ucla(args.src, work / "nw", progress=False)
-        import_utkinect(args.utk, work / "utk", progress=False)
+        report = import_nw_ucla(src, work / "nw", progress=False)
+        import_utkinect(utk_src, work / "utk", progress=False)
         from drivers.skeleton_dataset import load
 
         ds = load(work / "nw")
@@ -247,16 +237,35 @@ def main() -> int:
                          "report": report.lines}
         res["import_s"] = time.perf_counter() - t_start
         log("NW-UCLA cross-view and cross-subject")
-        res["within"] = within(work / "nw", args.variants)
+        res["within"] = within(work / "nw", variants)
         log("UTKinect <-> NW-UCLA")
-        res["across"] = across(work / "nw", work / "utk", args.variants)
+        res["across"] = across(work / "nw", work / "utk", variants)
     res["seconds"] = time.perf_counter() - t_start
-    (args.out / "nw_ucla.json").write_text(json.dumps(res, indent=1) + "\n")
-    text = markdown(res, command)
-    write_section("nw_ucla", text, args.out / "RESULTS.md")
-    print(text)
-    return 0
+    return res
 
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--src", type=Path, default=SHARED / "NW-UCLA" / "nw_ucla_skeletons.tar.xz")
+    ap.add_argument("--utk", type=Path, default=SHARED / "UTKinect-Action3D")
+    ap.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), metavar="NAME",
+                    help="variants to evaluate (any name edge-app evaluate --variant takes; "
+                         f"default {' '.join(DEFAULT_VARIANTS)})")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/nw_ucla.json; measures nothing")
+    args = ap.parse_args()
+    if not args.render:
+        for v in args.variants:
+            if v != V.AUTO:
+                V.variant_config(v)  # unknown names fail before any work
+        command = " ".join(["python benchmarks/nw_ucla.py", *sys.argv[1:]])
+        warnings.simplefilter("ignore")
+        load0 = load_average()
+        res = measure(args.src, args.utk, args.variants)
+        save_results("nw_ucla", {"meta": run_meta(command, load0), **res}, args.out)
+    print(render_section("nw_ucla", render, out_dir=args.out))
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())
