@@ -18,8 +18,14 @@
 6. Memory: the shipped sample looped as fast as possible in a subprocess (`edge-app --replay
    --loop`), RSS sampled from /proc for --rss-s wall seconds (3600: an hour).
 
+The figures go to benchmarks/runtime.json (with the command, machine, date, commit and load)
+and the "runtime" section is rendered from that file alone; ``--render`` re-renders it from the
+committed JSON without measuring. What the figures mean is written by hand in the section's
+KEEP text; a new run puts the realtime table it replaces at the head of that text.
+
     .venv/bin/python benchmarks/runtime.py [--seconds 20] [--rss-s 3600] [--repeat 3]
         [--before-tree DIR] [--no-budget-ab] [--no-profile] [--only-realtime] [--no-write]
+    .venv/bin/python benchmarks/runtime.py --render
 """
 
 from __future__ import annotations
@@ -41,7 +47,20 @@ import numpy.typing as npt
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, log, stamp, table, write_section
+from benchmarks.common import (
+    BENCH,
+    ROOT,
+    fmt_load,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    split_section,
+    stamp_md,
+    table,
+    write_section,
+)
 
 
 def make_capture(path: Path, seconds: float, fps: float = 30.0,
@@ -268,7 +287,7 @@ def stage_rows(s: dict[str, Any]) -> list[list[object]]:
 # --- pose keypoints reused while still: the accuracy cost ----------------------------------
 
 def still_rows(astronaut: Path, sample: Path, change: float, max_age_s: float
-               ) -> list[list[object]]:
+               ) -> list[dict[str, Any]]:
     """The tracker with keypoints reused while still (``change``, ``max_age_s``) against the
     same tracker running the model on every frame, on the benchmark's astronaut capture (no
     ground truth: their 2D keypoints and 3D joints compared) and on the shipped sample with its
@@ -278,7 +297,7 @@ def still_rows(astronaut: Path, sample: Path, change: float, max_age_s: float
     from drivers.replay import CaptureReader
     from edge_app.pose import PoseEstimator2D, SkeletonTracker, StillOptions
 
-    rows: list[list[object]] = []
+    rows: list[dict[str, Any]] = []
     for name, path in (("astronaut (benchmark capture)", astronaut),
                        ("shipped sample (drink)", sample)):
         every = SkeletonTracker(PoseEstimator2D(threads=1).load())
@@ -315,13 +334,25 @@ def still_rows(astronaut: Path, sample: Path, change: float, max_age_s: float
                     okt = np.isfinite(est).all(axis=1) & np.isfinite(truth).all(axis=1)
                     gt[key] += (1e3 * np.linalg.norm(est[okt] - truth[okt], axis=1)).tolist()
         n = still.model_runs + still.reused
-        vs_truth = (f"{np.mean(gt['every']):.0f} / {np.mean(gt['still']):.0f}"
-                    if gt["every"] else "– (no recorded skeleton)")
-        rows.append([name, n, f"{still.model_runs} ({100 * still.model_runs / max(n, 1):.0f} %)",
-                     f"{np.percentile(jump, 95):.1f}",
-                     f"{np.mean(px):.2f} / {np.percentile(px, 95):.2f}",
-                     f"{np.mean(mm):.1f} / {np.percentile(mm, 95):.1f}", vs_truth, differ])
+        rows.append({"capture": name, "frames": n, "model_runs": still.model_runs,
+                     "jump_p95_px": float(np.percentile(jump, 95)),
+                     "px_mean": float(np.mean(px)), "px_p95": float(np.percentile(px, 95)),
+                     "mm_mean": float(np.mean(mm)), "mm_p95": float(np.percentile(mm, 95)),
+                     "truth_mm": ({k: float(np.mean(v)) for k, v in gt.items()}
+                                  if gt["every"] else None),
+                     "found_by_one_only": differ})
     return rows
+
+
+def still_table(rows: list[dict[str, Any]]) -> list[list[object]]:
+    """The rows of :func:`still_rows` as table cells."""
+    return [[r["capture"], r["frames"],
+             f"{r['model_runs']} ({100 * r['model_runs'] / max(r['frames'], 1):.0f} %)",
+             f"{r['jump_p95_px']:.1f}", f"{r['px_mean']:.2f} / {r['px_p95']:.2f}",
+             f"{r['mm_mean']:.1f} / {r['mm_p95']:.1f}",
+             (f"{r['truth_mm']['every']:.0f} / {r['truth_mm']['still']:.0f}"
+              if r["truth_mm"] else "– (no recorded skeleton)"), r["found_by_one_only"]]
+            for r in rows]
 
 
 # --- the profile --------------------------------------------------------------------------------
@@ -371,21 +402,20 @@ def profile_summary(raw: Path, threads_cores: dict[str, float], top: int = 6
     return rows
 
 
-def previous_rows(path: Path = ROOT / "benchmarks" / "RESULTS.md") -> str:
-    """The realtime table of the runtime section as it stands, with its stamp, followed by the
-    rows it kept itself: what this run replaces, kept beside it (oldest last)."""
-    if not path.is_file() or "<!-- BEGIN runtime -->" not in path.read_text():
+def previous_run(path: Path) -> str:
+    """The stamp and realtime table of the runtime section as it stands, under a heading: what a
+    new run replaces, put at the head of the section's hand-written tail so no figure is lost."""
+    try:
+        current, _ = split_section("runtime", path.read_text() if path.is_file() else "")
+    except KeyError:
         return ""
-    text = path.read_text().split("<!-- BEGIN runtime -->", 1)[1].split("<!-- END runtime -->")[0]
-    head = "#### Kept from the run before this one (as it was committed)"
-    current, _, kept = text.partition(head)
-    kept = kept.split("\n### ", 1)[0].strip()  # up to the section's next part
     stamp_lines = [ln for ln in current.splitlines() if ln.startswith(("- command", "- date",
                                                                          "- commit", "- load"))]
     tables = [b for b in current.split("\n\n") if b.startswith(("| queue", "| variant"))]
     if not tables:
-        return kept
-    return "\n".join(stamp_lines) + "\n\n" + tables[0] + ("\n\n" + kept if kept else "")
+        return ""
+    return "\n".join(["#### Kept from the run before this one (as it was committed)", "",
+                      *stamp_lines, "", tables[0]])
 
 
 def plot_rss(samples: list[tuple[float, float]], stream_s: float, out: Path) -> None:
@@ -488,69 +518,6 @@ def standalone_cpu(capture: Path, reps: int = 30) -> dict[str, float]:
     return out
 
 
-def _median(runs: list[tuple[str, dict[str, Any]]], name: str, f: Any) -> float | None:
-    vals = [v for v in (f(r) for n, r in runs if n == name) if isinstance(v, int | float)]
-    return float(np.median(vals)) if vals else None
-
-
-def findings(runs: list[tuple[str, dict[str, Any]]], alone: dict[str, float]) -> list[str]:
-    """What the medians of the variants say, in sentences (computed from this run)."""
-    def med(name: str, f: Any) -> float | None:
-        return _median(runs, name, f)
-
-    def cores(name: str, thread: str) -> float | None:  # a thread's CPU cores
-        return med(name, lambda r: r["threads_cores"].get(thread, 0.0))
-
-    out = []
-    names = {n for n, _ in runs}
-    cpf = {n: med(n, lambda r: r["cpu_ms_per_frame"]) for n in names}
-    if "before" in names and cpf["before"] and cpf["after"]:
-        threads = ("processing", "detection", "recognition", "capture")
-        split = ", ".join(f"{t} {cores('before', t):.2f} → {cores('after', t):.2f}"
-                          for t in threads if cores("before", t) is not None)
-        fps = {n: med(n, lambda r: r["fps"]) for n in ("before", "after")}
-        out.append(f"- CPU per processed frame: {cpf['before']:.1f} ms before, "
-                   f"{cpf['after']:.1f} ms after ({cpf['after'] / cpf['before']:.2f}×); at 30 "
-                   f"fps that is {30 * cpf['before'] / 1e3:.2f} → {30 * cpf['after'] / 1e3:.2f} "
-                   "CPU cores (the CPU-cores column is lower where frames were dropped: a "
-                   f"starved run processes fewer frames; median fps {fps['before']:.1f} → "
-                   f"{fps['after']:.1f}). Per thread, CPU cores before → after: {split} "
-                   "(capture decodes every captured frame, dropped or not).")
-    tw = med("after", lambda r: r["stages"].get("tracking", {}).get("mean_ms"))
-    tc = med("after", lambda r: r["stage_cpu"].get("tracking", {}).get("mean_ms"))
-    ec = med("after, MoveNet on every frame",
-             lambda r: r["stage_cpu"].get("tracking", {}).get("mean_ms"))
-    if tw and tc:
-        out.append(f"- Tracking in the loop: {tw:.1f} ms wall but {tc:.1f} ms CPU per frame "
-                   "(keypoints reused while still)"
-                   + (f", {ec:.1f} ms CPU with MoveNet on every frame" if ec else "")
-                   + f"; MoveNet alone, outside the loop, in this run: {alone['pose']:.1f} ms "
-                   "CPU. The wall time above the CPU time is time the processing thread waited "
-                   "for a core (or the GIL) on this shared machine.")
-    dw = med("after", lambda r: r["stage_info"].get("detection", {}).get("infer_mean_ms"))
-    dc = med("after", lambda r: r["stage_info"].get("detection", {}).get("cpu_mean_ms"))
-    db = med("before", lambda r: r["stage_info"].get("detection", {}).get("infer_mean_ms"))
-    if dw and dc:
-        out.append(f"- Detector per hand crop in the loop: {dc:.1f} ms CPU ({dw:.1f} ms wall"
-                   + (f"; {db:.1f} ms wall before, at 416" if db else "")
-                   + f"); alone, on a 256 px crop at its 256 input: {alone['detector']:.1f} ms "
-                   "CPU.")
-    for name, what in (("after, OpenCV pool at its default", "OpenCV's pool at its default"),
-                       ("after, every pool at 2 threads", "every pool at 2 threads")):
-        this, base = cpf.get(name), cpf["after"]
-        if this and base:
-            dropped = med(name, lambda r: 100 * (r["drop_ratio"] or 0))
-            base_drop = med("after", lambda r: 100 * (r["drop_ratio"] or 0))
-            blas = med(name, lambda r: r["threads_cores"].get("OpenBLAS pool", 0.0))
-            out.append(f"- Thread budget A/B, {what}: {this:.1f} ms CPU per frame vs "
-                       f"{base:.1f} with the budget ({this / base:.2f}×), "
-                       f"median drops {dropped or 0:.1f} % vs {base_drop or 0:.1f} %"
-                       + (f"; OpenBLAS's idle pool threads alone burn {blas:.2f} cores "
-                          "(they spin waiting for work)" if blas and blas >= 0.01 else "")
-                       + ".")
-    return out
-
-
 def side_by_side(a: dict[str, Any] | None, b: dict[str, Any]) -> list[list[object]]:
     rows = []
     for name, v in b["stages"].items():
@@ -558,6 +525,289 @@ def side_by_side(a: dict[str, Any] | None, b: dict[str, Any]) -> list[list[objec
         rows.append([name, old.get("mean_ms", "–"), old.get("p95_ms", "–"), v["mean_ms"],
                      v["p95_ms"], b["stage_cpu"].get(name, {}).get("mean_ms", "–")])
     return rows
+
+
+# --- measuring ----------------------------------------------------------------------------------
+
+PERCEPTION = {"tracking": {"enabled": "on"}, "detection": {"enabled": "on", "rate_hz": 10.0}}
+# what the render reads of a run's summary (the rest stays out of runtime.json)
+RUN_KEYS = ("frames", "captured", "dropped", "drop_ratio", "fps", "cpu_cores", "cpu_ms_per_frame",
+            "threads_cores", "stages", "stage_cpu", "stream_s", "realtime_ratio",
+            "loop_latency_s", "event_latency_s", "load_1min", "exit_status")
+
+
+def slim(r: dict[str, Any]) -> dict[str, Any]:
+    """A run's summary as runtime.json keeps it: what the section shows."""
+    out = {k: r[k] for k in RUN_KEYS if k in r}
+    out["stage_info"] = {"detection": r.get("stage_info", {}).get("detection", {})}
+    return out
+
+
+def variants_for(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The realtime variants: the checkout before (if given), this tree's defaults and its A/Bs."""
+    variants: dict[str, dict[str, Any]] = {}
+    if args.before_tree:
+        variants["before"] = {"tree": str(args.before_tree.resolve())}
+    variants["after"] = {}
+    variants["after, MoveNet on every frame"] = {"extra": {"tracking": {
+        "enabled": "on", "still_change": 0.0}}}
+    variants["after, detection idle at 3 Hz"] = {"extra": {"detection": {
+        "enabled": "on", "rate_hz": 10.0, "idle_rate_hz": 3.0}}}
+    if not args.no_budget_ab:
+        variants["after, OpenCV pool at its default"] = {"opencv_untouched": True}
+        variants["after, every pool at 2 threads"] = {"extra": {"threads": {
+            "cores": 8, "pose": 2, "detector": 2, "blas": 2, "opencv": 2}}}
+    return variants
+
+
+def measure_realtime(variants: dict[str, dict[str, Any]], caps: dict[bool, Path], repeat: int
+                     ) -> list[list[Any]]:
+    """``repeat`` rounds of every variant, interleaved so a busy minute hits them alike; each
+    run a fresh process (``caps[True]``: the JSON capture the checkout before reads)."""
+    runs: list[list[Any]] = []
+    for rep in range(repeat):
+        for name, v in variants.items():
+            r = child_run({"uri": f"replay:{caps[bool(v.get('tree'))]}", "realtime": True,
+                           "extra": {**PERCEPTION, **v.get("extra", {})}, "tree": v.get("tree"),
+                           "opencv_untouched": v.get("opencv_untouched", False)})
+            runs.append([name, slim(r)])
+            log(f"realtime {rep + 1}/{repeat}, {name}: {r['fps']} fps, dropped "
+                f"{r['dropped']}/{r['captured']}, {r['cpu_cores']} cores "
+                f"({fmt_threads(r['threads_cores'])}), load {r['load_1min']}")
+    return runs
+
+
+def measure_profiles(variants: dict[str, dict[str, Any]], caps: dict[bool, Path], tmp: Path
+                     ) -> list[dict[str, Any]]:
+    """One realtime run per tree under py-spy, summarised per thread."""
+    out = []
+    for name in [n for n in ("before", "after") if n in variants]:
+        raw = tmp / f"profile-{name}.txt"
+        tree = variants[name].get("tree")
+        r = child_run({"uri": f"replay:{caps[bool(tree)]}", "realtime": True,
+                       "extra": PERCEPTION, "tree": tree, "profile": str(raw)})
+        out.append({"name": name, "cpu_cores": r["cpu_cores"], "fps": r["fps"],
+                    "load_1min": r["load_1min"],
+                    "rows": profile_summary(raw, r["threads_cores"])})
+        log(f"profile {name}: done")
+    return out
+
+
+def measure_rest(args: argparse.Namespace, variants: dict[str, dict[str, Any]],
+                 caps: dict[bool, Path]) -> dict[str, Any]:
+    """Sections 2-4 and the keypoint-reuse accuracy: everything after the realtime runs."""
+    from edge_app.config import TrackingConfig
+    from edge_app.data import sample_capture
+
+    tc = TrackingConfig()
+    res: dict[str, Any] = {"still": {
+        "change": tc.still_change, "max_age_s": tc.still_max_age_s,
+        "rows": still_rows(caps[False], sample_capture(), tc.still_change, tc.still_max_age_s)}}
+    log("still accuracy: done")
+    res["profiles"] = ([] if args.no_profile else
+                       measure_profiles(variants, caps, caps[False].parent))
+    res["fast"] = {name: slim(child_run({
+        "uri": f"replay:{caps[bool(variants[name].get('tree'))]}", "realtime": False,
+        "extra": PERCEPTION, "tree": variants[name].get("tree")}))
+        for name in ("before", "after") if name in variants}
+    log(f"as fast as possible: {res['fast']['after']['realtime_ratio']}x real time")
+    res["latency"] = slim(child_run({"uri": f"replay:{sample_capture()}", "realtime": True,
+                                     "speed": args.latency_speed}))
+    utk = ROOT / "edge_app" / "data" / "sample_utkinect.mcap"
+    res["latency_utkinect"] = slim(child_run({"uri": f"replay:{utk}", "realtime": True,
+                                              "speed": args.latency_speed}))
+    log(f"latency: {res['latency']['event_latency_s']}, UTKinect sample: "
+        f"{res['latency_utkinect']['event_latency_s']}")
+    rss = rss_run(args.rss_s)
+    log(f"rss: {rss['rss_start_mb']:.0f} -> {rss['rss_end_mb']:.0f} MiB, exit {rss['rc']}")
+    st = rss.pop("stats")
+    rss.pop("stderr")
+    res["rss"] = {**rss, "stream_s": st["stream_s"], "frames": st["frames"],
+                  "realtime_ratio": st["realtime_ratio"]}
+    return res
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    """Every figure of the section (with ``--only-realtime``: section 1's)."""
+    variants = variants_for(args)
+    tmp = Path(tempfile.mkdtemp())
+    caps = {False: tmp / "bench640.mcap", True: tmp / "bench640_json.mcap"}
+    n = make_capture(caps[False], args.seconds)
+    log(f"capture: {n} frames 640x480 ({caps[False].stat().st_size / 2**20:.0f} MiB)")
+    # the code before the protobuf encoding (issue 16) reads only JSON captures: it replays the
+    # same frames in the format it knew, so 'before' includes the old decoding cost
+    if "before" in variants:
+        make_capture(caps[True], args.seconds, encoding="json")
+    res: dict[str, Any] = {
+        "seconds": args.seconds, "repeat": args.repeat, "latency_speed": args.latency_speed,
+        "rss_s": args.rss_s, "variants": list(variants),
+        "before": Path(variants["before"]["tree"]).name if "before" in variants else None,
+        "runs": measure_realtime(variants, caps, args.repeat)}
+    res["alone"] = standalone_cpu(caps[False])
+    log(f"standalone CPU ms: {res['alone']}")
+    if not args.only_realtime:
+        res.update(measure_rest(args, variants, caps))
+    return res
+
+
+# --- rendering (from runtime.json alone) --------------------------------------------------------
+
+REALTIME_TEXT = (
+    "{seconds:.0f} s capture (scikit-image astronaut on a 2 m depth plane, JPEG color, no "
+    "recorded skeletons; protobuf, and JSON for the checkout before, which reads only JSON); "
+    "latest-wins capture queue of 4 frames. Each run is a fresh process; the variants run "
+    "interleaved ({variants}) so that a busy minute of this shared machine hits them alike. "
+    "**CPU cores**: the process's user + system time over the run's wall time (2 cores = 2.0); "
+    "CPU ms / frame: the same per processed frame; per-thread: CPU cores of each thread from "
+    "/proc/self/task/*/stat (proc = the processing thread: tracking, contact, the loop; det = "
+    "the detection worker; recog = recognition + monitor; capture = replay decoding). Tracking: "
+    "mean ms per frame, wall / CPU of the processing thread; detector: per run (one hand crop), "
+    "wall / CPU of the worker ('–': the code before had no CPU figure). 'before' = {before}; "
+    "'after' = this tree's defaults (MoveNet's keypoints reused while the image is still, hand "
+    "crops at 256, detection at rate_hz); 'after, MoveNet on every frame' = "
+    "tracking.still_change 0 (the issue's 'pose on every frame'); 'after, detection idle at 3 "
+    "Hz' = detection.idle_rate_hz 3 (nothing near the astronaut's hands, so 3 Hz); 'after, "
+    "OpenCV pool at its default' and 'after, every pool at 2 threads' are the thread-budget A/B "
+    "against the budget's defaults (every pool 1; the second overrides the budget's check with "
+    "threads.cores 8 to show what the libraries' own defaults on two cores cost).")
+
+
+def realtime_md(res: dict[str, Any]) -> list[str]:
+    """Section 1: every realtime run, the medians per variant, the models alone, stage times."""
+    runs = [(n, r) for n, r in res["runs"]]
+    first = {name: next(r for n_, r in runs if n_ == name) for name in res["variants"]}
+    before = f"the checkout {res['before']}" if res["before"] else "not run"
+    alone = res["alone"]
+    return [
+        "### 1. 640x480 RGB-D replay with --realtime (30 fps), tracking every frame, "
+        "detection at 10 Hz", "",
+        REALTIME_TEXT.format(seconds=res["seconds"], variants=", ".join(res["variants"]),
+                             before=before), "",
+        table(["variant", "processed / captured", "dropped", "fps", "CPU cores",
+               "CPU ms / frame", "per-thread CPU cores", "tracking ms wall / CPU",
+               "detector runs / s", "detector ms per run wall / CPU", "loop latency p95 s",
+               "load 1 min", "target 30 fps, <= 1 % dropped"], realtime_rows(runs)), "",
+        "Medians per variant:", "",
+        table(["variant", "runs", "CPU cores", "CPU ms / frame", "dropped max",
+               "tracking ms wall", "tracking ms CPU", "detector ms wall", "detector ms CPU",
+               "target met"], median_rows(runs, res["variants"])), "",
+        "The models alone, outside the loop (one thread, CPU ms, median of 30 calls): MoveNet "
+        "on the capture's first frame; the detector on a 256 px crop of it at its hand input "
+        "(256):", "",
+        table(["model", "CPU ms"], [["MoveNet", f"{alone['pose']:.1f}"],
+                                    ["detector", f"{alone['detector']:.1f}"]]), "",
+        "Stage times per frame, first run of each (wall ms in the loop; the inline stages' CPU "
+        "ms of the processing thread; recognition runs on its own thread):", "",
+        table(["stage", "before mean ms", "before p95 ms", "after mean ms", "after p95 ms",
+               "after CPU mean ms"], side_by_side(first.get("before"), first["after"])), ""]
+
+
+def still_md(still: dict[str, Any]) -> list[str]:
+    return [
+        "### Pose keypoints reused while the image is still: the accuracy cost", "",
+        f"`tracking.still_change` = {still['change']} grey levels (8x8 cells of the model's "
+        f"input), `tracking.still_max_age_s` = {still['max_age_s']} s (the defaults) against "
+        "the same tracker running MoveNet on every frame, frame by frame (one process, no "
+        "timing). Every frame still gets its skeleton, lifted with its own depth and "
+        "smoothed. 2D: pixels between the two trackers' keypoints (those MoveNet gives "
+        "≥ 0.3 confidence); 3D: their joints after lifting and smoothing; against the "
+        "recorded skeleton: mean 3D error of each tracker's canonical15 joints (every frame / "
+        "reused), where the capture has one. Where MoveNet is unsteady (its own keypoints jump "
+        "from frame to frame: the every-frame tracker's p95 jump), the two trackers differ by "
+        "that jitter, and the error against the recorded skeleton is the figure that "
+        "counts.", "",
+        table(["capture", "frames", "model runs", "every-frame jump p95 px",
+               "2D px mean / p95", "3D mm mean / p95",
+               "vs recorded skeleton mm (every / reused)", "person found by one only"],
+              still_table(still["rows"])), ""]
+
+
+def profile_md(profiles: list[dict[str, Any]]) -> list[str]:
+    if not profiles:
+        return []
+    out = ["### Profile: where the CPU goes", "",
+           "One realtime run per tree under `py-spy record --threads --rate 50` (Python "
+           "stacks; a thread's native work — ONNX Runtime, OpenCV, base64 — is counted "
+           "in the Python frame that called it); per thread: its CPU cores (/proc) and "
+           "the functions on its stack in that share of its busy samples (waits left "
+           "out; nested functions overlap).", ""]
+    for pr in profiles:
+        out += [f"{pr['name']}: {pr['cpu_cores']} CPU cores, {pr['fps']} fps, load "
+                f"{pr['load_1min']}", "",
+                table(["thread", "CPU cores", "busy samples", "on its stack"], pr["rows"]), ""]
+    return out
+
+
+def fast_md(fast: dict[str, Any]) -> list[str]:
+    f = fast.values()
+    rows = [["ratio to real time", *(f"{x['realtime_ratio']}x" for x in f)],
+            ["fps", *(x["fps"] for x in f)],
+            ["CPU cores", *(x["cpu_cores"] for x in f)],
+            ["CPU ms / frame", *(x["cpu_ms_per_frame"] for x in f)],
+            ["per-thread CPU cores", *(fmt_threads(x["threads_cores"]) for x in f)],
+            ["dropped (lossless replay)", *(x["dropped"] for x in f)]]
+    return ["### 2. Same capture as fast as possible", "",
+            table(["figure", *fast], rows), "",
+            table(["stage", "mean ms", "p95 ms", "CPU mean ms", "n"], stage_rows(fast["after"])),
+            ""]
+
+
+def latency_rows(lat: dict[str, Any], loop: bool) -> list[list[object]]:
+    ev, rec = lat["event_latency_s"], lat["stages"]["recognition"]
+    rows: list[list[object]] = [["action events", ev["n"]], ["latency p50", f"{ev['p50']} s"],
+                                ["latency p95", f"{ev['p95']} s"]]
+    if loop:
+        rows.append(["of which the loop (frame that produced the event captured → event) "
+                     "p50 / p95", f"{lat['loop_latency_s']['p50']} / "
+                     f"{lat['loop_latency_s']['p95']} s"])
+    return [*rows, ["recognition stage mean / p95", f"{rec['mean_ms']} / {rec['p95_ms']} ms"],
+            ["CPU cores", lat["cpu_cores"]], ["dropped", lat["dropped"]]]
+
+
+def latency_md(res: dict[str, Any]) -> list[str]:
+    """Section 3: event latency on the shipped samples (the drink; UTKinect's actions)."""
+    return [
+        f"### 3. Event latency (shipped sample, --realtime, speed {res['latency_speed']})", "",
+        "From the host time the frame at an action's segment end was captured to the action "
+        "event being emitted. The sample's drink is segmented by the hand-cup contact (its "
+        "event follows the end of the contact segment); the loop's own part is the second "
+        "figure.", "",
+        table(["figure", "value"], latency_rows(res["latency"], loop=True)), "",
+        "Object-free actions (the decoding spotter: an action's event comes the decoder's lag "
+        "after its decoded end): the shipped UTKinect sample "
+        "(`edge_app/data/sample_utkinect.mcap`, subject 10, skeletons at 7.5 Hz), same "
+        "command:", "",
+        table(["figure", "value"], latency_rows(res["latency_utkinect"], loop=False)), ""]
+
+
+def rss_md(res: dict[str, Any]) -> list[str]:
+    rss = res["rss"]
+    return [
+        f"### 4. Memory over a looped replay ({res['rss_s']:.0f} s wall"
+        f"{'' if res['rss_s'] >= 3600 else ', scaled down from an hour'})", "",
+        table(["figure", "value"], [
+            ["stream time replayed", f"{rss['stream_s']:.0f} s ({rss['frames']} frames, "
+             f"{rss['realtime_ratio']}x real time)"],
+            ["RSS after 20 s warm-up", f"{rss['rss_start_mb']:.0f} MiB"],
+            ["RSS at the end", f"{rss['rss_end_mb']:.0f} MiB"],
+            ["RSS max", f"{rss['rss_max_mb']:.0f} MiB"],
+            ["SIGTERM → exit", f"{rss['stop_s']:.1f} s, exit status {rss['rc']}"]]), "",
+        "![RSS over the looped replay](figures/rss.png)", ""]
+
+
+def render(res: dict[str, Any]) -> str:
+    """The section from runtime.json alone; what the figures mean is in its hand-written tail."""
+    load = res["meta"]["load"]
+    md = ["## Runtime loop (issues 6 and 16)", "", stamp_md(res["meta"]),
+          f"- load average (1/5/15 min) at start {fmt_load(load['start'])}, at end "
+          f"{fmt_load(load['end'])}: the machine was shared with other work, so these figures "
+          "are upper bounds for an idle robot computer; compare the variants of one run with "
+          "each other (ratios), not with a run on another day", "",
+          *realtime_md(res)]
+    if "rss" in res:  # not an --only-realtime run
+        md += [*still_md(res["still"]), *profile_md(res["profiles"]), *fast_md(res["fast"]),
+               *latency_md(res), *rss_md(res)]
+    return "\n".join(md)
 
 
 def main() -> int:
@@ -576,245 +826,34 @@ def main() -> int:
                          "pool at 2 threads)")
     ap.add_argument("--no-profile", action="store_true", help="no py-spy profile")
     ap.add_argument("--only-realtime", action="store_true",
-                    help="section 1 only (prints; does not write RESULTS.md)")
+                    help="section 1 only (prints; writes neither runtime.json nor RESULTS.md)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
-    ap.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
+    ap.add_argument("--no-write", action="store_true",
+                    help="print, do not touch runtime.json or RESULTS.md")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/runtime.json; measures nothing")
+    ap.add_argument("--out", type=Path, default=BENCH,
+                    help="folder of runtime.json, RESULTS.md and figures/ (default benchmarks/)")
     args = ap.parse_args()
     if args.child:
         return child_main(json.loads(args.child))
-    command = "python benchmarks/runtime.py " + " ".join(sys.argv[1:])
-    load_start = os.getloadavg()
-    previous = previous_rows()
-    perception = {"tracking": {"enabled": "on"}, "detection": {"enabled": "on", "rate_hz": 10.0}}
-    before = str(args.before_tree.resolve()) if args.before_tree else None
-    variants: dict[str, dict[str, Any]] = {}
-    if before:
-        variants["before"] = {"tree": before}
-    variants["after"] = {}
-    variants["after, MoveNet on every frame"] = {"extra": {"tracking": {
-        "enabled": "on", "still_change": 0.0}}}
-    variants["after, detection idle at 3 Hz"] = {"extra": {"detection": {
-        "enabled": "on", "rate_hz": 10.0, "idle_rate_hz": 3.0}}}
-    if not args.no_budget_ab:
-        variants["after, OpenCV pool at its default"] = {"opencv_untouched": True}
-        variants["after, every pool at 2 threads"] = {"extra": {"threads": {
-            "cores": 8, "pose": 2, "detector": 2, "blas": 2, "opencv": 2}}}
-    tmp = Path(tempfile.mkdtemp())
-    cap = tmp / "bench640.mcap"
-    n = make_capture(cap, args.seconds)
-    log(f"capture: {n} frames 640x480 ({cap.stat().st_size / 2**20:.0f} MiB)")
-    # the code before the protobuf encoding (issue 16) reads only JSON captures: it replays the
-    # same frames in the format it knew, so 'before' includes the old decoding cost
-    cap_json = tmp / "bench640_json.mcap"
-    if before:
-        make_capture(cap_json, args.seconds, encoding="json")
-    runs: list[tuple[str, dict[str, Any]]] = []
-    for rep in range(args.repeat):  # interleaved, so a busy minute hits every variant
-        for name, v in variants.items():
-            extra = {**perception, **v.get("extra", {})}
-            src = cap_json if v.get("tree") else cap
-            r = child_run({"uri": f"replay:{src}", "realtime": True, "extra": extra,
-                           "tree": v.get("tree"), "opencv_untouched": v.get("opencv_untouched",
-                                                                            False)})
-            runs.append((name, r))
-            log(f"realtime {rep + 1}/{args.repeat}, {name}: {r['fps']} fps, dropped "
-                f"{r['dropped']}/{r['captured']}, {r['cpu_cores']} cores "
-                f"({fmt_threads(r['threads_cores'])}), load {r['load_1min']}")
-    first = {name: next(r for n_, r in runs if n_ == name) for name in variants}
-    alone = standalone_cpu(cap)
-    log(f"standalone CPU ms: {alone}")
-    rt_md = [
-        "### 1. 640x480 RGB-D replay with --realtime (30 fps), tracking every frame, "
-        "detection at 10 Hz",
-        "",
-        f"{args.seconds:.0f} s capture (scikit-image astronaut on a 2 m depth plane, JPEG color, "
-        "no recorded skeletons; protobuf, and JSON for the checkout before, which reads only "
-        "JSON); latest-wins capture queue of 4 frames. Each run is a fresh "
-        "process; the variants run interleaved (" + ", ".join(variants) + ") so that a busy "
-        "minute of this shared machine hits them alike. **CPU cores**: the process's user + "
-        "system time over the run's wall time (2 cores = 2.0); CPU ms / frame: the same per "
-        "processed frame; per-thread: CPU cores of each thread from /proc/self/task/*/stat "
-        "(proc = the processing thread: tracking, contact, the loop; det = the detection "
-        "worker; recog = recognition + monitor; capture = replay decoding). Tracking: mean ms "
-        "per frame, wall / CPU of the processing thread; detector: per run (one hand crop), "
-        "wall / CPU of the worker ('–': the code before had no CPU figure). 'before' = "
-        f"{'the checkout ' + Path(before).name if before else 'not run'}; 'after' = this "
-        "tree's defaults (MoveNet's keypoints reused while the image is still, hand crops at "
-        "256, detection at rate_hz); 'after, MoveNet on every frame' = tracking.still_change "
-        "0 (the issue's 'pose on every frame'); 'after, detection idle at 3 Hz' = "
-        "detection.idle_rate_hz 3 (nothing near the astronaut's hands, so 3 Hz); "
-        "'after, OpenCV pool at its default' and 'after, every pool at 2 threads' are the "
-        "thread-budget A/B against the budget's defaults (every pool 1; the second overrides "
-        "the budget's check with threads.cores 8 to show what the libraries' own defaults on "
-        "two cores cost).",
-        "",
-        table(["variant", "processed / captured", "dropped", "fps", "CPU cores",
-               "CPU ms / frame", "per-thread CPU cores", "tracking ms wall / CPU",
-               "detector runs / s", "detector ms per run wall / CPU", "loop latency p95 s",
-               "load 1 min", "target 30 fps, <= 1 % dropped"], realtime_rows(runs)),
-        "",
-        "Medians per variant:",
-        "",
-        table(["variant", "runs", "CPU cores", "CPU ms / frame", "dropped max",
-               "tracking ms wall", "tracking ms CPU", "detector ms wall", "detector ms CPU",
-               "target met"], median_rows(runs, list(variants))),
-        "",
-        "What these say:",
-        "",
-        *findings(runs, alone),
-        "",
-        "Stage times per frame, first run of each (wall ms in the loop; the inline stages' CPU "
-        "ms of the processing thread; recognition runs on its own thread):",
-        "",
-        table(["stage", "before mean ms", "before p95 ms", "after mean ms", "after p95 ms",
-               "after CPU mean ms"], side_by_side(first.get("before"), first["after"])),
-        "",
-    ]
-    if previous:
-        rt_md += ["#### Kept from the run before this one (as it was committed)", "",
-                  previous, ""]
-    if args.only_realtime:
-        print("\n".join(rt_md))
+    if args.render:
+        print(render_section("runtime", render, out_dir=args.out))
         return 0
-    from edge_app.config import TrackingConfig
-    from edge_app.data import sample_capture
-
-    tc = TrackingConfig()
-    still_md = [
-        "### Pose keypoints reused while the image is still: the accuracy cost", "",
-        f"`tracking.still_change` = {tc.still_change} grey levels (8x8 cells of the model's "
-        f"input), `tracking.still_max_age_s` = {tc.still_max_age_s} s (the defaults) against "
-        "the same tracker running MoveNet on every frame, frame by frame (one process, no "
-        "timing). Every frame still gets its skeleton, lifted with its own depth and "
-        "smoothed. 2D: pixels between the two trackers' keypoints (those MoveNet gives "
-        "≥ 0.3 confidence); 3D: their joints after lifting and smoothing; against the "
-        "recorded skeleton: mean 3D error of each tracker's canonical15 joints (every frame / "
-        "reused), where the capture has one. Where MoveNet is unsteady (its own keypoints jump "
-        "from frame to frame: the every-frame tracker's p95 jump), the two trackers differ by "
-        "that jitter, and the error against the recorded skeleton is the figure that "
-        "counts.", "",
-        table(["capture", "frames", "model runs", "every-frame jump p95 px",
-               "2D px mean / p95", "3D mm mean / p95",
-               "vs recorded skeleton mm (every / reused)", "person found by one only"],
-              still_rows(cap, sample_capture(), tc.still_change, tc.still_max_age_s)), ""]
-    log("still accuracy: done")
-    prof_md: list[str] = []
-    if not args.no_profile:
-        prof_md = ["### Profile: where the CPU goes", "",
-                   "One realtime run per tree under `py-spy record --threads --rate 50` (Python "
-                   "stacks; a thread's native work — ONNX Runtime, OpenCV, base64 — is counted "
-                   "in the Python frame that called it); per thread: its CPU cores (/proc) and "
-                   "the functions on its stack in that share of its busy samples (waits left "
-                   "out; nested functions overlap).", ""]
-        for name in (["before"] if before else []) + ["after"]:
-            raw = tmp / f"profile-{name.replace(' ', '_')}.txt"
-            src = cap_json if variants[name].get("tree") else cap
-            r = child_run({"uri": f"replay:{src}", "realtime": True, "extra": perception,
-                           "tree": variants[name].get("tree"), "profile": str(raw)})
-            prof_md += [f"{name}: {r['cpu_cores']} CPU cores, {r['fps']} fps, load "
-                        f"{r['load_1min']}", "",
-                        table(["thread", "CPU cores", "busy samples", "on its stack"],
-                              profile_summary(raw, r["threads_cores"])), ""]
-            log(f"profile {name}: done")
-    fast = {name: child_run({"uri": f"replay:{cap_json if variants[name].get('tree') else cap}",
-                             "realtime": False, "extra": perception,
-                             "tree": variants[name].get("tree")})
-            for name in (["before"] if before else []) + ["after"]}
-    log(f"as fast as possible: {fast['after']['realtime_ratio']}x real time")
-    lat = child_run({"uri": f"replay:{sample_capture()}", "realtime": True,
-                     "speed": args.latency_speed})
-    log(f"latency: {lat['event_latency_s']}")
-    utk = ROOT / "edge_app" / "data" / "sample_utkinect.mcap"
-    lat_w = child_run({"uri": f"replay:{utk}", "realtime": True, "speed": args.latency_speed})
-    from edge_app.commands.run import load_default_model
-
-    scorer = load_default_model().proposal_scorer_
-    wait_s = scorer.wait_s if scorer is not None else float("nan")
-    log(f"latency, window-spotted: {lat_w['event_latency_s']}")
-    rss = rss_run(args.rss_s)
-    log(f"rss: {rss['rss_start_mb']:.0f} -> {rss['rss_end_mb']:.0f} MiB, exit {rss['rc']}")
-
-    rs = rss["stats"]
-    if not args.no_write:
-        plot_rss(rss["samples"], rs["stream_s"], ROOT / "benchmarks" / "figures" / "rss.png")
-    load_end = os.getloadavg()
-    fast_rows = [["ratio to real time", *(f"{f['realtime_ratio']}x" for f in fast.values())],
-                 ["fps", *(f["fps"] for f in fast.values())],
-                 ["CPU cores", *(f["cpu_cores"] for f in fast.values())],
-                 ["CPU ms / frame", *(f["cpu_ms_per_frame"] for f in fast.values())],
-                 ["per-thread CPU cores", *(fmt_threads(f["threads_cores"])
-                                            for f in fast.values())],
-                 ["dropped (lossless replay)", *(f["dropped"] for f in fast.values())]]
-    md = [
-        "## Runtime loop (issues 6 and 16)",
-        "",
-        stamp(command),
-        f"- load average (1/5/15 min) at start {', '.join(f'{x:.1f}' for x in load_start)}, at "
-        f"end {', '.join(f'{x:.1f}' for x in load_end)}: the machine was shared with other "
-        "work, so these figures are upper bounds for an idle robot computer; compare the "
-        "variants of one run with each other (ratios), not with a run on another day",
-        "",
-        *rt_md,
-        *still_md,
-        *prof_md,
-        "### 2. Same capture as fast as possible",
-        "",
-        table(["figure", *fast], fast_rows),
-        "",
-        table(["stage", "mean ms", "p95 ms", "CPU mean ms", "n"], stage_rows(fast["after"])),
-        "",
-        f"### 3. Event latency (shipped sample, --realtime, speed {args.latency_speed})",
-        "",
-        "From the host time the frame at an action's segment end was captured to the action "
-        "event being emitted. The sample's drink is segmented by the hand-cup contact (its "
-        "event follows the end of the contact segment); the loop's own part is the second "
-        "figure.",
-        "",
-        table(["figure", "value"], [
-            ["action events", lat["event_latency_s"]["n"]],
-            ["latency p50", f"{lat['event_latency_s']['p50']} s"],
-            ["latency p95", f"{lat['event_latency_s']['p95']} s"],
-            ["of which the loop (frame that produced the event captured → event) p50 / p95",
-             f"{lat['loop_latency_s']['p50']} / {lat['loop_latency_s']['p95']} s"],
-            ["recognition stage mean / p95", f"{lat['stages']['recognition']['mean_ms']} / "
-             f"{lat['stages']['recognition']['p95_ms']} ms"],
-            ["CPU cores", lat["cpu_cores"]],
-            ["dropped", lat["dropped"]]]),
-        "",
-        f"Object-free actions (proposal spotter, `recognition.wait_s` = {wait_s} s after a "
-        "window's end, by design): the shipped UTKinect sample "
-        "(`edge_app/data/sample_utkinect.mcap`, subject 10, skeletons at 7.5 Hz, so an event "
-        f"waits for the first frame ≥ {wait_s} s after the window's end), same command:",
-        "",
-        table(["figure", "value"], [
-            ["action events", lat_w["event_latency_s"]["n"]],
-            ["latency p50", f"{lat_w['event_latency_s']['p50']} s"],
-            ["latency p95", f"{lat_w['event_latency_s']['p95']} s"],
-            ["recognition stage mean / p95", f"{lat_w['stages']['recognition']['mean_ms']} / "
-             f"{lat_w['stages']['recognition']['p95_ms']} ms"],
-            ["CPU cores", lat_w["cpu_cores"]],
-            ["dropped", lat_w["dropped"]]]),
-        "",
-        f"### 4. Memory over a looped replay ({args.rss_s:.0f} s wall"
-        f"{'' if args.rss_s >= 3600 else ', scaled down from an hour'})",
-        "",
-        table(["figure", "value"], [
-            ["stream time replayed", f"{rs['stream_s']:.0f} s ({rs['frames']} frames, "
-             f"{rs['realtime_ratio']}x real time)"],
-            ["RSS after 20 s warm-up", f"{rss['rss_start_mb']:.0f} MiB"],
-            ["RSS at the end", f"{rss['rss_end_mb']:.0f} MiB"],
-            ["RSS max", f"{rss['rss_max_mb']:.0f} MiB"],
-            ["SIGTERM → exit", f"{rss['stop_s']:.1f} s, exit status {rss['rc']}"]]),
-        "",
-        "![RSS over the looped replay](figures/rss.png)",
-        "",
-    ]
-    text = "\n".join(md)
+    command = "python benchmarks/runtime.py " + " ".join(sys.argv[1:])
+    load0 = load_average()
+    res = measure(args)
+    res = {"meta": run_meta(command, load0), **res}
+    text = render(res)
+    if args.only_realtime or args.no_write:
+        print(text)
+        return 0
+    save_results("runtime", res, args.out)
+    plot_rss(res["rss"]["samples"], res["rss"]["stream_s"], args.out / "figures" / "rss.png")
+    write_section("runtime", text, args.out / "RESULTS.md",
+                  archive=previous_run(args.out / "RESULTS.md"))
     print(text)
-    if not args.no_write:
-        write_section("runtime", text)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

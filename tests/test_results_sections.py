@@ -23,3 +23,127 @@ def test_a_rewritten_section_keeps_its_hand_written_tail(tmp_path: Path) -> None
     assert p.read_text().endswith("<!-- BEGIN b -->\nb again\n<!-- END b -->\n")
     write_section("c", "c first", p)  # a new section is appended
     assert p.read_text().endswith("\n\n<!-- BEGIN c -->\nc first\n<!-- END c -->\n")
+
+
+# --- measure -> JSON -> render --------------------------------------------------------------
+
+import json  # noqa: E402
+
+import pytest  # noqa: E402
+
+from benchmarks import home, msr_action3d, nw_ucla, runtime  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    RESULTS,
+    load_results,
+    parse_tables,
+    render_section,
+    save_results,
+    split_section,
+    table,
+)
+
+
+def test_a_table_reads_back_as_written() -> None:
+    rows = [["a", 1, "x / y"], ["b", 2.5, "–"]]
+    md = "text\n\n" + table(["name", "n", "cell"], rows) + "\n\nmore\n"
+    assert parse_tables(md) == [[["name", "n", "cell"], ["a", "1", "x / y"], ["b", "2.5", "–"]]]
+
+
+@pytest.mark.parametrize("name,module", [("home", home), ("msr_action3d", msr_action3d),
+                                         ("nw_ucla", nw_ucla)])
+def test_the_committed_section_is_what_its_committed_json_renders(name: str, module: object
+                                                                   ) -> None:
+    """RESULTS.md holds what ``--render`` makes of the committed JSON (twice the same): nothing
+    was edited by hand above the KEEP line; the hand-written conclusions sit below it."""
+    rendered, kept = split_section(name, RESULTS.read_text())
+    text = module.render(load_results(name))  # type: ignore[attr-defined]
+    assert text.strip() == rendered.strip()
+    assert parse_tables(text) == parse_tables(rendered)
+    assert kept == "" or kept.startswith(KEEP)
+    assert module.render(load_results(name)) == text  # type: ignore[attr-defined]
+
+
+def run(frames: int, dropped: int, cpu: float, cpf: float, fps: float) -> dict[str, object]:
+    """A realtime run's summary as runtime.json keeps it (hand-made figures)."""
+    return {"frames": frames, "captured": frames + dropped, "dropped": dropped,
+            "drop_ratio": dropped / (frames + dropped), "fps": fps, "cpu_cores": cpu,
+            "cpu_ms_per_frame": cpf, "threads_cores": {"processing": 0.2, "detection": 0.1},
+            "stages": {"tracking": {"mean_ms": 5.0, "p95_ms": 9.0, "n": frames},
+                       "recognition": {"mean_ms": 2.0, "p95_ms": 4.0, "n": frames}},
+            "stage_cpu": {"tracking": {"mean_ms": 4.0}}, "stream_s": 20.0,
+            "realtime_ratio": 1.0, "loop_latency_s": {"p50": 0.01, "p95": 0.02},
+            "event_latency_s": {"n": 2, "p50": 0.4, "p95": 0.5}, "load_1min": 1.5,
+            "exit_status": 0,
+            "stage_info": {"detection": {"runs": 200, "infer_mean_ms": 17.0,
+                                         "cpu_mean_ms": 15.0}}}
+
+
+def runtime_json() -> dict[str, object]:
+    """A hand-made runtime.json: two realtime runs of 'after', one of 'before'."""
+    meta = {"command": "python benchmarks/runtime.py --repeat 2", "machine": "2 cores (test)",
+            "date": "2026-12-22 00:00 UTC", "commit": "abc1234",
+            "load": {"start": [0.5, 0.6, 0.7], "end": [1.0, 1.1, 1.2]}}
+    fast = {"before": run(600, 0, 1.6, 23.0, 73.0), "after": run(600, 0, 1.3, 12.0, 113.0)}
+    return {"meta": meta, "seconds": 20.0, "repeat": 2, "latency_speed": 1.0, "rss_s": 150.0,
+            "variants": ["before", "after"], "before": "before_tree",
+            "runs": [["before", run(600, 0, 0.8, 28.0, 30.0)],
+                     ["after", run(600, 0, 0.4, 14.0, 30.0)],
+                     ["after", run(594, 6, 0.6, 16.0, 29.7)]],
+            "alone": {"pose": 7.6, "detector": 13.2},
+            "still": {"change": 3.0, "max_age_s": 0.5, "rows": [
+                {"capture": "astronaut", "frames": 600, "model_runs": 150, "jump_p95_px": 5.9,
+                 "px_mean": 0.0, "px_p95": 0.0, "mm_mean": 0.0, "mm_p95": 0.0,
+                 "truth_mm": None, "found_by_one_only": 0}]},
+            "profiles": [{"name": "after", "cpu_cores": 0.46, "fps": 30.0, "load_1min": 0.6,
+                          "rows": [["processing", 0.14, 185, "track_frame 84 %"]]}],
+            "fast": fast, "latency": run(224, 0, 0.4, 14.0, 30.0),
+            "latency_utkinect": run(949, 0, 0.03, 1.0, 7.5),
+            "rss": {"rc": 0, "stop_s": 0.2, "samples": [[0.0, 250.0], [22.0, 259.0]],
+                    "rss_start_mb": 259.0, "rss_end_mb": 265.0, "rss_max_mb": 265.0,
+                    "stream_s": 796.0, "frames": 23889, "realtime_ratio": 5.38}}
+
+
+def test_the_runtime_section_renders_from_a_hand_made_json(tmp_path: Path) -> None:
+    res = runtime_json()
+    save_results("runtime", res, tmp_path)
+    assert json.loads((tmp_path / "runtime.json").read_text()) == res
+    (tmp_path / "RESULTS.md").write_text(
+        "# Benchmark results\n\n<!-- BEGIN runtime -->\nold\n\n| variant | x |\n|---|---|\n"
+        "| before | 1 |\n\n" + KEEP + "\n\nrun notes\n<!-- END runtime -->\n")
+    text = render_section("runtime", runtime.render, out_dir=tmp_path)
+    tables = parse_tables(text)
+    realtime, medians = tables[0], tables[1]
+    assert [r[0] for r in realtime[1:]] == ["before", "after", "after"]
+    assert realtime[3][1:5] == ["594 / 600", "6 (1.00 %)", "29.7", "**0.6**"]
+    assert realtime[3][-1] == "met"  # 1 % dropped at 29.7 fps: the target's edge
+    # medians of the two 'after' runs: CPU cores (0.4, 0.6) -> 0.5, ms/frame (14, 16) -> 15
+    assert medians[2][:5] == ["after", "2", "0.5", "15", "1.00 %"]
+    assert ["MoveNet", "7.6"] in tables[2] and ["detector", "13.2"] in tables[2]
+    assert "decoding spotter" in text and "proposal" not in text
+    rendered, kept = split_section("runtime", (tmp_path / "RESULTS.md").read_text())
+    assert rendered.strip() == text.strip() and kept.endswith("run notes")
+    # --render again: the same section, the hand-written tail kept once
+    before = (tmp_path / "RESULTS.md").read_text()
+    render_section("runtime", runtime.render, out_dir=tmp_path)
+    assert (tmp_path / "RESULTS.md").read_text() == before
+
+
+def test_a_new_runtime_run_keeps_the_table_it_replaces(tmp_path: Path) -> None:
+    """What a measuring run does: the old realtime table moves into the hand-written tail."""
+    path = tmp_path / "RESULTS.md"
+    old = runtime_json()
+    write_section("runtime", runtime.render(old), path)
+    archive = runtime.previous_run(path)
+    assert archive.startswith("#### Kept from the run before this one")
+    assert parse_tables(archive) == parse_tables(runtime.render(old))[:1]
+    new = runtime_json()
+    new["meta"]["date"] = "2026-12-23 00:00 UTC"  # type: ignore[index]
+    write_section("runtime", runtime.render(new), path, archive=archive)
+    rendered, kept = split_section("runtime", path.read_text())
+    assert "2026-12-23" in rendered and "- date: 2026-12-22 00:00 UTC" in kept
+
+
+def test_render_refuses_a_json_without_meta(tmp_path: Path) -> None:
+    (tmp_path / "home.json").write_text('{"KARD": {}}\n')
+    with pytest.raises(SystemExit, match="did not finish"):
+        load_results("home", tmp_path)
