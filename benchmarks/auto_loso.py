@@ -3,13 +3,16 @@ accuracy, the choice of each fold, time; written to the "auto_loso" section of R
 
     python benchmarks/auto_loso.py --imported DIR [--json-dir OUT]
     python benchmarks/auto_loso.py --imported DIR --reuse LOG --json-dir OUT
+    python benchmarks/auto_loso.py --render      # the section from the committed auto_loso.json
 
 ``--imported DIR``: a folder of imported datasets (``kard``, ``flo``, ``utk``, ``msr``,
 ``nwucla``: ``edge-app dataset import`` of each ../shared/datasets folder). Each evaluation is
 its own ``edge-app`` process (wall and CPU time from its rusage); its ``--json`` goes to
 ``--json-dir`` (default: a temporary folder). ``--reuse LOG``: no run; the table from the JSON
 files in ``--json-dir`` that the same command lines already wrote, with the times GNU time
-printed for each in LOG (lines ``KEY wall W s, user U s, sys S s``).
+printed for each in LOG (lines ``KEY wall W s, user U s, sys S s``). The summary of every
+evaluation (accuracy, each fold's choice and time, wall/CPU, load) goes to
+benchmarks/auto_loso.json, and the section is rendered from that file.
 """
 
 from __future__ import annotations
@@ -29,7 +32,16 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, log, stamp, table, write_section
+from benchmarks.common import (
+    ROOT,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 
 DATASETS = (("kard", "KARD"), ("flo", "Florence3D"), ("utk", "UTKinect-Action3D segments"),
             ("msr", "MSR Action3D, all 20 actions"), ("nwucla", "NW-UCLA, all views"))
@@ -63,44 +75,29 @@ def reused(key: str, out: Path, log_text: str) -> dict[str, Any]:
             "load": tuple(float(x) for x in load[0]) if load else (float("nan"),) * 3}
 
 
-def row(name: str, r: dict[str, Any]) -> list[str]:
+def summary(key: str, name: str, r: dict[str, Any]) -> dict[str, Any]:
+    """What auto_loso.json keeps of one evaluation: accuracy, each fold's choice and time."""
     (res,) = r["doc"]["results"]
-    folds = res["folds"]
-    chosen = Counter(f["chosen_variant"] for f in folds)
-    inner = sum(f.get("seconds", 0.0) for f in folds)
-    return [name, f"{res['n_test']}", f"{len(folds)}", f"{100 * res['accuracy']:.1f}",
+    return {"key": key, "dataset": name, "n_test": res["n_test"], "accuracy": res["accuracy"],
+            "folds": [{"chosen_variant": f["chosen_variant"], "seconds": f.get("seconds", 0.0)}
+                      for f in res["folds"]],
+            "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "load": list(r["load"])}
+
+
+def row(d: dict[str, Any]) -> list[str]:
+    chosen = Counter(f["chosen_variant"] for f in d["folds"])
+    inner = sum(f["seconds"] for f in d["folds"])
+    return [d["dataset"], f"{d['n_test']}", f"{len(d['folds'])}", f"{100 * d['accuracy']:.1f}",
             ", ".join(f"`{v}` ×{n}" for v, n in chosen.most_common()),
-            f"{inner:.0f}", f"{r['wall_s']:.0f} / {r['cpu_s']:.0f}",
-            ", ".join(f"{x:.1f}" for x in r["load"])]
+            f"{inner:.0f}", f"{d['wall_s']:.0f} / {d['cpu_s']:.0f}",
+            ", ".join(f"{x:.1f}" for x in d["load"])]
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    ap.add_argument("--imported", type=Path, required=True)
-    ap.add_argument("--json-dir", type=Path)
-    ap.add_argument("--only", nargs="+", metavar="KEY", help="some of: "
-                    + " ".join(k for k, _ in DATASETS))
-    ap.add_argument("--reuse", type=Path, metavar="LOG")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
-    args = ap.parse_args()
-    out_dir = args.json_dir or Path(tempfile.mkdtemp())
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for key, name in DATASETS:
-        if args.only and key not in args.only:
-            continue
-        root = args.imported / key
-        if not (root / "dataset.json").is_file():
-            raise SystemExit(f"{root}: no imported dataset; run 'edge-app dataset import' first")
-        log(f"{name}: edge-app evaluate {root} --protocol loso --variant auto")
-        r = (reused(key, out_dir / f"{key}.json", args.reuse.read_text()) if args.reuse
-             else run_one(root, out_dir / f"{key}.json"))
-        rows.append(row(name, r))
-        log(f"  {rows[-1][3]} % in {r['wall_s']:.0f} s")
-    command = " ".join(["python benchmarks/auto_loso.py", *sys.argv[1:]])
-    text = "\n".join([
+def render(res: dict[str, Any]) -> str:
+    """The section from auto_loso.json alone."""
+    return "\n".join([
         "## `--variant auto`, leave-one-subject-out, every shared dataset "
-        "(`benchmarks/auto_loso.py`)", "", stamp(command), "",
+        "(`benchmarks/auto_loso.py`)", "", stamp_md(res["meta"]), "",
         "Each row is one `edge-app evaluate DIR --protocol loso --variant auto --json OUT` "
         "process on the dataset's native joints: in every fold `auto` chooses among the 28 "
         "candidates of `edge_app/recognition/selection.py` (then the winner at 15 and 30 frames) "
@@ -111,13 +108,47 @@ def main() -> int:
         "so times are upper bounds."
         + (" These runs were made by a shell loop over the same command lines (GNU time "
            "around each), and the table was written from their JSON with `--reuse`."
-           if args.reuse else ""), "",
+           if res["reused"] else ""), "",
         table(["dataset", "test sequences", "folds", "accuracy %", "chosen (folds)", "inner s",
-               "wall / CPU s", "load 1/5/15 min"], rows), ""])
-    write_section("auto_loso", text + "\n", args.out / "RESULTS.md")
-    print(text)
-    return 0
+               "wall / CPU s", "load 1/5/15 min"], [row(d) for d in res["datasets"]]), "", ""])
 
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--imported", type=Path)
+    ap.add_argument("--json-dir", type=Path)
+    ap.add_argument("--only", nargs="+", metavar="KEY", help="some of: "
+                    + " ".join(k for k, _ in DATASETS))
+    ap.add_argument("--reuse", type=Path, metavar="LOG")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/auto_loso.json; measures nothing")
+    args = ap.parse_args()
+    if args.render:
+        print(render_section("auto_loso", render, out_dir=args.out))
+        return 0
+    if args.imported is None:
+        raise SystemExit("--imported DIR is needed to measure (or --render to re-render)")
+    out_dir = args.json_dir or Path(tempfile.mkdtemp())
+    out_dir.mkdir(parents=True, exist_ok=True)
+    load0 = load_average()
+    datasets = []
+    for key, name in DATASETS:
+        if args.only and key not in args.only:
+            continue
+        root = args.imported / key
+        if not (root / "dataset.json").is_file():
+            raise SystemExit(f"{root}: no imported dataset; run 'edge-app dataset import' first")
+        log(f"{name}: edge-app evaluate {root} --protocol loso --variant auto")
+        r = (reused(key, out_dir / f"{key}.json", args.reuse.read_text()) if args.reuse
+             else run_one(root, out_dir / f"{key}.json"))
+        datasets.append(summary(key, name, r))
+        log(f"  {100 * datasets[-1]['accuracy']:.1f} % in {r['wall_s']:.0f} s")
+    command = " ".join(["python benchmarks/auto_loso.py", *sys.argv[1:]])
+    res = {"meta": run_meta(command, load0), "reused": bool(args.reuse), "datasets": datasets}
+    save_results("auto_loso", res, args.out)
+    print(render_section("auto_loso", render, out_dir=args.out))
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -14,13 +14,16 @@ Write is split into color compression, message encoding (depth, skeletons) and t
 (calibration, /frame, MCAP, zstd, the file), for PNG (edge-app record's default) and JPEG color;
 the writer is one thread, so one core writes at most 1000 / (CPU ms per frame) frames a second.
 
+The figures go to benchmarks/capture.json (with the command, machine, date, commit and load) and
+the section is rendered from it; ``--render`` re-renders it from the committed JSON.
+
     .venv/bin/python benchmarks/capture.py [--seconds 5] [--repeat 3] [--no-write]
+    .venv/bin/python benchmarks/capture.py --render
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import tempfile
@@ -32,7 +35,17 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, log, stamp, table, write_section
+from benchmarks.common import (
+    BENCH,
+    ROOT,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 from benchmarks.runtime import make_capture
 
 SAMPLE = ROOT / "edge_app" / "data" / "sample.mcap"
@@ -124,21 +137,16 @@ def decode_costs(path: Path, repeat: int) -> dict[str, float]:
     return out
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0, help="length of the 640x480 capture")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
-    ap.add_argument("--no-write", action="store_true", help="print, do not touch RESULTS.md")
-    args = ap.parse_args()
+def measure(seconds: float, repeat: int) -> dict[str, Any]:
+    """Write and replay costs of every encoding, and replay costs of the shipped sample."""
     import cv2
 
     from drivers.capture_concat import concat
 
     cv2.setNumThreads(1)
-    load = os.getloadavg()[0]
     tmp = Path(tempfile.mkdtemp())
     base = tmp / "base.mcap"
-    n = make_capture(base, args.seconds)
+    n = make_capture(base, seconds)
     frames = with_skeletons(base)
     log(f"{n} frames of 640x480 with skeletons")
     write: dict[str, dict[str, float]] = {}
@@ -146,35 +154,42 @@ def main() -> int:
     for enc, color in (("json", "png"), ("protobuf", "png"), ("json", "jpeg"),
                        ("protobuf", "jpeg")):
         path = tmp / f"bench_{enc}_{color}.mcap"
-        write[f"{enc}, {color}"] = write_costs(frames, path, enc, color, args.repeat)
+        write[f"{enc}, {color}"] = write_costs(frames, path, enc, color, repeat)
         log(f"write {enc} {color}: {write[f'{enc}, {color}']}")
         if color == "jpeg":  # make_capture's color
             label = f"640x480 astronaut, {enc}"
-            decode[label] = decode_costs(path, args.repeat)
+            decode[label] = decode_costs(path, repeat)
             log(f"decode {label}: {decode[label]}")
     sample_pb = tmp / "sample_protobuf.mcap"
     concat([SAMPLE], sample_pb, encoding="protobuf")
     for label, path in (("shipped sample, json", SAMPLE),
                         ("shipped sample → protobuf", sample_pb)):
-        decode[label] = decode_costs(path, args.repeat)
+        decode[label] = decode_costs(path, repeat)
         log(f"decode {label}: {decode[label]}")
+    return {"frames": n, "repeat": repeat, "write": write, "decode": decode}
 
+
+DECODE_COLUMNS = ["container", "depth", "skeletons", "depth+skeletons", "color", "total",
+                  "total-color", "kb_per_frame"]
+WRITE_COLUMNS = ["color", "messages", "rest", "total", "fps_1core", "kb_per_frame"]
+
+
+def render(res: dict[str, Any]) -> str:
+    """The section from capture.json alone."""
     def f(v: float) -> str:
         return f"{v:.2f}"
 
-    dec_cols = ["container", "depth", "skeletons", "depth+skeletons", "color", "total",
-                "total-color", "kb_per_frame"]
-    dec_rows = [[label, *(f(d[c]) for c in dec_cols)] for label, d in decode.items()]
-    wr_cols = ["color", "messages", "rest", "total", "fps_1core", "kb_per_frame"]
-    wr_rows = [[enc, *(f(w[c]) for c in wr_cols)] for enc, w in write.items()]
-    text = (
+    dec_rows = [[label, *(f(d[c]) for c in DECODE_COLUMNS)] for label, d in res["decode"].items()]
+    wr_rows = [[enc, *(f(w[c]) for c in WRITE_COLUMNS)] for enc, w in res["write"].items()]
+    load = res["meta"]["load"]["start"]
+    return (
         "## Capture encodings (`benchmarks/capture.py`, issue 16 item 5)\n\n"
-        + stamp(f"python benchmarks/capture.py --seconds {args.seconds:g} --repeat "
-                f"{args.repeat}")
-        + f"- {n} frames 640x480 (make_capture: astronaut JPEG 85, depth 2 m + 0-4 mm noise) "
-          "with the shipped sample's KARD skeletons; process CPU time per frame, median of "
-          f"{args.repeat} runs; the machine is shared (load average {load:.1f} at the start), "
-          "so the figures are good to ~20 %\n\n"
+        + stamp_md(res["meta"])
+        + f"- {res['frames']} frames 640x480 (make_capture: astronaut JPEG 85, depth 2 m + 0-4 mm "
+          "noise) with the shipped sample's KARD skeletons; process CPU time per frame, median "
+          f"of {res['repeat']} runs; the machine is shared (load average "
+          f"{load[0] if load else float('nan'):.1f} at the start), so the figures are good to "
+          "~20 %\n\n"
         "Replay, ms of CPU per frame (container: chunk read, zstd, CRC and MCAP records of all "
         "channels; whole - color: the whole replay but the JPEG decode):\n\n"
         + table(["capture", "container", "depth msgs", "skeleton msgs", "depth+skeletons",
@@ -185,11 +200,29 @@ def main() -> int:
         + table(["encoding, color", "color compression", "messages", "rest", "whole write",
                  "fps one core keeps up with", "KiB/frame"], wr_rows)
         + "\n")
-    print(text)
-    if not args.no_write:
-        write_section("capture", text)
-    return 0
 
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="length of the 640x480 capture")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
+    ap.add_argument("--no-write", action="store_true",
+                    help="print, do not touch capture.json or RESULTS.md")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/capture.json; measures nothing")
+    ap.add_argument("--out", type=Path, default=BENCH,
+                    help="folder of capture.json and RESULTS.md (default benchmarks/)")
+    args = ap.parse_args()
+    if not args.render:
+        command = f"python benchmarks/capture.py --seconds {args.seconds:g} --repeat {args.repeat}"
+        load0 = load_average()
+        res = {"meta": run_meta(command, load0), **measure(args.seconds, args.repeat)}
+        if args.no_write:
+            print(render(res))
+            return 0
+        save_results("capture", res, args.out)
+    print(render_section("capture", render, out_dir=args.out))
+    return 0
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -193,3 +193,22 @@ def render_section(name: str, render: Callable[[dict[str, Any]], str],
     if write:
         write_section(name, text, out_dir / "RESULTS.md")
     return text
+
+
+KEPT_HEADING = "#### Kept from the run before this one (as it was committed)"
+
+
+def previous_run(name: str, path: Path, starts: tuple[str, ...]) -> str:
+    """The stamp and the tables (those whose header row starts with one of ``starts``) of
+    section ``name`` as it stands, under :data:`KEPT_HEADING`: what a new run replaces, for
+    :func:`write_section`'s ``archive``, so a re-run loses no figure ("" if there is none)."""
+    try:
+        current, _ = split_section(name, path.read_text() if path.is_file() else "")
+    except KeyError:
+        return ""
+    stamp_lines = [ln for ln in current.splitlines() if ln.startswith(("- command", "- date",
+                                                                         "- commit", "- load"))]
+    tables = [b.strip() for b in current.split("\n\n") if b.startswith(starts)]
+    if not tables:
+        return ""
+    return "\n\n".join([KEPT_HEADING, "\n".join(stamp_lines), *tables])

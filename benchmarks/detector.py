@@ -1,9 +1,14 @@
 """Issue 4 detector targets: NanoDet on ONNX Runtime, per-image time (p50/p95) at its input size
-and the cup on scikit-image's coffee.png, with both resizes. Writes the "detector" section of
-RESULTS.md (unless --no-write: the table is only printed).
+and the cup on scikit-image's coffee.png, with both resizes. Writes benchmarks/detector.json and
+the "detector" section of RESULTS.md (unless --no-write: the section is only printed).
 
     python benchmarks/detector.py [--no-write] [--candidate PATH.onnx] [--reps 60]
         [--crop-rounds 3]
+    python benchmarks/detector.py --render   # the section from the committed detector.json
+
+The figures go to benchmarks/detector.json (with the command, machine, date, commit and load);
+the section is rendered from it, and a new run puts the per-image table it replaces at the head
+of the section's hand-written (KEEP) text.
 
 Each row's detectors are timed interleaved (one image each in turn, ``--reps`` rounds), so a
 busy shared machine slows them alike. "ORT" is ONNX Runtime's ``run`` alone, "pipeline" the
@@ -21,7 +26,6 @@ it less than wall time) and how many crops give a cup at the loop's hand thresho
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -31,7 +35,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import RESULTS, log, stamp, table, write_section
+from benchmarks.common import (
+    BENCH,
+    fmt_load,
+    load_average,
+    log,
+    previous_run,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+    write_section,
+)
 from edge_app.detection import DEFAULT_MODEL, ObjectDetector
 from edge_app.detection.nanodet import Resize
 
@@ -88,7 +104,7 @@ def hand_crops(every: int = 4) -> list[np.ndarray]:
     return out
 
 
-def crop_rows(rounds: int) -> list[list[object]]:
+def crop_rows(rounds: int) -> list[dict[str, Any]]:
     """Per input size: CPU and wall ms per crop (interleaved sizes), cups found."""
     from edge_app.config import DetectionConfig
 
@@ -109,10 +125,19 @@ def crop_rows(rounds: int) -> list[list[object]]:
                 wall[size].append((time.perf_counter() - t) * 1e3)
                 cpu[size].append((time.thread_time() - u) * 1e3)
     ref = np.median(cpu[CROP_SIZES[0]])
-    return [[size, f"{np.mean(cpu[size]):.1f}", f"{np.percentile(cpu[size], 50):.1f}",
-             f"{np.percentile(cpu[size], 95):.1f}", f"{np.percentile(wall[size], 50):.1f}",
-             f"{np.median(cpu[size]) / ref:.2f}", f"{cups[size]} / {len(crops)}",
-             "met" if np.mean(cpu[size]) <= 12.0 else "NOT met"] for size in CROP_SIZES]
+    return [{"size": size, "cpu_mean_ms": float(np.mean(cpu[size])),
+             "cpu_p50_ms": float(np.percentile(cpu[size], 50)),
+             "cpu_p95_ms": float(np.percentile(cpu[size], 95)),
+             "wall_p50_ms": float(np.percentile(wall[size], 50)),
+             "cpu_over_416": float(np.median(cpu[size]) / ref), "cups": cups[size],
+             "crops": len(crops)} for size in CROP_SIZES]
+
+
+def crop_table(rows: list[dict[str, Any]]) -> list[list[object]]:
+    return [[r["size"], f"{r['cpu_mean_ms']:.1f}", f"{r['cpu_p50_ms']:.1f}",
+             f"{r['cpu_p95_ms']:.1f}", f"{r['wall_p50_ms']:.1f}", f"{r['cpu_over_416']:.2f}",
+             f"{r['cups']} / {r['crops']}", "met" if r["cpu_mean_ms"] <= 12.0 else "NOT met"]
+            for r in rows]
 
 
 def sample_events(size: int | None) -> list[tuple[Any, ...]]:
@@ -155,34 +180,8 @@ def event_rows() -> list[list[object]]:
     return rows
 
 
-KEPT = "#### Kept from the run before this one (as it was committed)"
-
-
-def previous_table(path: Path = RESULTS) -> str:
-    """The per-image table of the detector section as it stands, with its stamp, and what that
-    run kept itself (oldest last): kept beside this run's figures."""
-    if not path.is_file() or "<!-- BEGIN detector -->" not in path.read_text():
-        return ""
-    text = path.read_text().split("<!-- BEGIN detector -->", 1)[1].split("<!-- END detector -->")[0]
-    current, _, kept = text.partition(KEPT)
-    kept = kept.split("\n### ", 1)[0].strip()
-    stamp_lines = [ln for ln in current.splitlines() if ln.startswith(("- command", "- date",
-                                                                         "- commit", "- load"))]
-    tables = [b for b in current.split("\n\n") if b.startswith("| model")]
-    if not tables:
-        return kept
-    return "\n".join(stamp_lines) + "\n\n" + tables[0] + ("\n\n" + kept if kept else "")
-
-
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--no-write", action="store_true", help="print the table, leave RESULTS.md")
-    ap.add_argument("--candidate", type=Path, help="also time this unshipped model file")
-    ap.add_argument("--reps", type=int, default=60)
-    ap.add_argument("--crop-rounds", type=int, default=3, help="rounds over the hand crops")
-    args = ap.parse_args()
-    load_start = os.getloadavg()
-    previous = previous_table()
+def image_rows(candidate: Path | None, reps: int) -> list[dict[str, Any]]:
+    """Per model, resize and thread count: ORT and pipeline times on coffee.png, the cup found."""
     from skimage import data
 
     img = np.ascontiguousarray(data.coffee()[..., ::-1])
@@ -190,62 +189,102 @@ def main() -> int:
     resizes: tuple[Resize, ...] = ("letterbox", "stretch")
     for resize in resizes:
         for threads in (1, 2):
-            dets = detectors(threads, resize, args.candidate)
-            times = measure(dets, img, args.reps)
+            dets = detectors(threads, resize, candidate)
+            times = measure(dets, img, reps)
             base = np.array(times[DEFAULT_MODEL]["pipeline"])
             for name, det in dets.items():
-                found = det.detect(img)
-                cups = [d for d in found if d.label == "cup"]
+                cups = [d for d in det.detect(img) if d.label == "cup"]
                 best = max(cups, key=lambda d: d.score) if cups else None
                 pipe, ort = np.array(times[name]["pipeline"]), np.array(times[name]["ort"])
-                rows.append([name, resize, threads, f"{np.percentile(ort, 50):.1f}",
-                             f"{np.percentile(ort, 95):.1f}", f"{np.percentile(pipe, 50):.1f}",
-                             f"{np.percentile(pipe, 95):.1f}", f"{np.median(pipe / base):.2f}",
-                             f"{best.score:.2f}" if best else "–",
-                             [round(v) for v in best.box_xyxy] if best else "–"])
+                rows.append({"model": name, "resize": resize, "threads": threads,
+                             "ort_p50_ms": float(np.percentile(ort, 50)),
+                             "ort_p95_ms": float(np.percentile(ort, 95)),
+                             "pipeline_p50_ms": float(np.percentile(pipe, 50)),
+                             "pipeline_p95_ms": float(np.percentile(pipe, 95)),
+                             "pipeline_over_shipped": float(np.median(pipe / base)),
+                             "cup_score": best.score if best else None,
+                             "cup_box": [round(v) for v in best.box_xyxy] if best else None})
                 log(f"  {rows[-1]}")
-    crops = crop_rows(args.crop_rounds)
-    log(f"  crops: {crops}")
-    events = event_rows()
-    log(f"  events: {events}")
-    load_end = os.getloadavg()
-    text = "\n".join([
+    return rows
+
+
+def image_table(rows: list[dict[str, Any]]) -> list[list[object]]:
+    return [[r["model"], r["resize"], r["threads"], f"{r['ort_p50_ms']:.1f}",
+             f"{r['ort_p95_ms']:.1f}", f"{r['pipeline_p50_ms']:.1f}",
+             f"{r['pipeline_p95_ms']:.1f}", f"{r['pipeline_over_shipped']:.2f}",
+             "–" if r["cup_score"] is None else f"{r['cup_score']:.2f}",
+             "–" if r["cup_box"] is None else r["cup_box"]] for r in rows]
+
+
+def render(res: dict[str, Any]) -> str:
+    """The section from detector.json alone; what it means is in its hand-written tail."""
+    load = res["meta"]["load"]
+    return "\n".join([
         "## Object detector (`benchmarks/detector.py`)", "",
-        stamp("python benchmarks/detector.py " + " ".join(sys.argv[1:])),
-        "- load average (1/5/15 min) at start: " + ", ".join(f"{x:.1f}" for x in load_start) +
-        " (other work on this shared machine inflates the times)",
-        "", f"NanoDet-g 416 (models/{DEFAULT_MODEL}.onnx, fp32, ONNX Runtime intra-op spinning "
+        stamp_md(res["meta"]), "- load average (1/5/15 min) at start: "
+        + fmt_load(load["start"]) + " (other work on this shared machine inflates the times)",
+        "", f"NanoDet-g 416 (models/{res['model']}.onnx, fp32, ONNX Runtime intra-op spinning "
         "off as in the loop), per image on scikit-image's coffee.png (600×400): ONNX Runtime "
         "alone and the whole pipeline (resize, normalisation, ONNX Runtime, DFL decode, NMS), "
-        f"{args.reps} interleaved rounds:", "",
+        f"{res['reps']} interleaved rounds:", "",
         table(["model", "resize", "threads", "ORT p50 ms", "ORT p95 ms", "pipeline p50 ms",
-               "pipeline p95 ms", "pipeline / shipped", "cup score", "cup box"], rows), "",
+               "pipeline p95 ms", "pipeline / shipped", "cup score", "cup box"],
+              image_table(res["images"])), "",
         "Targets: ≤ 25 ms per frame, cup score ≥ 0.4. The default is NanoDet's own keep-ratio "
         "letterbox (RangiLyu/nanodet); the stretched resize is how @vladmandic/human feeds this "
         "TF.js build. In the loop the detector runs on one crop around a hand per slot, at "
         "detection.rate_hz beside the processing loop (see the runtime section).", "",
-        *([KEPT, "", previous, ""] if previous else []),
         "### Hand crops at smaller inputs (issue 16)", "",
         "The model's input height and width are free (tools/convert_nanodet.py); the loop feeds "
         "a hand crop (~80-170 px) at `detection.hand_input_px` (default 256) instead of 416. "
         f"The crops around the hands in every 4th frame of edge_app/data/sample.mcap, "
-        f"{args.crop_rounds} interleaved rounds, one ONNX Runtime thread (as in the loop), the "
-        "loop's classes and hand threshold (0.15); CPU: the calling thread's CPU time of the "
-        "whole detect (letterbox, normalisation, ONNX Runtime, decode, NMS). Load average at "
-        "the end: " + ", ".join(f"{x:.1f}" for x in load_end) + ".", "",
+        f"{res['crop_rounds']} interleaved rounds, one ONNX Runtime thread (as in the loop), "
+        "the loop's classes and hand threshold (0.15); CPU: the calling thread's CPU time of "
+        "the whole detect (letterbox, normalisation, ONNX Runtime, decode, NMS). Load average "
+        "at the end: " + fmt_load(load["end"]) + ".", "",
         table(["input px", "CPU ms mean", "CPU ms p50", "CPU ms p95", "wall ms p50",
-               "CPU / 416", "crops with a cup", "target <= 12 ms CPU per crop"], crops), "",
+               "CPU / 416", "crops with a cup", "target <= 12 ms CPU per crop"],
+              crop_table(res["crops"])), "",
         "The shipped sample's events (`edge-app --replay`, lossless) with the hand crops at "
         "each size, against 416 (the input before issue 16):", "",
-        table(["input px", "events", "vs 416", "events (416) / what differs"], events), "",
-        "An INT8 build (tools/quantize_nanodet.py) is ~2x faster again but fails its agreement "
-        "check with the fp32 model (see the status in the script's docstring), so none "
-        "ships.", ""])
-    if not args.no_write:
-        write_section("detector", text)
+        table(["input px", "events", "vs 416", "events (416) / what differs"], res["events"]),
+        ""])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--no-write", action="store_true",
+                    help="print the section, leave detector.json and RESULTS.md")
+    ap.add_argument("--candidate", type=Path, help="also time this unshipped model file")
+    ap.add_argument("--reps", type=int, default=60)
+    ap.add_argument("--crop-rounds", type=int, default=3, help="rounds over the hand crops")
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/detector.json; measures nothing")
+    ap.add_argument("--out", type=Path, default=BENCH,
+                    help="folder of detector.json and RESULTS.md (default benchmarks/)")
+    args = ap.parse_args()
+    if args.render:
+        print(render_section("detector", render, out_dir=args.out))
+        return 0
+    command = "python benchmarks/detector.py " + " ".join(sys.argv[1:])
+    load0 = load_average()
+    res: dict[str, Any] = {"model": DEFAULT_MODEL, "reps": args.reps,
+                           "crop_rounds": args.crop_rounds,
+                           "images": image_rows(args.candidate, args.reps),
+                           "crops": crop_rows(args.crop_rounds)}
+    log(f"  crops: {res['crops']}")
+    res["events"] = event_rows()
+    log(f"  events: {res['events']}")
+    res = {"meta": run_meta(command, load0), **res}
+    if args.no_write:
+        print(render(res))
+        return 0
+    save_results("detector", res, args.out)
+    archive = previous_run("detector", args.out / "RESULTS.md", ("| model",))
+    text = render(res)
+    write_section("detector", text, args.out / "RESULTS.md", archive=archive)
     print(text)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

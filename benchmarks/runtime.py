@@ -53,10 +53,10 @@ from benchmarks.common import (
     fmt_load,
     load_average,
     log,
+    previous_run,
     render_section,
     run_meta,
     save_results,
-    split_section,
     stamp_md,
     table,
     write_section,
@@ -400,22 +400,6 @@ def profile_summary(raw: Path, threads_cores: dict[str, float], top: int = 6
                  if k < 0.97 * n][:top]
         rows.append([name, threads_cores.get(name, "–"), n, "; ".join(funcs)])
     return rows
-
-
-def previous_run(path: Path) -> str:
-    """The stamp and realtime table of the runtime section as it stands, under a heading: what a
-    new run replaces, put at the head of the section's hand-written tail so no figure is lost."""
-    try:
-        current, _ = split_section("runtime", path.read_text() if path.is_file() else "")
-    except KeyError:
-        return ""
-    stamp_lines = [ln for ln in current.splitlines() if ln.startswith(("- command", "- date",
-                                                                         "- commit", "- load"))]
-    tables = [b for b in current.split("\n\n") if b.startswith(("| queue", "| variant"))]
-    if not tables:
-        return ""
-    return "\n".join(["#### Kept from the run before this one (as it was committed)", "",
-                      *stamp_lines, "", tables[0]])
 
 
 def plot_rss(samples: list[tuple[float, float]], stream_s: float, out: Path) -> None:
@@ -851,7 +835,7 @@ def main() -> int:
     save_results("runtime", res, args.out)
     plot_rss(res["rss"]["samples"], res["rss"]["stream_s"], args.out / "figures" / "rss.png")
     write_section("runtime", text, args.out / "RESULTS.md",
-                  archive=previous_run(args.out / "RESULTS.md"))
+                  archive=previous_run("runtime", args.out / "RESULTS.md", ("| variant",)))
     print(text)
     return 0
 

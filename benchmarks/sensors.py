@@ -1,7 +1,9 @@
 """Issue 5 targets: pose tracking + lifting per 640x480 frame, and what the backends add over
-the libraries' own reads. Writes the "sensors" section of RESULTS.md.
+the libraries' own reads. Writes benchmarks/sensors.json and, from it, the "sensors" section
+of RESULTS.md.
 
     python benchmarks/sensors.py
+    python benchmarks/sensors.py --render   # the section from the committed sensors.json
 
 1. SkeletonTracker (MoveNet lightning + depth lifting + One Euro) on scikit-image's astronaut
    photo (a real person) resized to 640x480 over a depth plane at 2 m: p50/p95 per frame; and
@@ -14,6 +16,7 @@ the libraries' own reads. Writes the "sensors" section of RESULTS.md.
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import subprocess
@@ -21,12 +24,23 @@ import sys
 import textwrap
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import ROOT, log, stamp, table, write_section
+from benchmarks.common import (
+    BENCH,
+    ROOT,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
 from drivers.types import Frame, Intrinsics
 
 
@@ -134,27 +148,17 @@ def openni() -> dict[str, object]:
         return {"error": f"{type(exc).__name__}: {exc}"}
 
 
-def main() -> int:
-    log("tracker")
-    tr = tracker()
-    log(f"  {tr}")
-    log("oak")
-    ok = oak()
-    log(f"  {ok}")
-    log("openni2")
-    on = openni()
-    log(f"  {on}")
+def render(res: dict[str, Any]) -> str:
+    """The section from sensors.json alone; what it means is in its hand-written tail."""
+    tr, ok, on = res["tracker"], res["oak"], res["openni2"]
     lines = ["## Sensors and skeleton tracking (`benchmarks/sensors.py`)", "",
-             stamp("python benchmarks/sensors.py"), "",
+             stamp_md(res["meta"]), "",
              "Pose tracking + lifting (MoveNet lightning, models/movenet_lightning.onnx, 2 "
              "threads; depth lifting in a robust window; One Euro filter) per 640×480 frame "
              "of astronaut.png over a depth plane at 2 m:", "",
              table(["p50 ms", "p95 ms", "target", "people found"],
                    [[f"{tr['p50_ms']:.1f}", f"{tr['p95_ms']:.1f}", "≤ 15 ms", tr["people"]]]),
-             "", "Keypoints against a second model: MoveNet thunder is not shipped (converted "
-             "to /tmp once: face keypoints within 0.8-3.2 px of lightning's on astronaut.png, "
-             "shoulders within 0.9 and 10 px; see models/movenet_lightning.md).", "",
-             "What the backends add per frame over the library's own read:", "",
+             "", "What the backends add per frame over the library's own read:", "",
              table(["backend", "measured", "note"],
                    [["oak: (host conversion, 640×400 depth + BGR)",
                      f"{ok['backend_p50_ms']:.3f} ms vs {ok['library_p50_ms']:.3f} ms for "
@@ -163,11 +167,27 @@ def main() -> int:
                      (f"{on['backend_fps']:.1f} fps through the backend (the device paces "
                       f"30 fps); the bindings' own buffer copy {on['library_copy_ms']:.3f} ms"
                       if "error" not in on else on["error"]), "subprocess"]]), ""]
-    text = "\n".join(lines) + "\n"
-    write_section("sensors", text)
-    print(text)
-    return 0
+    return "\n".join(lines) + "\n"
 
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--render", action="store_true",
+                    help="re-render the section from OUT/sensors.json; measures nothing")
+    ap.add_argument("--out", type=Path, default=BENCH,
+                    help="folder of sensors.json and RESULTS.md (default benchmarks/)")
+    args = ap.parse_args()
+    if not args.render:
+        load0 = load_average()
+        res: dict[str, Any] = {}
+        for name, fn in (("tracker", tracker), ("oak", oak), ("openni2", openni)):
+            log(name)
+            res[name] = fn()
+            log(f"  {res[name]}")
+        command = " ".join(["python benchmarks/sensors.py", *sys.argv[1:]])
+        save_results("sensors", {"meta": run_meta(command, load0), **res}, args.out)
+    print(render_section("sensors", render, out_dir=args.out))
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -36,6 +36,7 @@ from benchmarks.common import (  # noqa: E402
     RESULTS,
     load_results,
     parse_tables,
+    previous_run,
     render_section,
     save_results,
     split_section,
@@ -133,9 +134,9 @@ def test_a_new_runtime_run_keeps_the_table_it_replaces(tmp_path: Path) -> None:
     path = tmp_path / "RESULTS.md"
     old = runtime_json()
     write_section("runtime", runtime.render(old), path)
-    archive = runtime.previous_run(path)
+    archive = previous_run("runtime", path, ("| variant",))
     assert archive.startswith("#### Kept from the run before this one")
-    assert parse_tables(archive) == parse_tables(runtime.render(old))[:1]
+    assert parse_tables(archive) == parse_tables(runtime.render(old))[:2]  # runs, medians
     new = runtime_json()
     new["meta"]["date"] = "2026-12-23 00:00 UTC"  # type: ignore[index]
     write_section("runtime", runtime.render(new), path, archive=archive)
