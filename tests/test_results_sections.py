@@ -1,14 +1,40 @@
-"""benchmarks/common.write_section: a benchmark script rewrites its own RESULTS.md section and
-carries over the hand-written text below its KEEP line; other sections are untouched."""
+"""Benchmarks measure to benchmarks/NAME.json and render their RESULTS.md section from it
+(issue 24): write_section keeps a section's hand-written text below its KEEP line; the committed
+sections are what their committed JSON renders; every renderer, fed a hand-made JSON, writes the
+committed section's tables with hand-computed cells."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.common import KEEP, write_section
+from benchmarks import (
+    auto_loso,
+    capture,
+    detector,
+    home,
+    msr_action3d,
+    nw_ucla,
+    runtime,
+    sensors,
+)
+from benchmarks.common import (
+    KEEP,
+    RESULTS,
+    load_results,
+    parse_tables,
+    previous_run,
+    render_section,
+    save_results,
+    split_section,
+    table,
+    write_section,
+)
 
 
 def test_a_rewritten_section_keeps_its_hand_written_tail(tmp_path: Path) -> None:
@@ -26,22 +52,6 @@ def test_a_rewritten_section_keeps_its_hand_written_tail(tmp_path: Path) -> None
 
 
 # --- measure -> JSON -> render --------------------------------------------------------------
-
-import json  # noqa: E402
-
-import pytest  # noqa: E402
-
-from benchmarks import home, msr_action3d, nw_ucla, runtime  # noqa: E402
-from benchmarks.common import (  # noqa: E402
-    RESULTS,
-    load_results,
-    parse_tables,
-    previous_run,
-    render_section,
-    save_results,
-    split_section,
-    table,
-)
 
 
 def test_a_table_reads_back_as_written() -> None:
@@ -148,3 +158,71 @@ def test_render_refuses_a_json_without_meta(tmp_path: Path) -> None:
     (tmp_path / "home.json").write_text('{"KARD": {}}\n')
     with pytest.raises(SystemExit, match="did not finish"):
         load_results("home", tmp_path)
+
+
+META = {"command": "python benchmarks/x.py", "machine": "2 cores (test)",
+        "date": "2026-12-22 00:00 UTC", "commit": "abc1234",
+        "load": {"start": [0.5, 0.6, 0.7], "end": [1.0, 1.1, 1.2]}}
+
+
+def auto_loso_json() -> dict[str, object]:
+    folds = [{"chosen_variant": v, "seconds": 10.0} for v in ("td", "co", "td")]
+    return {"meta": META, "reused": False, "datasets": [
+        {"key": "kard", "dataset": "KARD", "n_test": 540, "accuracy": 0.998, "folds": folds,
+         "wall_s": 884.2, "cpu_s": 430.4, "load": [4.8, 5.5, 5.1]}]}
+
+
+def capture_json() -> dict[str, object]:
+    dec = dict.fromkeys(capture.DECODE_COLUMNS, 1.0)
+    wr = dict.fromkeys(capture.WRITE_COLUMNS, 2.0)
+    return {"meta": META, "frames": 150, "repeat": 3,
+            "decode": {"640x480 astronaut, json": dec}, "write": {"json, png": wr}}
+
+
+def detector_json() -> dict[str, object]:
+    return {"meta": META, "model": "nanodet", "reps": 60, "crop_rounds": 3,
+            "images": [{"model": "nanodet", "resize": "letterbox", "threads": 1,
+                        "ort_p50_ms": 47.61, "ort_p95_ms": 61.8, "pipeline_p50_ms": 51.9,
+                        "pipeline_p95_ms": 66.7, "pipeline_over_shipped": 1.0,
+                        "cup_score": 0.284, "cup_box": [171, 22, 413, 265]}],
+            "crops": [{"size": 256, "cpu_mean_ms": 11.96, "cpu_p50_ms": 11.0,
+                       "cpu_p95_ms": 19.2, "wall_p50_ms": 26.9, "cpu_over_416": 0.41,
+                       "cups": 33, "crops": 112}],
+            "events": [[416, 4, "–", "object_seen cup t 1.5-1.5 s score 0.1777"]]}
+
+
+def sensors_json() -> dict[str, object]:
+    return {"meta": META, "tracker": {"p50_ms": 7.94, "p95_ms": 8.7, "people": 1},
+            "oak": {"backend_p50_ms": 0.124, "library_p50_ms": 0.089, "added_ms": 0.035},
+            "openni2": {"error": "TimeoutExpired: 60 s"}}
+
+
+
+@pytest.mark.parametrize("name,module,make", [
+    ("auto_loso", auto_loso, auto_loso_json), ("capture", capture, capture_json),
+    ("detector", detector, detector_json), ("sensors", sensors, sensors_json),
+    ("runtime", runtime, runtime_json)])
+def test_a_hand_made_json_renders_the_committed_sections_tables(name: str, module: object,
+                                                                 make: object) -> None:
+    """The sections with no JSON yet: their renderer, fed a hand-made JSON, writes the same
+    tables (header rows) as the committed section, and the same text twice."""
+    text = module.render(make())  # type: ignore[attr-defined, operator]
+    assert module.render(make()) == text  # type: ignore[attr-defined, operator]
+    committed = [t[0] for t in parse_tables(split_section(name, RESULTS.read_text())[0])]
+    headers = [t[0] for t in parse_tables(text)]
+    assert [h for h in committed if h not in headers] == []
+    # runtime adds one: the models alone, outside the loop (a sentence of the old findings)
+    assert len(set(map(tuple, headers)) - set(map(tuple, committed))) == (name == "runtime")
+    assert "- commit: abc1234" in text and "- date: 2026-12-22 00:00 UTC" in text
+
+
+def test_hand_computed_cells_of_the_small_sections() -> None:
+    (_, kard), = [t for t in parse_tables(auto_loso.render(auto_loso_json()))]
+    assert kard == ["KARD", "540", "3", "99.8", "`td` ×2, `co` ×1", "30", "884 / 430",
+                    "4.8, 5.5, 5.1"]
+    images, crops, _ = parse_tables(detector.render(detector_json()))
+    assert images[1][3] == "47.6" and images[1][8] == "0.28"
+    assert crops[1][-2:] == ["33 / 112", "met"]  # 11.96 ms mean CPU <= 12
+    tracker, backends = parse_tables(sensors.render(sensors_json()))
+    assert tracker[1] == ["7.9", "8.7", "≤ 15 ms", "1"]
+    assert backends[2][1] == "TimeoutExpired: 60 s"
