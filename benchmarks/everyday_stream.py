@@ -35,7 +35,7 @@ from benchmarks.common import SHARED, log, stamp, table, write_section
 from drivers.skeleton_dataset import Segment
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.recognition.stream_model import StreamModel
+from edge_app.spotting.stream_model import StreamModel
 from edge_app.recognition.variants import make_classifier
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.stream_eval import score

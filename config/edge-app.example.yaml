@@ -50,19 +50,12 @@ contact:
   min_duration_s: 0.3
 
 recognition:
-  # auto: the decoding spotter when the model carries a stream model (each frame scored once,
-  # the stream cut into actions by an online semi-Markov decoder), else the proposal spotter
-  # when it carries a proposal scorer, else frame voting; or name one of them
-  spotter: auto
-  decoder_lag_s: null     # decoding: seconds after an action's end before it is reported (null: the model's, 0.4 s for the shipped one)
-  # The proposal spotter (multi-scale windows scored as whole actions, trained on continuous
-  # recordings): an action is reported wait_s after its end.
-  wait_s: 1.0             # seconds (chosen by inner LOSO F1 on UTKinect: 1.0 beat 0.3); less is faster, misses more
-  proposal_stride_s: 0.25 # each window length is searched this often
-  # Models without a proposal scorer use frame voting over rolling windows:
-  stride_s: 0.5           # classify the rolling windows this often
-  min_confidence: 0.3     # 0..1, relative margin between the two best classes a window needs to vote
-  min_votes: 1.2          # summed window confidence a frame needs to get a label (else background)
+  # the spotter of object-free actions: 'decoding' (each frame scored once against the model's
+  # frame pools, the stream cut into actions by an online semi-Markov decoder); the model file
+  # carries its model part. Each spotter's settings sit in the block of its name.
+  spotter: decoding
+  decoding:
+    lag_s: null           # seconds after an action's end before it is reported (null: the model's, 0.4 s for the shipped one)
 
 events:
   console: true           # human-readable lines on stdout

@@ -12,6 +12,7 @@ what ``run`` would load (edge_app/commands/config.py). The documented example is
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 import re
@@ -24,6 +25,8 @@ from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 import yaml
 
 from edge_app.errors import EdgeAppError
+
+log = logging.getLogger(__name__)
 
 
 class ConfigError(EdgeAppError, ValueError):
@@ -153,22 +156,60 @@ class ContactConfig:
 
 
 @dataclass(frozen=True)
+class DecodingConfig:
+    # seconds after an action's decoded end before it is final (None: the model's, chosen in
+    # training; 0.4 s for the shipped one)
+    lag_s: float | None = non_negative(None)
+
+
+@dataclass(frozen=True)
 class RecognitionConfig:
-    # which spotter finds object-free actions: auto = decoding when the model carries a stream
-    # model, else proposals when it carries a proposal scorer, else voting
-    spotter: Literal["auto", "decoding", "proposals", "voting"] = "auto"
-    # the decoding spotter: seconds after an action's decoded end before it is final
-    # (None: the model's, chosen in training)
-    decoder_lag_s: float | None = non_negative(None)
-    # the proposal spotter (used when the model carries a trained proposal scorer)
-    # delay after a candidate's end (None: the scorer's, 1.0 s)
-    wait_s: float | None = non_negative(None)
-    proposal_stride_s: float | None = positive(None)  # each window length every … s (None: 0.25 s)
+    # which spotter finds object-free actions (edge_app.spotting.registry; the model file must
+    # carry its model part); each spotter's settings in the block of its name
+    spotter: Literal["decoding"] = "decoding"
+    decoding: DecodingConfig = field(default_factory=DecodingConfig)
     blas_threads: int | None = positive(None)  # older name of threads.blas (still read)
-    # the voting spotter (models without a proposal scorer)
-    stride_s: float = positive(0.5)
-    min_confidence: float = unit(0.3)  # chosen by LOSO inside UTKinect's training subjects
-    min_votes: float = non_negative(1.2)
+
+
+# recognition keys of the spotters retired by issue 24 (refused, naming the way out), and the
+# flat keys that moved into a spotter's block (read, with a deprecation note)
+_RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal",
+                        "stride_s": "voting", "min_confidence": "voting",
+                        "min_votes": "voting"}
+_MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s")}
+
+
+def _migrate_recognition(obj: Any) -> Any:
+    """The ``recognition`` section of ``obj`` with the older flat keys moved into their
+    spotter's block (each with a deprecation note in the log) and ``spotter: auto`` read as
+    the default; keys of retired spotters are a :class:`ConfigError` naming the key."""
+    sec = obj.get("recognition") if isinstance(obj, dict) else None
+    if not isinstance(sec, dict):
+        return obj
+    sec = dict(sec)
+    for key, spotter in _RETIRED_RECOGNITION.items():
+        if key in sec:
+            raise ConfigError(f"recognition.{key}: a setting of the {spotter} spotter, which "
+                              "was retired (issue 24: the decoding spotter replaced it); "
+                              "remove the key")
+    if sec.get("spotter") in ("proposals", "voting", "windows"):
+        raise ConfigError(f"recognition.spotter: {sec['spotter']!r} was retired (issue 24: "
+                          "the decoding spotter replaced it); set 'decoding' or remove the key")
+    if sec.get("spotter") == "auto":
+        log.warning("recognition.spotter: 'auto' is the older spelling of the default; "
+                    "set 'decoding' or remove the key")
+        sec["spotter"] = "decoding"
+    for old, (block, new) in _MOVED_RECOGNITION.items():
+        if old not in sec:
+            continue
+        given = sec.get(block) if isinstance(sec.get(block), dict) else {}
+        if new in given and given[new] != sec[old]:
+            raise ConfigError(f"recognition.{old}: {sec[old]} and recognition.{block}.{new}: "
+                              f"{given[new]} disagree; {old} is the older name: remove it")
+        log.warning("recognition.%s is the older name of recognition.%s.%s; rename it",
+                    old, block, new)
+        sec[block] = {**given, new: sec.pop(old)}
+    return {**obj, "recognition": sec}
 
 
 @dataclass(frozen=True)
@@ -432,6 +473,7 @@ def thread_budget(t: ThreadsConfig) -> ThreadsConfig:
 
 
 def from_dict(obj: Any) -> Config:
+    obj = _migrate_recognition(obj)
     cfg: Config = _migrate_threads(_build(Config, obj, ""), obj)
     thread_budget(cfg.threads)
     _check_rules(cfg)

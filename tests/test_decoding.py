@@ -24,7 +24,7 @@ from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch, HnswSearch
-from edge_app.recognition.stream_model import (
+from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
     DecoderParams,

@@ -14,7 +14,7 @@ from tqdm import tqdm
 from drivers.errors import SourceNotFound
 from edge_app.config import Config
 from edge_app.data import sample_capture
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.modelfile import TrainedModel
 from edge_app.runtime.loop import Runtime
 
 DEFAULT_MODEL = "recogniser_everyday"
@@ -75,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
                 model_path=getattr(args, "model", None))
 
 
-def load_default_model() -> NBNNClassifier:
-    """The shipped everyday-action recogniser, checksum verified."""
+def load_default_model() -> TrainedModel:
+    """The shipped everyday-action model (recogniser and spotter part), checksum verified."""
     from edge_app.runtime.checks import load_model
 
     return load_model(DEFAULT_MODEL)

@@ -1,7 +1,13 @@
-"""``edge-app train DATASET... --out MODEL``: fit a recogniser and write one model file that
-``edge-app run --model`` uses as it is (with the durations its spotters need, and a stream
-model for the decoding spotter or a proposal scorer when the data has continuous
-recordings)."""
+"""``edge-app train DATASET... --out MODEL`` or ``edge-app train --recipe FILE --out MODEL``:
+fit a recogniser and its spotter's model part and write one model file
+(``edge_app.modelfile``) that ``edge-app run --model`` uses as it is.
+
+The spotter is trained by its registry entry (``edge_app.spotting.registry``): the decoding
+spotter on the continuous recordings when the data has them (two or more subjects), else on
+synthetic streams chained from the segments. A recipe (``commands.recipe``) names raw datasets,
+label maps, the held-out subjects and the spotter's settings; the shipped model is built from
+``models/recipes/recogniser_everyday.yaml``, and a model written into ``models/`` is registered
+in its manifest with the held-out figures and the recipe."""
 
 from __future__ import annotations
 
@@ -12,24 +18,22 @@ import sys
 from functools import partial
 from typing import Any
 
-import numpy as np
-import numpy.typing as npt
-from tqdm import tqdm
-
 from drivers.skeleton_dataset import load
+from edge_app import progress
+from edge_app.commands.recipe import stepper
 from edge_app.errors import UsageError
+from edge_app.modelfile import SpotterPart, save
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
-from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.selection import FRAMES, GRID, select_variant
 from edge_app.recognition.variants import AUTO, VARIANTS, make_classifier
-from edge_app.spotting import Recording, train_spotting_model
+from edge_app.spotting.recordings import Recording, fit_model
+from edge_app.spotting.registry import DEFAULT, SPOTTERS, spotter_kind
 from edge_app.spotting.stream_eval import read_frames
-from edge_app.spotting.stream_training import CHOSEN, from_recording, train_stream_model
-from edge_app.spotting.training import fit_model
 
 
 def add_common_model_options(p: argparse.ArgumentParser) -> None:
+    """The options ``train`` shares with the evaluation commands."""
     p.add_argument("--joints", default=None, metavar="SET",
                    help="joint set to work in: 'native' (the dataset's) or e.g. canonical15")
     p.add_argument("--n-components", type=int, default=128, help="PCA size (0: no PCA)")
@@ -38,11 +42,16 @@ def add_common_model_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(sub: Any) -> None:
+    """The ``train`` subcommand."""
     p = sub.add_parser("train", help="train a recogniser on skeleton datasets",
                        description="Fit EigenJoints/NBNN on every labelled action of one or more "
-                                   "skeleton-dataset/1 folders and write a single model file "
-                                   "that 'edge-app run --model FILE' uses as it is.")
-    p.add_argument("datasets", nargs="+", metavar="DATASET")
+                                   "skeleton-dataset/1 folders (or the datasets of a --recipe) "
+                                   "and write a single model file that 'edge-app run --model "
+                                   "FILE' uses as it is.")
+    p.add_argument("datasets", nargs="*", metavar="DATASET")
+    p.add_argument("--recipe", metavar="FILE", default=None,
+                   help="build from a recipe (raw datasets, label maps, held-out subjects, "
+                        "spotter settings), e.g. models/recipes/recogniser_everyday.yaml")
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.npz)")
     p.add_argument("--variant", default=AUTO,
                    help=f"{AUTO} (default: chosen on the training data by leave-one-subject-out"
@@ -51,19 +60,33 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--classes", default="ALL", help="ALL, AS1/AS2/AS3 or label,label,...")
     p.add_argument("--exclude-subjects", default="", metavar="S,S",
                    help="subjects to hold out (e.g. for a later test)")
-    p.add_argument("--spotter", choices=("auto", "decoding", "proposals", "voting"),
-                   default="auto",
-                   help="how the model spots actions in a stream: 'decoding' trains frame "
-                        "pools and a stream decoder on the continuous recordings (sequences "
-                        "with segments.csv), 'proposals' a window scorer on them (minutes), "
-                        "'voting' needs none; auto (default): decoding when the data has "
-                        "continuous recordings of two or more subjects, else voting")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--spotter", choices=tuple(SPOTTERS), default=DEFAULT,
+                   help="the spotter whose model part is trained: 'decoding' (frame pools and "
+                        "a stream decoder, from the continuous recordings — sequences with "
+                        "segments.csv — of two or more subjects, else from synthetic streams "
+                        "chained from the segments)")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
     add_common_model_options(p)
     p.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    """Train and write the model; 0 on success."""
+    if args.recipe is not None:
+        if args.datasets:
+            raise UsageError(f"--recipe {args.recipe} names its datasets; drop "
+                             f"{' '.join(args.datasets)} (or drop --recipe)")
+        from edge_app.commands.train_recipe import run_recipe
+
+        return run_recipe(args)
+    if not args.datasets:
+        raise UsageError("give one or more DATASET folders, or --recipe FILE")
+    return _run_datasets(args)
+
+
+def _run_datasets(args: argparse.Namespace) -> int:
+    show = not args.no_progress
+    progress.stage("train: reading the datasets", show)
     samples, joint_set, identity = load_training_samples(args.datasets,
                                                          args.joints or "canonical15")
     if joint_set.startswith("custom"):  # a dataset's own subset of joints (drivers.joints)
@@ -75,56 +98,55 @@ def run(args: argparse.Namespace) -> int:
     if not samples:
         raise UsageError(f"--exclude-subjects {args.exclude_subjects}: no training segment "
                          "left; hold out fewer subjects")
-    quiet = args.no_progress or not sys.stderr.isatty()
-    recs = _recordings(args.datasets, held, quiet) if args.spotter != "voting" else []
-    subjects = {r.subject for r in recs}
-    if args.spotter in ("decoding", "proposals") and len(subjects) < 2:
-        raise UsageError(f"--spotter {args.spotter} needs continuous recordings (sequences with "
-                         f"segments.csv) of two or more subjects; these datasets have "
-                         f"{len(subjects)}: use --spotter voting")
+    recs = _recordings(args.datasets, held, show)
+    if len({r.subject for r in recs}) < 2:
+        recs = []  # one subject's recordings cannot validate: synthetic streams instead
     fps = _rates(samples)
-    # a segment that cannot be described is named before minutes of selection and training
-    describe_all(samples, make_classifier("eigenjoints", joint_set))
-    variant, selection = args.variant, None
-    if variant == AUTO:
-        n_subjects = len({s.subject for s in samples})
-        print(f"auto: choosing among {len(GRID) + len(FRAMES)} candidates by leave-one-subject-out"
-              f" over {n_subjects} subjects ({len(samples)} segments)...", file=sys.stderr)
-        selection = select_variant(samples, joint_set, n_components=args.n_components)
-        variant = selection.variant
-        print(f"auto: {variant} ({selection.note})" if selection.note else
-              f"auto: {variant} (inner leave-one-subject-out {100 * selection.inner_accuracy:.1f}%"
-              f" over {len(selection.subjects)} subjects, {len(selection.scores)} candidates, "
-              f"{selection.seconds:.0f} s)")
+    progress.stage(f"train: describing {len(samples)} segments", show)
+    describe_all(samples, make_classifier("eigenjoints", joint_set))  # names a bad segment
+    variant, selection = _variant(args, samples, joint_set, show)
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
                    search=args.search)
-    if len(subjects) >= 2 and args.spotter in ("auto", "decoding"):
-        model, f1 = _train_decoding(make, samples, recs, joint_set,
-                                    _continuous_ids(args.datasets), quiet)
-        spotter = f"decoding (stream model trained on {len(recs)} continuous recordings of " \
-                  f"{len(subjects)} subjects; inner F1@0.5 {f1:.3f})"
-    elif len(subjects) >= 2 and args.spotter == "proposals":
-        model, inner = _train_proposals(make, samples, recs, quiet)
-        spotter = f"proposals (scorer trained on {len(recs)} continuous recordings of " \
-                  f"{len(subjects)} subjects; inner F1 by threshold {inner})"
-    else:
-        model = _fit(make(), samples, fps, quiet)
-        spotter = "voting (no continuous recordings of two subjects to train a stream spotter on)"
+    kind = spotter_kind(args.spotter)
+    with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
+        part, summary = kind.train(samples, recs, joint_set, stepper(bar))
+    progress.stage(f"train: fitting the recogniser ({variant})", show)
+    model = fit_model(make, samples, recs, lambda s: float(s.fps or fps[0]))
     ids = hashlib.sha256("\n".join(sorted(s.id for s in samples)).encode()).hexdigest()
     training = {"datasets": identity, "classes": name, "variant": args.variant,
                 "chosen_variant": variant, "excluded_subjects": sorted(held),
-                "n_segments": len(samples), "segment_ids_sha256": ids,
-                "spotter": spotter.split(" ")[0]}
+                "n_segments": len(samples), "segment_ids_sha256": ids, "spotter": kind.name,
+                "spotter_training": {k: v for k, v in summary.items() if k != "report"}}
     if selection is not None:
         training["selection"] = selection.to_json()
-    model.save(args.out, training=training)
+    save(args.out, model, SpotterPart(kind.name, kind.version, part), training=training,
+         samples=samples)
     counts = collections.Counter(s.label for s in samples)
     print(f"trained {variant} on {len(samples)} segments, {len(counts)} classes, joint set "
           f"{joint_set} → {args.out}")
-    print(f"spotter: {spotter}")
+    print(f"spotter: {kind.name} (trained on {summary['trained_on']}; inner F1@0.5 "
+          f"{summary['inner_f1']:.3f})")
     print(f"use it: edge-app run --source URI --model {args.out}  (or edge-app --replay "
           f"CAPTURE with models.recogniser: {args.out} in the config)")
     return 0
+
+
+def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, show: bool
+             ) -> tuple[str, Any]:
+    """The variant to train: ``--variant``, or with auto the one leave-one-subject-out
+    over the training subjects chooses (and that selection)."""
+    if args.variant != AUTO:
+        return str(args.variant), None
+    n_subjects = len({s.subject for s in samples})
+    progress.stage(f"train: auto: choosing among {len(GRID) + len(FRAMES)} candidates by "
+                   f"leave-one-subject-out over {n_subjects} subjects ({len(samples)} "
+                   "segments)", show)
+    selection = select_variant(samples, joint_set, n_components=args.n_components)
+    print(f"auto: {selection.variant} ({selection.note})" if selection.note else
+          f"auto: {selection.variant} (inner leave-one-subject-out "
+          f"{100 * selection.inner_accuracy:.1f}% over {len(selection.subjects)} subjects, "
+          f"{len(selection.scores)} candidates, {selection.seconds:.0f} s)", file=sys.stderr)
+    return selection.variant, selection
 
 
 def _held_out(subject: str, held: set[str]) -> bool:
@@ -139,63 +161,7 @@ def _rates(samples: list[Sample]) -> list[float]:
     return [float(s.fps) for s in samples if s.fps]
 
 
-def _fit(model: NBNNClassifier, samples: list[Sample], fps: list[float], quiet: bool
-         ) -> NBNNClassifier:
-    """Describe every segment (naming the one that cannot be), then fit."""
-    cache: dict[str, npt.NDArray[np.float32]] = {}
-    for s in tqdm(samples, disable=quiet, unit="segment", desc="describing"):
-        describe_all([s], model, cache)  # names the sequence that cannot be described
-    descs = describe_all(samples, model, cache)
-    labels = [s.label for s in samples]
-    lengths = [s.joints.shape[0] for s in samples]
-    objects = [s.object for s in samples]
-    if model.mirror:  # as fit() does: the left/right mirror images too
-        descs += describe_all(samples, model, cache, mirrored=True)
-        labels, lengths, objects, fps = labels * 2, lengths * 2, objects * 2, fps * 2
-    return model.fit_descriptors(descs, labels, lengths=lengths, objects=objects, fps=fps)
-
-
-def _train_proposals(make: Any, samples: list[Sample], recs: list[Recording], quiet: bool
-                     ) -> tuple[NBNNClassifier, dict[str, float]]:
-    n = len({r.subject for r in recs})
-    with tqdm(total=n + 1, disable=quiet, unit="fold", desc="proposal scorer") as bar:
-        def step(msg: str) -> None:
-            bar.set_postfix_str(msg)
-            bar.update(1)
-
-        return train_spotting_model(make, samples, recs, lambda s: float(s.fps or 0.0),
-                                    progress=step)
-
-
-def _train_decoding(make: Any, samples: list[Sample], recs: list[Recording], joint_set: str,
-                    continuous: set[str], quiet: bool) -> tuple[NBNNClassifier, float]:
-    """The decoding spotter's stream model (settings validated inside the training subjects,
-    ``stream_training.CHOSEN``), fitted into the model with its background class."""
-    streams = [from_recording(r, joint_set, name=f"recording of {r.subject}") for r in recs]
-    isolated = [s for s in samples if s.id.rpartition(":")[0] not in continuous]
-    with tqdm(total=None, disable=quiet, unit="step", desc="stream model") as bar:
-        def step(msg: str) -> None:
-            bar.set_postfix_str(msg)
-            bar.update(1)
-
-        stream_model, report = train_stream_model(samples, streams, joint_set, CHOSEN,
-                                                  isolated=isolated, progress=step)
-    model = fit_model(make, samples, recs, lambda s: float(s.fps or 0.0), None, stream_model)
-    return model, float(report.inner.get("real", {}).get("f1", float("nan")))
-
-
-def _continuous_ids(roots: list[str]) -> set[str]:
-    """The ids of the continuous recordings, as load_training_samples prefixes them (their
-    segments' sample ids are ``RECORDING:START-END``)."""
-    prefix = len(roots) > 1
-    out = set()
-    for root in roots:
-        ds = load(root)
-        out |= {f"{ds.name}/{s.id}" if prefix else s.id for s in ds.sequences if not s.label}
-    return out
-
-
-def _recordings(roots: list[str], held: set[str], quiet: bool) -> list[Recording]:
+def _recordings(roots: list[str], held: set[str], show: bool) -> list[Recording]:
     """The continuous recordings (sequences with segments.csv) of the datasets, with their
     subjects named as load_training_samples names them."""
     out: list[Recording] = []
@@ -208,9 +174,10 @@ def _recordings(roots: list[str], held: set[str], quiet: bool) -> list[Recording
         for g in ds.segments:
             if g.id in continuous:
                 recs.setdefault(g.id, []).append((g.label, g.start, g.end))
-        for rec_id, segs in tqdm(recs.items(), disable=quiet or not recs, unit="recording",
-                                 desc=f"reading {ds.name}"):
+        for rec_id, segs in progress.track(recs.items(), len(recs), f"train: reading "
+                                           f"{ds.name}", "recording", show and bool(recs)):
             who = f"{ds.name}:{subject[rec_id]}" if prefix else subject[rec_id]
             if not _held_out(who, held):
                 out.append(Recording(who, read_frames(ds, rec_id), segs))
     return out
+

@@ -25,10 +25,11 @@ def load_training_samples(roots: Sequence[str | os.PathLike[str]], joints: str =
     sets = {d.joint_set for d in datasets}
     if joints == "native":
         if len(sets) > 1:
-            from edge_app.errors import UsageError
+            from edge_app.recognition.errors import RecognitionError
 
-            raise UsageError(f"datasets use joint sets {sorted(sets)}; pass --joints canonical15 "
-                             "to train across them")
+            raise RecognitionError(
+                f"datasets use joint sets {sorted(sets)}; pass --joints canonical15 "
+                "to train across them")
         target = sets.pop()
     else:
         target = joints

@@ -11,8 +11,9 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.joints import joint_names
-from edge_app.errors import SegmentError, UsageError
+from edge_app.errors import SegmentError
 from edge_app.recognition import eigenjoints as ej
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.geometry import to_body_frame
 from edge_app.recognition.preprocess import (
     FrameSelection,
@@ -52,14 +53,15 @@ class FeatureConfig:
     def validate(self) -> None:
         bad = [c for c in self.channels if c not in CHANNELS]
         if bad or not self.channels:
-            raise UsageError(f"channels {list(self.channels)}; allowed: {', '.join(CHANNELS)}")
+            raise RecognitionError(
+                f"channels {list(self.channels)}; allowed: {', '.join(CHANNELS)}")
         if self.frames not in ("all", "uniform", "energy"):
-            raise UsageError(f"frames={self.frames!r}; allowed: all, uniform, energy")
+            raise RecognitionError(f"frames={self.frames!r}; allowed: all, uniform, energy")
         if self.scale not in (None, "torso"):
-            raise UsageError(f"scale={self.scale!r}; allowed: None, 'torso'")
+            raise RecognitionError(f"scale={self.scale!r}; allowed: None, 'torso'")
         unknown = set(self.weights) - set(self.channels)
         if unknown:
-            raise UsageError(f"weights for channels not used: {sorted(unknown)}")
+            raise RecognitionError(f"weights for channels not used: {sorted(unknown)}")
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -80,7 +82,7 @@ def _joint(joints: FloatArray, names: tuple[str, ...], name: str) -> FloatArray:
     if name == "hip_center" and {"left_hip", "right_hip"} <= set(names):
         hips = joints[:, names.index("left_hip")] + joints[:, names.index("right_hip")]
         return (hips * 0.5).astype(np.float32)
-    raise UsageError(f"joint {name!r} is not in this joint set ({', '.join(names)})")
+    raise RecognitionError(f"joint {name!r} is not in this joint set ({', '.join(names)})")
 
 
 def prepare(joints: npt.ArrayLike, joint_set: str, config: FeatureConfig) -> FloatArray:

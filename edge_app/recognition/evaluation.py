@@ -14,7 +14,8 @@ import numpy.typing as npt
 
 from drivers.skeleton_dataset import SkeletonDataset
 from edge_app.datasets.label_map import shared_action
-from edge_app.errors import EdgeAppError, UsageError
+from edge_app.errors import EdgeAppError
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.geometry import mirror
 
 # MSR Action3D action sets (Li et al. 2010), labels as the importer names them.
@@ -95,7 +96,7 @@ def select_classes(samples: Sequence[Sample], classes: str) -> tuple[str, list[S
         name = classes
     missing = [c for c in wanted if c not in present]
     if missing:
-        raise UsageError(f"--classes {classes}: labels {missing} are not in the dataset "
+        raise RecognitionError(f"--classes {classes}: labels {missing} are not in the dataset "
                          f"(it has {', '.join(present[:12])}{'...' if len(present) > 12 else ''})")
     keep = set(wanted)
     return name, [s for s in samples if s.label in keep]
@@ -117,7 +118,7 @@ def splits(samples: Sequence[Sample], protocol: str, train_subjects: str | None 
     """Train/test index lists: one split, or one per held-out subject for ``loso``.
     ``cross-view``: the views in ``train_views`` (default 1,2) train, every other view tests."""
     if protocol not in PROTOCOLS:
-        raise UsageError(f"--protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+        raise RecognitionError(f"--protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
     idx = range(len(samples))
     if protocol == "cross-view":
         train = _view_split(samples, train_views)
@@ -127,7 +128,7 @@ def splits(samples: Sequence[Sample], protocol: str, train_subjects: str | None 
             try:
                 subs = {_norm(s.subject) for s in samples if int(s.subject) % 2 == 1}
             except ValueError:
-                raise UsageError("subjects are not numbers; give --train-subjects") from None
+                raise RecognitionError("subjects are not numbers; give --train-subjects") from None
         train = [i for i in idx if _norm(samples[i].subject) in subs]
     elif protocol == "episodes":
         eps = _parse_list(train_episodes or "1")
@@ -136,12 +137,12 @@ def splits(samples: Sequence[Sample], protocol: str, train_subjects: str | None 
     else:
         subjects = sorted({s.subject for s in samples}, key=lambda x: (len(x), x))
         if len(subjects) < 2:
-            raise UsageError("leave-one-subject-out needs at least 2 subjects")
+            raise RecognitionError("leave-one-subject-out needs at least 2 subjects")
         return [([i for i in idx if samples[i].subject != s],
                  [i for i in idx if samples[i].subject == s]) for s in subjects]
     test = [i for i in idx if i not in set(train)]
     if not train or not test:
-        raise UsageError(f"protocol {protocol} leaves {len(train)} training and {len(test)} "
+        raise RecognitionError(f"protocol {protocol} leaves {len(train)} training and {len(test)} "
                          "test samples; check --train-subjects / --train-episodes / "
                          "--train-views")
     return [(train, test)]
@@ -151,15 +152,16 @@ def _view_split(samples: Sequence[Sample], train_views: str | None) -> list[int]
     """Indices of the samples filmed by a training view; refuses samples without a view."""
     unviewed = sum(1 for s in samples if not s.view)
     if unviewed:
-        raise UsageError(f"--protocol cross-view: {unviewed} of {len(samples)} samples have no "
-                         "view (sequences.csv has no view column); use a multi-view dataset "
-                         "(edge-app dataset import --format nw-ucla) or --protocol cross-subject")
+        raise RecognitionError(
+            f"--protocol cross-view: {unviewed} of {len(samples)} samples have no "
+            "view (sequences.csv has no view column); use a multi-view dataset "
+            "(edge-app dataset import --format nw-ucla) or --protocol cross-subject")
     views = _parse_list(train_views or DEFAULT_TRAIN_VIEWS)
     assert views is not None
     present = sorted({_norm(s.view) for s in samples}, key=lambda v: (len(v), v))
     unknown = sorted(views - set(present))
     if unknown:
-        raise UsageError(f"--train-views {train_views or DEFAULT_TRAIN_VIEWS}: view(s) "
+        raise RecognitionError(f"--train-views {train_views or DEFAULT_TRAIN_VIEWS}: view(s) "
                          f"{', '.join(unknown)} are not in the dataset (its views: "
                          f"{', '.join(present)})")
     return [i for i, s in enumerate(samples) if _norm(s.view) in views]
@@ -195,7 +197,7 @@ def cross_dataset(train: Sequence[tuple[str, Sequence[Sample]]],
     classes = tuple(sorted(c for c in have_train & have_test if c is not None))
     if not classes:
         names = ", ".join(name for name, _ in train)
-        raise UsageError(f"{names} and {test[0]} share no action after the label map "
+        raise RecognitionError(f"{names} and {test[0]} share no action after the label map "
                          f"(training: {', '.join(sorted(map(str, have_train))) or 'none'}; "
                          f"test: {', '.join(sorted(map(str, have_test))) or 'none'}); see "
                          "edge_app/datasets/label_map.py, or evaluate each with --protocol")
@@ -299,7 +301,7 @@ def parse_object_cue(cue: str) -> tuple[str, float]:
             p = -1.0
         if 0.0 <= p <= 1.0:
             return "noisy", p
-    raise UsageError(f"--object-cue {cue!r}; allowed: none, oracle, noisy:P with P in [0, 1]")
+    raise RecognitionError(f"--object-cue {cue!r}; allowed: none, oracle, noisy:P with P in [0, 1]")
 
 
 def cue_objects(samples: Sequence[Sample], cue: str, seed: int = 0) -> list[str | None] | None:
@@ -339,7 +341,7 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
     cache = {} if cache is None else cache
     if choose is None:
         if make_model is None:
-            raise UsageError("run_protocol needs make_model or choose")
+            raise RecognitionError("run_protocol needs make_model or choose")
         describe_all(samples, make_model(), cache, progress=progress)  # bad data fails early
     annotated = any(s.object is not None for s in samples)
     caches: dict[str, dict[str, npt.NDArray[np.float32]]] = {}

@@ -25,8 +25,9 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.joints import joint_names
-from edge_app.errors import SegmentError, UsageError
+from edge_app.errors import SegmentError
 from edge_app.recognition import eigenjoints as ej
+from edge_app.recognition.errors import RecognitionError
 
 FloatArray = npt.NDArray[np.float32]
 
@@ -43,9 +44,10 @@ class FrameFeatureConfig:
 
     def validate(self) -> None:
         if not self.lags_s or min(self.lags_s) <= 0:
-            raise UsageError(f"lags_s={self.lags_s}: need one or more positive lags (seconds)")
+            raise RecognitionError(
+                f"lags_s={self.lags_s}: need one or more positive lags (seconds)")
         if self.scale_s <= 0 or self.pose_weight < 0:
-            raise UsageError(f"scale_s={self.scale_s}, pose_weight={self.pose_weight}: the "
+            raise RecognitionError(f"scale_s={self.scale_s}, pose_weight={self.pose_weight}: the "
                              "scale window must be positive and the weight not negative")
 
     @property
@@ -90,12 +92,12 @@ def forward_fill(joints: npt.ArrayLike) -> FloatArray:
 def _torso_index(joint_set: str) -> tuple[int, list[int]]:
     names = joint_names(joint_set)
     if "neck" not in names:
-        raise UsageError(f"joint set {joint_set!r} has no neck; frame features need one")
+        raise RecognitionError(f"joint set {joint_set!r} has no neck; frame features need one")
     if "hip_center" in names:
         return names.index("neck"), [names.index("hip_center")]
     if {"left_hip", "right_hip"} <= set(names):
         return names.index("neck"), [names.index("left_hip"), names.index("right_hip")]
-    raise UsageError(f"joint set {joint_set!r} has no hips; frame features need them")
+    raise RecognitionError(f"joint set {joint_set!r} has no hips; frame features need them")
 
 
 def _interp(x: FloatArray, times_s: npt.NDArray[np.float64], at_s: npt.NDArray[np.float64]

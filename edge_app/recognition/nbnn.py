@@ -7,22 +7,19 @@ frames instead of the sum leaves the argmin unchanged and makes scores comparabl
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from drivers.joints import joint_names
-from edge_app.errors import ModelFormatError, NotFittedError, SegmentError, UsageError
-from edge_app.recognition import model_io
+from edge_app.errors import ModelFormatError, NotFittedError, SegmentError
 from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.geometry import mirror
-from edge_app.recognition.scorer import ProposalScorer
 from edge_app.recognition.search import ClassSearch, make_search
-from edge_app.recognition.stream_model import StreamModel
+from edge_app.recognition.state import RecogniserState
 
 FloatArray = npt.NDArray[np.float32]
 NORMALISATIONS = ("block", "zscore", "minmax", "none")
@@ -43,10 +40,9 @@ class NBNNClassifier:
     PCA folded into ``projection_``/``offset_``, the class-sorted training descriptors
     ``train_``/``class_starts_``, ``train_lengths_`` (mean frames per class),
     ``train_durations_s_`` (mean seconds per action, when fit was given frame rates; the
-    spotters size their windows from it), ``object_actions_`` (object → actions seen with it),
-    ``proposal_scorer_`` (the window scorer of the proposal spotter, or None),
-    ``stream_model_`` (the frame pools and decoder of the decoding spotter, or None) and
-    ``n_train_segments_``/``n_background_``. ``meta_``: the metadata of a loaded file.
+    spotters size their windows from it), ``object_actions_`` (object → actions seen with it)
+    and ``n_train_segments_``/``n_background_``. A spotter's model (e.g. the decoding
+    spotter's frame pools) is not the recogniser's: ``edge_app.modelfile`` keeps both.
     """
 
     def __init__(self, features: FeatureConfig | None = None, joint_set: str = "canonical15",
@@ -78,30 +74,27 @@ class NBNNClassifier:
         cfg.validate()
         joint_names(self.joint_set)
         if self.normalisation not in NORMALISATIONS:
-            raise UsageError(f"normalisation={self.normalisation!r}; allowed: "
+            raise RecognitionError(f"normalisation={self.normalisation!r}; allowed: "
                              f"{', '.join(NORMALISATIONS)}")
         if self.search not in ("exact", "flann"):
-            raise UsageError(f"search={self.search!r}; allowed: exact, flann")
+            raise RecognitionError(f"search={self.search!r}; allowed: exact, flann")
         if self.n_components < 0:
-            raise UsageError(f"n_components={self.n_components}; must be >= 0 (0 = no PCA)")
+            raise RecognitionError(f"n_components={self.n_components}; must be >= 0 (0 = no PCA)")
         return cfg
 
     # -- fitting ----------------------------------------------------------------------------
     def fit(self, segments: Sequence[npt.ArrayLike], labels: Sequence[str],
-            objects: Sequence[str | None] | None = None, *, fps: Rates | None = None,
-            proposal_scorer: ProposalScorer | None = None,
-            stream_model: StreamModel | None = None) -> NBNNClassifier:
+            objects: Sequence[str | None] | None = None, *, fps: Rates | None = None
+            ) -> NBNNClassifier:
         """Fit on segments (T, J, 3) with labels; ``objects`` (the manipulated object of each
         segment, "none" for none, None for unknown) teaches which objects go with which
-        actions; ``fps`` (one rate or one per segment) teaches each action's mean duration;
-        ``proposal_scorer``: the window scorer trained for this model (by
-        ``edge_app.spotting.training``) and ``stream_model`` (the decoding spotter's, by
-        ``edge_app.spotting.stream_training``), kept with it."""
+        actions; ``fps`` (one rate or one per segment) teaches each action's mean
+        duration."""
         cfg = self._validate()
         if len(segments) != len(labels):
-            raise UsageError(f"{len(segments)} segments but {len(labels)} labels")
+            raise RecognitionError(f"{len(segments)} segments but {len(labels)} labels")
         if len(segments) == 0:
-            raise UsageError("no training segments")
+            raise RecognitionError("no training segments")
         if self.mirror:
             segments = [*segments, *(mirror(s, self.joint_set) for s in segments)]
             labels, objects = [*labels, *labels], None if objects is None else [*objects, *objects]
@@ -110,8 +103,7 @@ class NBNNClassifier:
         descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
         return self.fit_descriptors(descs, labels,
                                     lengths=[np.asarray(s).shape[0] for s in segments],
-                                    objects=objects, fps=fps, proposal_scorer=proposal_scorer,
-                                    stream_model=stream_model)
+                                    objects=objects, fps=fps)
 
     def describe(self, segment: npt.ArrayLike) -> FloatArray:
         """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
@@ -121,18 +113,17 @@ class NBNNClassifier:
     def fit_descriptors(self, descs: Sequence[FloatArray], labels: Sequence[str],
                         lengths: Sequence[int] | None = None,
                         objects: Sequence[str | None] | None = None, *,
-                        fps: Rates | None = None,
-                        proposal_scorer: ProposalScorer | None = None,
-                        stream_model: StreamModel | None = None) -> NBNNClassifier:
+                        fps: Rates | None = None) -> NBNNClassifier:
         """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
         so evaluations compute them once per variant); the rest as :meth:`fit`."""
         cfg = self._validate()
         if len(descs) != len(labels) or not descs:
-            raise UsageError(f"{len(descs)} descriptor sets for {len(labels)} labels")
+            raise RecognitionError(f"{len(descs)} descriptor sets for {len(labels)} labels")
         classes = sorted(set(labels))
         if len(classes) < 2:
-            raise UsageError(f"training data has {len(classes)} class(es) {classes}; NBNN needs "
-                             "at least 2")
+            raise RecognitionError(
+                f"training data has {len(classes)} class(es) {classes}; NBNN needs "
+                "at least 2")
         x = np.concatenate(descs)
         y = np.concatenate([np.full(len(d), lab, dtype=object) for d, lab in
                             zip(descs, labels, strict=True)])
@@ -161,13 +152,10 @@ class NBNNClassifier:
         self.train_lengths_ = {c: float(lens[lab_arr == c].mean()) for c in classes}
         self.train_durations_s_ = self._durations(lens, lab_arr, classes, fps)
         self.n_background_ = int(np.sum([str(lab).startswith("_") for lab in labels]))
-        self.proposal_scorer_ = proposal_scorer
-        self.stream_model_ = stream_model
-        self.meta_: dict[str, Any] = {}
         self.object_actions_: dict[str, list[str]] = {}
         if objects is not None:
             if len(objects) != len(labels):
-                raise UsageError(f"{len(objects)} objects for {len(labels)} labels")
+                raise RecognitionError(f"{len(objects)} objects for {len(labels)} labels")
             pairs: dict[str, set[str]] = {}
             for obj, lab in zip(objects, labels, strict=True):
                 if obj is not None:
@@ -184,7 +172,7 @@ class NBNNClassifier:
             return {}
         rates = np.broadcast_to(np.asarray(fps, float), lens.shape)
         if not np.all(np.isfinite(rates) & (rates > 0)):
-            raise UsageError(f"fps: frame rates must be positive and finite, got "
+            raise RecognitionError(f"fps: frame rates must be positive and finite, got "
                              f"{sorted(set(rates.tolist()))[:5]}")
         secs = lens / rates
         return {c: float(np.mean(list(secs[labels == c]))) for c in classes
@@ -271,7 +259,7 @@ class NBNNClassifier:
         if objects is None or not getattr(self, "object_actions_", None):
             return scores
         if len(objects) != scores.shape[0]:
-            raise UsageError(f"{len(objects)} objects for {scores.shape[0]} segments")
+            raise RecognitionError(f"{len(objects)} objects for {scores.shape[0]} segments")
         out = scores.copy()
         for i, obj in enumerate(objects):
             allowed = self.object_actions_.get(obj) if obj is not None else None
@@ -323,80 +311,57 @@ class NBNNClassifier:
         return self.classes_[act[np.argmin(scores, axis=1)]], margin_confidence(scores)
 
 
-    # -- persistence ------------------------------------------------------------------------
-    def save(self, path: str | os.PathLike[str], training: dict[str, Any] | None = None) -> Path:
-        """One ``.npz`` file with arrays and JSON metadata (see ``model_io``); ``training``
-        describes the data (name, ids, held-out figures, ...)."""
+    # -- persistence (the file itself is edge_app.modelfile's) ----------------------------
+    def to_state(self) -> RecogniserState:
+        """What was learned, as the recogniser section of a model file."""
         self._check_fitted()
         params = self.get_params()
         params["features"] = self.features_.to_json()
-        learned: dict[str, Any] = {"train_durations_s": self.train_durations_s_,
-                                   "n_background": self.n_background_}
-        if self.proposal_scorer_ is not None:
-            learned["proposal_scorer"] = self.proposal_scorer_.to_json()
-        arrays: dict[str, npt.NDArray[Any]] = {
-            "projection": self.projection_, "offset": self.offset_, "train": self.train_,
-            "class_starts": self.class_starts_}
-        stream: StreamModel | None = getattr(self, "stream_model_", None)
-        if stream is not None:
-            stream_arrays, learned["stream_model"] = stream.to_file()
-            arrays.update(stream_arrays)
-        state = model_io.ModelState(
-            arrays=arrays,
+        return RecogniserState(
+            arrays={"projection": self.projection_, "offset": self.offset_,
+                    "train": self.train_, "class_starts": self.class_starts_},
             params=params, joint_set=self.joint_set, classes=[str(c) for c in self.classes_],
-            train_lengths=self.train_lengths_, n_train_segments=self.n_train_segments_,
-            learned=learned, object_actions=self.object_actions_, training=training or {})
-        return model_io.save(state, path)
+            train_lengths=dict(self.train_lengths_),
+            train_durations_s=dict(self.train_durations_s_),
+            n_train_segments=self.n_train_segments_, n_background=self.n_background_,
+            object_actions=dict(self.object_actions_))
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str],
-             expect_joint_set: str | None = None) -> NBNNClassifier:
-        """A model saved by :meth:`save` (or by an earlier edge-app of the same format); a model
-        of another joint set than ``expect_joint_set`` is an error."""
-        state = model_io.load(path, expect_joint_set)
+    def from_state(cls, state: RecogniserState, where: str = "model") -> NBNNClassifier:
+        """A fitted recogniser from :meth:`to_state`'s output (``where`` names the file in
+        errors); arrays that do not fit the features and joint set are an error."""
         params = dict(state.params)
-        params["features"] = FeatureConfig.from_json(params["features"])
-        known = set(cls().get_params())
-        model = cls(**{k: v for k, v in params.items() if k in known})
-        model._set_state(state, path)
+        try:
+            params["features"] = FeatureConfig.from_json(params["features"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelFormatError(f"{where}: its feature options are unreadable ({exc}); "
+                                   "rebuild the model with 'edge-app train'") from None
+        unknown = sorted(set(params) - set(cls().get_params()))
+        if unknown:
+            raise ModelFormatError(f"{where}: unknown recogniser parameters {unknown}; it was "
+                                   "written by a newer edge-app: upgrade, or rebuild it")
+        model = cls(**params)
+        model.features_ = model.features or FeatureConfig()
+        model.classes_ = np.array(state.classes)
+        model.projection_ = state.arrays["projection"]
+        model.offset_ = state.arrays["offset"]
+        model.train_ = state.arrays["train"]
+        model.class_starts_ = state.arrays["class_starts"].astype(np.intp)
+        model.train_lengths_ = dict(state.train_lengths)
+        model.train_durations_s_ = dict(state.train_durations_s)
+        model.n_train_segments_ = state.n_train_segments
+        model.n_background_ = state.n_background
+        model.object_actions_ = {k: list(v) for k, v in state.object_actions.items()}
+        model._index = None
+        model._check_dimensions(where)
         return model
 
-    def _set_state(self, state: model_io.ModelState, path: str | os.PathLike[str]) -> None:
-        """The learned attributes from a loaded file (the counterpart of :meth:`save`)."""
-        self.features_ = self.features or FeatureConfig()
-        self.classes_ = np.array(state.classes)
-        self.projection_ = state.arrays["projection"]
-        self.offset_ = state.arrays["offset"]
-        self.train_ = state.arrays["train"]
-        self.class_starts_ = state.arrays["class_starts"].astype(np.intp)
-        self.train_lengths_ = dict(state.train_lengths)
-        self.n_train_segments_ = state.n_train_segments
-        learned = state.learned
-        self.train_durations_s_ = {str(k): float(v) for k, v in
-                                   learned.get("train_durations_s", {}).items()}
-        self.n_background_ = int(learned.get("n_background", 0))
-        scorer = learned.get("proposal_scorer")
-        try:
-            self.proposal_scorer_ = (ProposalScorer.from_json(scorer) if scorer is not None
-                                     else None)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelFormatError(f"{path}: its proposal scorer is unreadable ({exc}); "
-                                   "retrain the model with 'edge-app train'") from None
-        stream = learned.get("stream_model")  # absent in files from before the decoding spotter
-        try:
-            self.stream_model_ = (StreamModel.from_file(state.arrays, stream)
-                                  if stream is not None else None)
-        except ModelFormatError as exc:
-            raise ModelFormatError(f"{path}: {exc}") from None
-        self.object_actions_ = {str(k): [str(a) for a in v]
-                                for k, v in state.object_actions.items()}
-        self.meta_ = state.meta
-        self._index = None
+    def _check_dimensions(self, where: str) -> None:
         n_joints = len(joint_names(self.joint_set))
         dim = sum(block_sizes(self.features_, n_joints))
         if self.projection_.ndim != 2 or self.projection_.shape[0] != dim:
             raise ModelFormatError(
-                f"{path}: its projection has shape {self.projection_.shape}, but features "
+                f"{where}: its projection has shape {self.projection_.shape}, but features "
                 f"{'+'.join(self.features_.channels)} of joint set {self.joint_set!r} "
                 f"({n_joints} joints) have {dim} dimensions; the file is damaged or was "
                 "written by another program: retrain it with 'edge-app train'")

@@ -10,7 +10,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.errors import SegmentError, UsageError
+from edge_app.errors import SegmentError
+from edge_app.recognition.errors import RecognitionError
 
 FloatArray = npt.NDArray[np.float32]
 FrameSelection = Literal["all", "uniform", "energy"]
@@ -82,7 +83,7 @@ def select_frames(joints: FloatArray, mode: FrameSelection, n_frames: int) -> Fl
     if mode == "all":
         return joints
     if n_frames < 2:
-        raise UsageError(f"n_frames={n_frames}; frame selection needs at least 2")
+        raise RecognitionError(f"n_frames={n_frames}; frame selection needs at least 2")
     if mode == "uniform":
         return resample(joints, np.linspace(0.0, t - 1, n_frames))
     if mode == "energy":
@@ -94,4 +95,4 @@ def select_frames(joints: FloatArray, mode: FrameSelection, n_frames: int) -> Fl
         cum = 0.5 * cum / cum[-1] + 0.5 * np.arange(t) / (t - 1)
         targets = np.linspace(0.0, 1.0, n_frames)
         return resample(joints, np.interp(targets, cum, np.arange(t, dtype=np.float64)))
-    raise UsageError(f"frame selection {mode!r}; allowed: all, uniform, energy")
+    raise RecognitionError(f"frame selection {mode!r}; allowed: all, uniform, energy")

@@ -31,9 +31,10 @@ import numpy.typing as npt
 from threadpoolctl import threadpool_limits
 
 from drivers.joints import joint_names
-from edge_app.errors import EdgeAppError, UsageError
+from edge_app.errors import EdgeAppError
 from edge_app.recognition import eigenjoints as ej
 from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe_prepared, prepare
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.geometry import mirror
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -244,8 +245,9 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
     _check_hold_out(hold_out)
     subjects = sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x))
     if len(subjects) < 2:
-        raise UsageError(f"inner leave-one-{hold_out}-out needs 2 {hold_out}s; these samples have "
-                         f"{len(subjects)}")
+        raise RecognitionError(
+            f"inner leave-one-{hold_out}-out needs 2 {hold_out}s; these samples have "
+            f"{len(subjects)}")
     n_joints = len(joint_names(joint_set))
     classes = sorted({s.label for s in samples})
     label_code = np.array([classes.index(s.label) for s in samples], np.intp)
@@ -274,7 +276,7 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
 
 def _check_hold_out(hold_out: str) -> None:
     if hold_out not in ("subject", "view"):
-        raise UsageError(f"inner folds by {hold_out!r}; use 'subject' or 'view'")
+        raise RecognitionError(f"inner folds by {hold_out!r}; use 'subject' or 'view'")
 
 
 def _check_map(sample: Sample, joint_set: str, prep: FeatureConfig, rows: _Rows) -> None:
@@ -342,7 +344,7 @@ def select_variant(samples: Sequence[Sample], joint_set: str,
     t0 = time.perf_counter()
     k = CLASSIFIER["n_components"] if n_components is None else n_components
     if CLASSIFIER["normalisation"] != "block":
-        raise UsageError("auto selection supports block normalisation only")
+        raise RecognitionError("auto selection supports block normalisation only")
     _check_hold_out(hold_out)
     subjects = tuple(sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x)))
     if len(subjects) < 2:

@@ -20,8 +20,9 @@ import re
 from dataclasses import dataclass, replace
 from typing import Any
 
-from edge_app.errors import SegmentError, UsageError
+from edge_app.errors import SegmentError
 from edge_app.recognition.descriptor import CHANNELS, FeatureConfig
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.nbnn import NBNNClassifier
 
 BASE = FeatureConfig(channels=("fcc", "fcp", "fci"), co=False, center="hip_center",
@@ -75,18 +76,19 @@ class Variant:
     mirror: bool = False
 
 
-def _unknown(name: str, why: str = "") -> UsageError:
-    return UsageError(f"--variant {name!r}{': ' + why if why else ''}; known: {AUTO}, "
+def _unknown(name: str, why: str = "") -> RecognitionError:
+    return RecognitionError(f"--variant {name!r}{': ' + why if why else ''}; known: {AUTO}, "
                       f"{', '.join(VARIANTS)}, optionally followed by /modifiers "
                       f"({', '.join(MODIFIERS)}), e.g. nf+td+co/fcc0.5/body/mirror")
 
 
 def parse_variant(name: str) -> Variant:
-    """``BASE[/MOD...]`` → Variant; an unknown base or modifier is a UsageError."""
+    """``BASE[/MOD...]`` → Variant; an unknown base or modifier is a RecognitionError."""
     base, *mods = name.split("/")
     if name == AUTO:
-        raise UsageError(f"--variant {AUTO} is chosen per training set by 'edge-app train' and "
-                         f"'edge-app evaluate'; here name one variant: {', '.join(VARIANTS)}")
+        raise RecognitionError(
+            f"--variant {AUTO} is chosen per training set by 'edge-app train' and "
+            f"'edge-app evaluate'; here name one variant: {', '.join(VARIANTS)}")
     if name in BEST_CANDIDATES:  # the historical names parse to the same configs (tested)
         return Variant(name, BEST_CANDIDATES[name])
     if base not in VARIANTS:

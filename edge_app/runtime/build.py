@@ -18,20 +18,15 @@ from edge_app.data import sample_capture
 from edge_app.errors import EdgeAppError
 from edge_app.events.jsonl import ConsoleSink, JsonlSink
 from edge_app.events.schema import Sink
+from edge_app.modelfile import TrainedModel
 from edge_app.notify import Notifier
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.runtime.checks import check_loadable, load_model
 from edge_app.runtime.loop import Runtime
 from edge_app.runtime.stages import MonitorStage, SegmentationStage, Stage
-from edge_app.spotting import (
-    ContactSegmenter,
-    DecodingSpotter,
-    ProposalSpotter,
-    Spotter,
-    SpottingError,
-    VotingSpotter,
-)
+from edge_app.spotting import ContactSegmenter, Spotter, SpottingError
 from edge_app.spotting.arbitration import Arbiter
+from edge_app.spotting.registry import spotter_kind
 
 log = logging.getLogger(__name__)
 
@@ -189,9 +184,10 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
                                  or _is_oni(uri))
     stages = _optional_stages(cfg, notes, cal, lossless)
     model_name = ov.model or cfg.models.recogniser
-    model = load_model(model_name)
+    trained = load_model(model_name)
+    model = trained.recogniser
     check_loadable(replace(cfg, models=replace(cfg.models, recogniser=model_name)), model)
-    spotter = make_spotter(cfg, model, model_name)
+    spotter = make_spotter(cfg, trained, model_name)
     stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
                                     contact_segmenter=ContactSegmenter(model),
                                     arbiter=Arbiter(model.object_actions_)))
@@ -240,26 +236,16 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     return Built(rt, uri, model_name, model, console, notes)
 
 
-def make_spotter(cfg: Config, model: NBNNClassifier, model_name: str = "") -> Spotter:
-    """The spotter for object-free actions: ``recognition.spotter``, or with ``auto`` the best
-    the model supports (decoding, then proposals, then voting: files from before the decoding
-    spotter have no stream model and keep the proposal spotter)."""
+def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:
+    """The spotter of object-free actions ``recognition.spotter`` names (``spotting.registry``),
+    with its settings block (``recognition.<name>``), on the model file's part for it."""
     r = cfg.recognition
-    kind = r.spotter
-    if kind == "auto":
-        kind = ("decoding" if getattr(model, "stream_model_", None) is not None else
-                "proposals" if model.proposal_scorer_ is not None else "voting")
     try:
-        if kind == "decoding":
-            return DecodingSpotter(model, lag_s=r.decoder_lag_s)
-        if kind == "proposals":
-            return ProposalSpotter(model, wait_s=r.wait_s, stride_s=r.proposal_stride_s)
+        kind = spotter_kind(r.spotter)
+        part = model.spotter_part(kind.name, f"model {model_name or 'given'}")
+        return kind.make(part, getattr(r, kind.name))
     except SpottingError as exc:
-        raise ConfigError(f"recognition.spotter: {kind!r} cannot run with model "
-                          f"{model_name or 'given'}: {exc}; set recognition.spotter: "
-                          "auto") from None
-    return VotingSpotter(model, stride_s=r.stride_s, min_confidence=r.min_confidence,
-                         min_votes=r.min_votes)
+        raise ConfigError(f"recognition.spotter: {r.spotter!r} cannot run: {exc}") from None
 
 
 def source_uri(uri: str) -> str:

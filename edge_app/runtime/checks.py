@@ -10,19 +10,22 @@ from pathlib import Path
 import models
 from edge_app.config import Config, ConfigError
 from edge_app.errors import EdgeAppError, ModelFormatError
+from edge_app.modelfile import TrainedModel
+from edge_app.modelfile import load as load_model_file
 from edge_app.monitor.rules import Producible, unmatchable
 from edge_app.recognition.nbnn import NBNNClassifier
 
 
-def load_model(name: str) -> NBNNClassifier:
-    """A model by manifest name (checksum verified) or by path to a ``.npz`` file."""
+def load_model(name: str) -> TrainedModel:
+    """A model file (recogniser, spotter part, provenance) by manifest name (checksum
+    verified) or by path to a ``.npz`` file."""
     if name.endswith(".npz") or "/" in name:
         if not Path(name).is_file():
             raise ModelFormatError(f"model file {name} does not exist; check models.recogniser "
                                    "or --model")
-        return NBNNClassifier.load(name)
+        return load_model_file(name)
     try:
-        return NBNNClassifier.load(models.path(name))
+        return load_model_file(models.path(name))
     except models.ModelsError as exc:
         raise ModelFormatError(f"models.recogniser: {exc}") from None
 
@@ -33,7 +36,7 @@ def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
     actions the model recognises."""
     if model is None:
         try:
-            model = load_model(cfg.models.recogniser)
+            model = load_model(cfg.models.recogniser).recogniser
         except EdgeAppError as exc:
             text = str(exc)
             raise ConfigError(text if "models.recogniser" in text

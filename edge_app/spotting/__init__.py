@@ -1,10 +1,9 @@
 """Finding actions in a continuous stream: the :class:`SpottedAction` type and the
-:class:`Spotter` protocol (``interface``), one module per spotter — rolling windows
-(``windows``), frame voting (``voting``), scored multi-scale proposals (``proposals``), contact
-onsets (``contact_segments``), stream decoding of per-frame scores (``decoding``, with the
-online decoder ``decoder``) — the proposal scorer's training (``training``), the decoding
-spotter's (``stream_training``) and the synthetic streams it can learn from
-(``synthetic_streams``)."""
+:class:`Spotter` protocol (``interface``); the spotters by name (``registry``): stream decoding of
+per-frame scores (``decoding``, with the online decoder ``decoder``, its frame model
+``stream_model`` and its training ``stream_training`` on continuous recordings or on synthetic
+streams chained from segments, ``synthetic_streams``); and contact onsets
+(``contact_segments``: the object path, run on the recogniser itself)."""
 
 from edge_app.spotting.contact_segments import ContactSegmenter
 from edge_app.spotting.decoding import DecodingSpotter
@@ -16,12 +15,7 @@ from edge_app.spotting.interface import (
     Spotter,
     SpottingError,
 )
-from edge_app.spotting.proposals import ProposalSpotter
-from edge_app.spotting.training import Recording, train_spotting_model
-from edge_app.spotting.voting import VotingSpotter
-from edge_app.spotting.windows import RollingWindowSpotter
+from edge_app.spotting.recordings import Recording
 
-__all__ = ["ContactSegmenter", "ContactSpan", "ContactSpotter", "DecodingSpotter",
-           "ProposalSpotter", "Recording",
-           "RollingWindowSpotter", "SkeletonBuffer", "SpottedAction", "Spotter", "SpottingError",
-           "VotingSpotter", "train_spotting_model"]
+__all__ = ["ContactSegmenter", "ContactSpan", "ContactSpotter", "DecodingSpotter", "Recording",
+           "SkeletonBuffer", "SpottedAction", "Spotter", "SpottingError"]

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.recognition.stream_model import BACKGROUND, DecoderParams, verifier_feature_names
 from edge_app.spotting.interface import SpottedAction, SpottingError
+from edge_app.spotting.stream_model import BACKGROUND, DecoderParams, verifier_feature_names
 
 MAX_FRAME_S = 0.25  # a gap in the stream counts as at most this much evidence
 

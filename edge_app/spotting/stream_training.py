@@ -26,7 +26,11 @@ import numpy.typing as npt
 from edge_app.errors import UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
-from edge_app.recognition.stream_model import (
+from edge_app.spotting.decoder import decode
+from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.recordings import Recording
+from edge_app.spotting.stream_eval import match
+from edge_app.spotting.stream_model import (
     BACKGROUND,
     DecoderParams,
     Duration,
@@ -35,11 +39,7 @@ from edge_app.recognition.stream_model import (
     fit_pools,
     verifier_feature_names,
 )
-from edge_app.spotting.decoder import decode
-from edge_app.spotting.interface import SpottedAction
-from edge_app.spotting.stream_eval import match
 from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
-from edge_app.spotting.training import Recording
 from edge_app.spotting.verifier import (
     FEATURE_SETS,
     NestedScore,

@@ -21,15 +21,15 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.recognition.stream_model import (
+from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.stream_eval import match
+from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
     DecoderParams,
     SegmentVerifier,
     verifier_feature_names,
 )
-from edge_app.spotting.interface import SpottedAction
-from edge_app.spotting.stream_eval import match
 
 N_FEATURES = len(VERIFIER_FEATURES)  # before the per-action indicators
 THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6)

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.errors import ModelFormatError, UsageError
+from edge_app.errors import ModelFormatError
 from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.search import SEARCHES, ClassSearch, make_search
+from edge_app.recognition.state import field_of, str_floats
+from edge_app.spotting.interface import SpottingError
 
 BACKGROUND = "_background"
 FloatArray = npt.NDArray[np.float32]
@@ -80,11 +82,11 @@ class SegmentVerifier:
     def __post_init__(self) -> None:
         n = len(self.features)
         if not n or not (len(self.coef) == len(self.mean) == len(self.sd) == n):
-            raise UsageError(f"verifier needs one coefficient, mean and deviation per feature "
+            raise SpottingError(f"verifier needs one coefficient, mean and deviation per feature "
                              f"({n} features); got {len(self.coef)}, {len(self.mean)}, "
                              f"{len(self.sd)}: rebuild the model")
         if min(self.sd) <= 0 or not 0 <= self.threshold <= 1:
-            raise UsageError(f"verifier sd={self.sd}, threshold={self.threshold}: deviations "
+            raise SpottingError(f"verifier sd={self.sd}, threshold={self.threshold}: deviations "
                              "must be positive and the threshold in [0, 1]; rebuild the model")
 
     def probability(self, x: npt.ArrayLike) -> float:
@@ -93,12 +95,14 @@ class SegmentVerifier:
         return float(1.0 / (1.0 + np.exp(-(float(np.dot(self.coef, z)) + self.intercept))))
 
     def to_json(self) -> dict[str, Any]:
+        """The verifier as a JSON object (:meth:`from_json` reads it)."""
         return {"features": list(self.features), "coef": list(self.coef),
                 "intercept": self.intercept, "mean": list(self.mean), "sd": list(self.sd),
                 "threshold": self.threshold}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> SegmentVerifier:
+        """The verifier of :meth:`to_json` (every field required)."""
         try:
             return cls(tuple(str(x) for x in d["features"]),
                        tuple(float(x) for x in d["coef"]), float(d["intercept"]),
@@ -106,8 +110,7 @@ class SegmentVerifier:
                        float(d["threshold"]))
         except (KeyError, TypeError, ValueError) as e:
             raise ModelFormatError(f"the stream model's verifier is malformed ({e!r}): "
-                                   "rebuild the model with 'python tools/build_recogniser.py'"
-                                   ) from e
+                                   "rebuild the model with 'edge-app train'") from e
 
 
 @dataclass(frozen=True)
@@ -141,15 +144,16 @@ class DecoderParams:
 
     def __post_init__(self) -> None:
         if not self.durations:
-            raise UsageError("decoder needs the duration of at least one action")
+            raise SpottingError("decoder needs the duration of at least one action")
         if (self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0
                 or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1):
-            raise UsageError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
+            raise SpottingError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
                              f"{self.duration_weight}, refractory_s={self.refractory_s}, "
                              f"min_confidence={self.min_confidence}: tau must be positive, "
                              "min_confidence in [0, 1], the others not negative")
 
     def to_json(self) -> dict[str, Any]:
+        """The settings as a JSON object (:meth:`from_json` reads it)."""
         return {"tau": self.tau, "duration_weight": self.duration_weight, "bias": self.bias,
                 "class_bias": self.class_bias, "lag_s": self.lag_s,
                 "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
@@ -160,17 +164,33 @@ class DecoderParams:
                 "verifier": None if self.verifier is None else self.verifier.to_json()}
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> DecoderParams:
-        return cls({str(k): Duration(*(float(x) for x in v)) for k, v in d["durations"].items()},
-                   float(d["tau"]), float(d["duration_weight"]), float(d["bias"]),
-                   {str(k): float(v) for k, v in d.get("class_bias", {}).items()},
-                   float(d["lag_s"]),
-                   {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
-                   None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
-                   float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)),
-                   float(d.get("min_confidence", 0.0)),
-                   None if d.get("verifier") is None
-                   else SegmentVerifier.from_json(d["verifier"]))
+    def from_json(cls, d: dict[str, Any], where: str = "decoder") -> DecoderParams:
+        """The settings of :meth:`to_json`; every field is required (a missing one is an error
+        naming it)."""
+        def durations(v: Any) -> dict[str, Duration]:
+            return {str(k): Duration(*(float(x) for x in dv)) for k, dv in dict(v).items()}
+
+        def shifts(v: Any) -> dict[str, tuple[float, float]]:
+            return {str(k): (float(s[0]), float(s[1])) for k, s in dict(v).items()}
+
+        def optional(kind: Any) -> Any:
+            return lambda v: None if v is None else kind(v)
+
+        try:
+            return cls(field_of(d, "durations", durations, where),
+                       field_of(d, "tau", float, where),
+                       field_of(d, "duration_weight", float, where),
+                       field_of(d, "bias", float, where),
+                       field_of(d, "class_bias", str_floats, where),
+                       field_of(d, "lag_s", float, where),
+                       field_of(d, "shift_s", shifts, where),
+                       field_of(d, "max_delay_s", optional(float), where),
+                       field_of(d, "rate_bias", float, where),
+                       field_of(d, "refractory_s", float, where),
+                       field_of(d, "min_confidence", float, where),
+                       field_of(d, "verifier", optional(SegmentVerifier.from_json), where))
+        except SpottingError as exc:
+            raise ModelFormatError(f"{where}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -242,29 +262,38 @@ class StreamModel:
                            self.offset, self.train, self.class_starts, self.decoder, search,
                            options, dict(self.info))
 
-    # -- the model file: arrays under "stream_*" and this JSON under learned["stream_model"]
+    # -- the spotter section of a model file (edge_app.modelfile): arrays and a JSON object
     def to_file(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
-        arrays = {f"stream_{k}": getattr(self, k) for k in ARRAY_NAMES}
+        """The arrays (:data:`ARRAY_NAMES`) and the JSON payload of the spotter section."""
+        arrays = {k: getattr(self, k) for k in ARRAY_NAMES}
         return arrays, {"features": self.features.to_json(), "joint_set": self.joint_set,
                         "classes": list(self.classes), "decoder": self.decoder.to_json(),
                         "search": self.search, "search_options": self.search_options,
                         "info": self.info}
 
     @classmethod
-    def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any]
-                  ) -> StreamModel:
+    def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any],
+                  where: str = "spotter section") -> StreamModel:
+        """The stream model of :meth:`to_file`'s arrays and payload (every field required)."""
+        missing = [k for k in ARRAY_NAMES if k not in arrays]
+        if missing:
+            raise ModelFormatError(f"{where}: arrays {missing} missing; the file is damaged: "
+                                   "rebuild it with 'edge-app train'")
+        a = {k: arrays[k] for k in ARRAY_NAMES}
         try:
-            a = {k: arrays[f"stream_{k}"] for k in ARRAY_NAMES}
-            return cls(FrameFeatureConfig.from_json(meta["features"]), str(meta["joint_set"]),
-                       tuple(str(c) for c in meta["classes"]),
+            return cls(field_of(meta, "features", FrameFeatureConfig.from_json, where),
+                       field_of(meta, "joint_set", str, where),
+                       field_of(meta, "classes", lambda v: tuple(str(c) for c in v), where),
                        a["projection"].astype(np.float32), a["offset"].astype(np.float32),
                        a["train"].astype(np.float32), a["class_starts"].astype(np.intp),
-                       DecoderParams.from_json(meta["decoder"]), str(meta.get("search", "exact")),
-                       {str(k): int(v) for k, v in meta.get("search_options", {}).items()},
-                       dict(meta.get("info", {})))
-        except (KeyError, TypeError, ValueError, UsageError) as exc:
-            raise ModelFormatError(f"its stream model is unreadable ({exc}); retrain the model "
-                                   "with 'python tools/build_recogniser.py' or 'edge-app train'"
+                       DecoderParams.from_json(field_of(meta, "decoder", dict, where),
+                                               f"{where}: decoder"),
+                       field_of(meta, "search", str, where),
+                       field_of(meta, "search_options",
+                                lambda v: {str(k): int(x) for k, x in dict(v).items()}, where),
+                       field_of(meta, "info", dict, where))
+        except SpottingError as exc:
+            raise ModelFormatError(f"{where}: {exc}; rebuild the model with 'edge-app train'"
                                    ) from None
 
 
@@ -288,7 +317,7 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
     x, y = x[keep], y[keep]
     classes = tuple(sorted(set(y.tolist())))
     if BACKGROUND not in classes or len(classes) < 3:
-        raise UsageError(f"frame pools need two or more actions and background frames; got "
+        raise SpottingError(f"frame pools need two or more actions and background frames; got "
                          f"{list(classes)}")
     mean = x.mean(axis=0)
     var = x.var(axis=0)
@@ -296,7 +325,7 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
     lo = 0
     sizes = features.block_sizes(len(joint_names(joint_set)))
     if sum(sizes) != x.shape[1]:
-        raise UsageError(f"descriptors have {x.shape[1]} dimensions, the features "
+        raise SpottingError(f"descriptors have {x.shape[1]} dimensions, the features "
                          f"{sum(sizes)}")
     for name, size in zip(features.blocks, sizes, strict=True):
         w = features.pose_weight if name == "pose" else 1.0
@@ -323,7 +352,7 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
                 pick = np.random.default_rng(seed).choice(rows.shape[0], cap, replace=False)
                 rows = rows[np.sort(pick)]
             else:
-                raise UsageError(f"compress={compress!r}; allowed: kmeans, random")
+                raise SpottingError(f"compress={compress!r}; allowed: kmeans, random")
         starts.append(n)
         n += rows.shape[0]
         pools.append(rows)

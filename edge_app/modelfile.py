@@ -1,0 +1,248 @@
+"""The model file, ``edge-app-model/2``: one ``.npz`` of arrays plus a JSON metadata blob,
+loaded with ``allow_pickle=False`` (model files travel between robots; a pickle would be code).
+This module alone writes and reads it.
+
+Three sections: the recogniser (``recognition.state.RecogniserState``: arrays under
+``recogniser.*``), the spotter (``{kind, version, payload}``, arrays under ``spotter.*``; the kind
+is a name of ``spotting.registry``) and the provenance (package version, date, the training
+description, the recipe it was built from, a digest of the training data and of the recogniser's
+training descriptors). Every field is required: a missing one is an error naming it. Files of
+the older ``edge-app-nbnn/1`` format (the model before this one shipped as one) are read through
+:func:`migrate_v1`, the one place that knows them.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from edge_app import __version__
+from edge_app.errors import ModelFormatError
+from edge_app.recognition.evaluation import Sample
+from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.state import RecogniserState, field_of
+from edge_app.spotting.interface import SpottingError
+from edge_app.spotting.registry import spotter_kind
+
+MODEL_FORMAT = "edge-app-model/2"
+V1_FORMAT = "edge-app-nbnn/1"
+REBUILD = "edge-app train --recipe models/recipes/recogniser_everyday.yaml"
+Arrays = dict[str, npt.NDArray[Any]]
+
+
+@dataclass(frozen=True)
+class SpotterPart:
+    """The spotter section: the registry ``kind``, the ``version`` of its payload and the
+    model part itself (e.g. the decoding spotter's ``StreamModel``)."""
+
+    kind: str
+    version: int
+    part: Any
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a model comes from: ``training`` (datasets, held-out figures, …), the ``recipe``
+    it was built from (None: built from command-line options), ``data_sha256`` (digest of the
+    training samples, :func:`data_digest`; None in migrated files), ``train_sha256`` (digest of
+    the recogniser's training descriptors, checked on load), package version and date."""
+
+    training: dict[str, Any]
+    recipe: dict[str, Any] | None
+    data_sha256: str | None
+    train_sha256: str
+    package_version: str
+    created: str
+    migrated_from: str | None = None
+
+
+@dataclass(frozen=True)
+class TrainedModel:
+    """What a model file holds: the recogniser, its spotter section (None: no object-free
+    spotter; the contact segmenter still runs) and its provenance."""
+
+    recogniser: NBNNClassifier
+    spotter: SpotterPart | None
+    provenance: Provenance
+
+    def spotter_part(self, kind: str, where: str = "the model") -> Any:
+        """The model part of spotter ``kind``; an error naming the rebuild if the file has
+        another or none."""
+        if self.spotter is None or self.spotter.kind != kind:
+            has = "no spotter section" if self.spotter is None else \
+                f"a {self.spotter.kind!r} spotter"
+            raise SpottingError(f"{where} has {has}, not the {kind!r} spotter's model; rebuild "
+                                f"it with '{REBUILD}' (or 'edge-app train DATASET --out FILE')")
+        return self.spotter.part
+
+
+def data_digest(samples: Sequence[Sample]) -> str:
+    """sha256 of the training samples (id, label and joints of each, in id order)."""
+    h = hashlib.sha256()
+    for s in sorted(samples, key=lambda s: s.id):
+        h.update(f"{s.id}\0{s.label}\0".encode())
+        h.update(np.ascontiguousarray(s.joints, np.float32).tobytes())
+    return h.hexdigest()
+
+
+def _train_digest(train: npt.NDArray[Any]) -> str:
+    return hashlib.sha256(np.ascontiguousarray(train).tobytes()).hexdigest()
+
+
+def save(path: str | os.PathLike[str], recogniser: NBNNClassifier,
+         spotter: SpotterPart | None = None, *, training: dict[str, Any] | None = None,
+         recipe: dict[str, Any] | None = None, samples: Sequence[Sample] | None = None
+         ) -> Path:
+    """Write the model atomically; ``samples``: the training data (its digest is kept)."""
+    path = Path(path)
+    state = recogniser.to_state()
+    arrays: dict[str, Any] = {f"recogniser.{k}": v for k, v in state.arrays.items()}
+    section = None
+    if spotter is not None:
+        kind = spotter_kind(spotter.kind)
+        part_arrays, payload = kind.write(spotter.part)
+        arrays.update({f"spotter.{k}": v for k, v in part_arrays.items()})
+        section = {"kind": kind.name, "version": kind.version, "payload": payload}
+    meta = {"format": MODEL_FORMAT, "recogniser": state.to_json(), "spotter": section,
+            "provenance": {
+                "package_version": __version__,
+                "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+                "training": training or {}, "recipe": recipe,
+                "data_sha256": None if samples is None else data_digest(samples),
+                "train_sha256": _train_digest(state.arrays["train"]), "migrated_from": None}}
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as f:
+        np.savez_compressed(f, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def _open(path: Path) -> tuple[Arrays, dict[str, Any]]:
+    if not path.is_file():
+        raise ModelFormatError(f"model file {path} does not exist; train one with "
+                               "'edge-app train' or use the shipped default")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        meta = json.loads(arrays.pop("meta").tobytes().decode())
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+        raise ModelFormatError(f"{path} is not an edge-app model file ({exc}); retrain or "
+                               "copy it again") from None
+    got = meta.get("format") if isinstance(meta, dict) else None
+    if got == V1_FORMAT:
+        return migrate_v1(arrays, meta, str(path))
+    if got != MODEL_FORMAT:
+        raise ModelFormatError(f"{path}: model format {got!r}, this edge-app ({__version__}) "
+                               f"reads {MODEL_FORMAT!r} (and {V1_FORMAT!r}); rebuild it with "
+                               f"'{REBUILD}' or 'edge-app train'")
+    return arrays, meta
+
+
+def migrate_v1(arrays: Arrays, meta: dict[str, Any], where: str) -> tuple[Arrays, dict[str, Any]]:
+    """An ``edge-app-nbnn/1`` file as ``/2`` arrays and metadata: the recogniser fields from
+    the top level and ``extra`` (files from before durations, background or object pairs
+    were learned get none), the ``extra.stream_model`` payload with the ``stream_*`` arrays as
+    the decoding spotter's section; a retired proposal scorer is dropped (its spotter is
+    gone), and a file without a stream model gets no spotter section."""
+    extra = field_of(meta, "extra", dict, where)
+    recogniser = {"params": field_of(meta, "params", dict, where),
+                  "joint_set": field_of(meta, "joint_set", str, where),
+                  "classes": field_of(meta, "classes", list, where),
+                  "train_lengths": field_of(meta, "train_lengths", dict, where),
+                  "train_durations_s": extra.get("train_durations_s", {}),
+                  "n_train_segments": field_of(meta, "n_train_segments", int, where),
+                  "n_background": extra.get("n_background", 0),
+                  "object_actions": meta.get("object_actions", {})}
+    out = {f"recogniser.{k}": v for k, v in arrays.items() if not k.startswith("stream_")}
+    spotter = None
+    if extra.get("stream_model") is not None:
+        spotter = {"kind": "decoding", "version": 1, "payload": extra["stream_model"]}
+        out.update({f"spotter.{k[len('stream_'):]}": v for k, v in arrays.items()
+                    if k.startswith("stream_")})
+    provenance = {"package_version": field_of(meta, "package_version", str, where),
+                  "created": field_of(meta, "created", str, where),
+                  "training": meta.get("training", {}), "recipe": None, "data_sha256": None,
+                  "train_sha256": field_of(meta, "train_sha256", str, where),
+                  "migrated_from": V1_FORMAT}
+    return out, {"format": MODEL_FORMAT, "recogniser": recogniser, "spotter": spotter,
+                 "provenance": provenance}
+
+
+def _section(arrays: Arrays, prefix: str) -> Arrays:
+    return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+
+def _spotter(arrays: Arrays, meta: dict[str, Any], where: str) -> SpotterPart | None:
+    section = field_of(meta, "spotter", lambda v: v if v is None else dict(v), where)
+    if section is None:
+        return None
+    name = field_of(section, "kind", str, f"{where}: spotter")
+    version = field_of(section, "version", int, f"{where}: spotter")
+    try:
+        kind = spotter_kind(name)
+    except SpottingError as exc:
+        raise ModelFormatError(f"{where}: {exc}; rebuild it with '{REBUILD}'") from None
+    if version != kind.version:
+        raise ModelFormatError(f"{where}: spotter {name!r} payload version {version}, this "
+                               f"edge-app reads version {kind.version}; rebuild it with "
+                               f"'{REBUILD}'")
+    payload = field_of(section, "payload", dict, f"{where}: spotter")
+    part = kind.read(_section(arrays, "spotter."), payload, f"{where}: spotter {name!r}")
+    return SpotterPart(name, version, part)
+
+
+def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
+         samples: Sequence[Sample] | None = None) -> TrainedModel:
+    """Read a model file (``/2``, or ``/1`` through :func:`migrate_v1`); a model of another
+    joint set than ``expect_joint_set``, training descriptors that do not match their digest,
+    or — when the training ``samples`` are given — another training set is an error."""
+    where = str(path)
+    arrays, meta = _open(Path(path))
+    rec = field_of(meta, "recogniser", dict, where)
+    state = RecogniserState.from_json(rec, _section(arrays, "recogniser."), where)
+    if expect_joint_set is not None and state.joint_set != expect_joint_set:
+        raise ModelFormatError(f"{where}: model was trained on joint set {state.joint_set!r}, "
+                               f"the skeletons here are {expect_joint_set!r}; use a model "
+                               f"trained on {expect_joint_set!r}")
+    p = field_of(meta, "provenance", dict, where)
+    prov = Provenance(training=field_of(p, "training", dict, where),
+                      recipe=field_of(p, "recipe", lambda v: v if v is None else dict(v), where),
+                      data_sha256=field_of(p, "data_sha256", lambda v: v if v is None
+                                           else str(v), where),
+                      train_sha256=field_of(p, "train_sha256", str, where),
+                      package_version=field_of(p, "package_version", str, where),
+                      created=field_of(p, "created", str, where),
+                      migrated_from=field_of(p, "migrated_from", lambda v: v if v is None
+                                             else str(v), where))
+    if _train_digest(state.arrays["train"]) != prov.train_sha256:
+        raise ModelFormatError(f"{where}: its training descriptors do not match their sha256 "
+                               f"({prov.train_sha256[:12]}…); the file is damaged: copy it "
+                               "again or rebuild it")
+    if samples is not None:
+        check_data(prov, samples, where)
+    return TrainedModel(NBNNClassifier.from_state(state, where), _spotter(arrays, meta, where),
+                        prov)
+
+
+def check_data(prov: Provenance, samples: Sequence[Sample], where: str = "the model") -> None:
+    """That ``samples`` are the data the model was trained on (its recorded digest); a model
+    without one (a migrated file) cannot be checked, which is an error too."""
+    if prov.data_sha256 is None:
+        raise ModelFormatError(f"{where} records no training-data digest (migrated from "
+                               f"{prov.migrated_from}); rebuild it with '{REBUILD}' to check it")
+    got = data_digest(samples)
+    if got != prov.data_sha256:
+        raise ModelFormatError(f"{where} was trained on data with digest "
+                               f"{prov.data_sha256[:12]}…, these {len(samples)} samples have "
+                               f"{got[:12]}…; rebuild the model from this data")

@@ -1,0 +1,63 @@
+"""The object-free spotters by name: each :class:`SpotterKind` names its spotter class, the
+model part it runs on (what a model file's spotter section holds), how that part is read and
+written, and its trainer. ``edge_app.runtime.build.make_spotter``, ``edge-app train``,
+``edge-app evaluate-stream`` and ``edge_app.modelfile`` find a spotter here, never by an
+if-chain of names. (The contact segmenter is not one of them: it runs on the recogniser
+itself, driven by contact onsets.)"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy.typing as npt
+
+from edge_app.spotting.decoding import DecodingSpotter, train_decoding
+from edge_app.spotting.interface import Spotter, SpottingError
+from edge_app.spotting.stream_model import StreamModel
+
+Arrays = dict[str, npt.NDArray[Any]]
+# trainer(samples, recordings, joint_set, progress, **options) -> (model part, JSON summary)
+Trainer = Callable[..., tuple[Any, dict[str, Any]]]
+
+
+@dataclass(frozen=True)
+class SpotterKind:
+    """One spotter: ``name`` (``recognition.spotter``, ``train --spotter``, the model file's
+    spotter ``kind``), ``version`` of its model part's payload, its spotter class, the model
+    part's class with its ``read``/``write`` (arrays + JSON payload), ``make`` (part and the
+    config's settings block → a running spotter) and ``train``."""
+
+    name: str
+    version: int
+    spotter: type
+    model_part: type
+    read: Callable[[Arrays, dict[str, Any], str], Any]
+    write: Callable[[Any], tuple[Arrays, dict[str, Any]]]
+    make: Callable[[Any, Any], Spotter]
+    train: Trainer
+
+
+def _make_decoding(part: StreamModel, settings: Any) -> Spotter:
+    """The decoding spotter on ``part`` with the config's ``recognition.decoding`` block."""
+    return DecodingSpotter(part, lag_s=getattr(settings, "lag_s", None))
+
+
+SPOTTERS: dict[str, SpotterKind] = {
+    "decoding": SpotterKind("decoding", 1, DecodingSpotter, StreamModel,
+                            read=StreamModel.from_file, write=StreamModel.to_file,
+                            make=_make_decoding, train=train_decoding),
+}
+DEFAULT = "decoding"
+
+
+def spotter_kind(name: str) -> SpotterKind:
+    """The spotter named ``name``; an unknown (or retired) name is an error listing the
+    spotters there are."""
+    try:
+        return SPOTTERS[name]
+    except KeyError:
+        raise SpottingError(f"spotter {name!r} is not one of {', '.join(SPOTTERS)}; the "
+                            "proposal, voting and rolling-window spotters were retired "
+                            "(issue 24): use 'decoding'") from None
