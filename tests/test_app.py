@@ -11,13 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Imported
-from helpers import held_out_model
 
 import models
 from drivers import create_source
 from edge_app.commands.run import load_default_model
 from edge_app.data import sample_capture
-from edge_app.spotting import RollingWindowSpotter
+from edge_app.spotting import DecodingSpotter
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -78,18 +77,19 @@ def test_replay_of_a_file_that_is_not_a_capture_fails_in_one_line(
 
 
 def test_spotter_finds_actions_in_a_continuous_recording(utk: Imported) -> None:
-    """UTKinect s10_e01 streamed frame by frame through rolling windows of a model that never
-    saw subject 10: walk and stand up are found where the labels put them (IoU > 0.3), and the
-    spotter never reports more than one action at a time."""
+    """UTKinect s10_e01 streamed frame by frame through the shipped model's decoding spotter
+    (subject 10 held out of it): walk and stand up are found where the labels put them
+    (IoU > 0.3), and the spotter never reports more than one action at a time."""
     _, ds = utk
-    model = held_out_model(ds.root)  # UTKinect's subjects 1-9: s10_e01 is unseen
-    spotter = RollingWindowSpotter(model)
+    spotter = DecodingSpotter(load_default_model().spotter_part("decoding"))
     found = []
     with create_source(f"dataset:{ds.root}#s10_e01") as src:
         for frame in src.frames():
             found.extend(spotter.push(frame))
     found.extend(spotter.finish())
-    truth = {s.label: (s.start, s.end) for s in ds.segments if s.id == "s10_e01"}
+    everyday = {"walk": "walk", "standUp": "stand_up"}
+    truth = {everyday.get(s.label, s.label): (s.start, s.end) for s in ds.segments
+             if s.id == "s10_e01"}
 
     def best_iou(label: str, span: tuple[int, int]) -> float:
         ious = [(min(d.seq_end, span[1]) - max(d.seq_start, span[0])) /
@@ -98,7 +98,7 @@ def test_spotter_finds_actions_in_a_continuous_recording(utk: Imported) -> None:
         return max(ious, default=0.0)
 
     assert best_iou("walk", truth["walk"]) > 0.3
-    assert best_iou("standUp", truth["standUp"]) > 0.3
+    assert best_iou("stand_up", truth["stand_up"]) > 0.3
     ends = [d.t_end_ns for d in found]
     starts = [d.t_start_ns for d in found]
     assert all(s2 >= e1 for e1, s2 in zip(ends, starts[1:], strict=False))
@@ -121,7 +121,7 @@ def test_shipped_model_manifest_and_checksum(tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     entry = models.entry("recogniser_everyday")
     assert entry["joint_set"] == "canonical15" and len(entry["sha256"]) == 64
-    model = load_default_model()
+    model = load_default_model().recogniser
     assert model.joint_set == "canonical15"
     assert sorted(model.classes_.tolist()) == sorted(entry["classes"])
     # a corrupted copy is refused with the file name and the way out

@@ -17,6 +17,7 @@ from conftest import Imported
 from test_segmentation import _frames
 
 from drivers.joints import adapt
+from edge_app import modelfile
 from edge_app.commands.run import load_default_model
 from edge_app.config import Config, ConfigError
 from edge_app.errors import ModelFormatError, UsageError
@@ -24,6 +25,10 @@ from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch, HnswSearch
+from edge_app.runtime.build import make_spotter
+from edge_app.spotting import SpottingError
+from edge_app.spotting.decoder import OnlineDecoder, decode
+from edge_app.spotting.decoding import DecodingSpotter
 from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
@@ -34,10 +39,6 @@ from edge_app.spotting.stream_model import (
     fit_pools,
     kmeans_centres,
 )
-from edge_app.runtime.build import make_spotter
-from edge_app.spotting import ProposalSpotter, SpottingError, VotingSpotter
-from edge_app.spotting.decoder import OnlineDecoder, decode
-from edge_app.spotting.decoding import DecodingSpotter
 from edge_app.spotting.stream_training import (
     Relabeller,
     StreamTraining,
@@ -165,7 +166,7 @@ def test_decoder_on_a_hand_made_cost_sequence() -> None:
     assert dec.finish() == [] and dec.unsure == 2
     assert len(decode(times, range(100), _costs(), classes,
                       replace(_params(), min_confidence=0.7))) == 2
-    with pytest.raises(UsageError, match=r"min_confidence=1\.5"):
+    with pytest.raises(SpottingError, match=r"min_confidence=1\.5"):
         replace(_params(), min_confidence=1.5)
     # without the duration model (weight 0) only its bounds remain: the same two actions
     flat = decode(times, range(100), _costs(), classes, replace(_params(), duration_weight=0.0))
@@ -191,7 +192,7 @@ def test_decoder_refractory_gap_merges_a_repeat_of_the_same_action() -> None:
     assert [(d.label, d.seq_start, d.seq_end) for d in out] == [
         ("a", 20, 39), ("b", 68, 77), ("a", 98, 117)]
     assert dec.merged == 1
-    with pytest.raises(UsageError, match="refractory_s=-1"):
+    with pytest.raises(SpottingError, match="refractory_s=-1"):
         replace(_params(), refractory_s=-1.0)
     p = replace(_params(), refractory_s=2.0, min_confidence=0.1)
     assert DecoderParams.from_json(p.to_json()) == p
@@ -276,7 +277,7 @@ def test_decoder_runs_the_verifier_and_its_file_round_trip() -> None:
     del bad["verifier"]["coef"]
     with pytest.raises(ModelFormatError, match="rebuild the model"):
         DecoderParams.from_json(bad)
-    with pytest.raises(UsageError, match="one coefficient"):
+    with pytest.raises(SpottingError, match="one coefficient"):
         SegmentVerifier(("confidence",), (1.0, 2.0), 0.0, (0.0,), (1.0,), 0.5)
     other = replace(p, verifier=replace(v, features=("label=c",)))
     with pytest.raises(SpottingError, match="rebuild the model"):
@@ -411,31 +412,94 @@ def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
     nb = NBNNClassifier(joint_set="canonical15", n_components=8)
     j = adapt(ds.joints("a14_s01_e01"), ds.joint_set, "canonical15")
     k = adapt(ds.joints("a16_s01_e01"), ds.joint_set, "canonical15")
-    nb.fit([j, k], ["walk", "drink"], fps=ds.fps, stream_model=model)
-    path = nb.save(tmp_path / "m.npz")
-    back = NBNNClassifier.load(path)
-    assert back.stream_model_ is not None
+    nb.fit([j, k], ["walk", "drink"], fps=ds.fps)
+    path = modelfile.save(tmp_path / "m.npz", nb, modelfile.SpotterPart("decoding", 1, model))
+    back = modelfile.load(path)
+    part = back.spotter_part("decoding")
     d40 = frame_descriptors(cs.joints[:40], stream.times_ns[:40] / 1e9, "canonical15",
                             model.features)
-    np.testing.assert_array_equal(back.stream_model_.costs(d40), model.costs(d40))
-    assert back.stream_model_.decoder == model.decoder
-    old = NBNNClassifier(joint_set="canonical15", n_components=8)
-    old.fit([j, k], ["walk", "drink"], fps=ds.fps)
-    old_back = NBNNClassifier.load(old.save(tmp_path / "old.npz"))
-    assert old_back.stream_model_ is None
-    with pytest.raises(SpottingError, match="build_recogniser"):
-        DecodingSpotter(old_back)
-    # the runtime: the decoding spotter for a model with a stream model, the older spotters
-    # for files without one, and a clear refusal when the config names one it cannot run
+    np.testing.assert_array_equal(part.costs(d40), model.costs(d40))
+    assert part.decoder == model.decoder
+    bare = modelfile.load(modelfile.save(tmp_path / "bare.npz", nb))
+    assert bare.spotter is None
+    with pytest.raises(SpottingError, match=r"no spotter section.*edge-app train --recipe"):
+        bare.spotter_part("decoding")
+    with pytest.raises(SpottingError, match="runs on a stream model"):
+        DecodingSpotter(nb)  # type: ignore[arg-type]
+    # the runtime: the decoding spotter on the file's part, the shipped /1 file through the
+    # migration, and a clear refusal for a file without a spotter section
     cfg = Config()
     assert isinstance(make_spotter(cfg, back), DecodingSpotter)
-    assert isinstance(make_spotter(cfg, old_back), VotingSpotter)
     shipped = load_default_model()
-    assert isinstance(make_spotter(cfg, shipped), DecodingSpotter if shipped.stream_model_
-                      is not None else ProposalSpotter)
-    explicit = replace(cfg, recognition=replace(cfg.recognition, spotter="decoding"))
-    with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run"):
-        make_spotter(explicit, old_back, "old.npz")
+    assert shipped.provenance.migrated_from == "edge-app-nbnn/1" or \
+        shipped.provenance.recipe is not None
+    assert isinstance(make_spotter(cfg, shipped), DecodingSpotter)
+    with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run: "
+                                          r"model bare.npz has no spotter section"):
+        make_spotter(cfg, bare, "bare.npz")
+
+
+def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
+        kard: Imported, tmp_path: Path) -> None:
+    """A /1 file (the format before this one) loads through migrate_v1 with the same
+    recogniser and stream model; a damaged training array, a retired spotter kind and another
+    training set are refused, naming the way out."""
+    import json as _json
+
+    _, ds = kard
+    model, _ = _kard_stream_model(kard)
+    j = adapt(ds.joints("a14_s01_e01"), ds.joint_set, "canonical15")
+    k = adapt(ds.joints("a16_s01_e01"), ds.joint_set, "canonical15")
+    nb = NBNNClassifier(joint_set="canonical15", n_components=8).fit([j, k], ["walk", "drink"],
+                                                                     fps=ds.fps)
+    samples = [Sample("w", "walk", "1", "1", j, fps=ds.fps), Sample("d", "drink", "1", "1", k,
+                                                                    fps=ds.fps)]
+    path = modelfile.save(tmp_path / "m.npz", nb, modelfile.SpotterPart("decoding", 1, model),
+                          samples=samples)
+    assert modelfile.load(path, samples=samples).provenance.data_sha256 == \
+        modelfile.data_digest(samples)
+    with pytest.raises(ModelFormatError, match="trained on data with digest"):
+        modelfile.load(path, samples=samples[:1])
+    with np.load(path) as z:
+        arrays = {n: z[n] for n in z.files}
+    meta = _json.loads(arrays.pop("meta").tobytes())
+    # the same model written as edge-app-nbnn/1 wrote it
+    v1 = {n[len("recogniser."):]: v for n, v in arrays.items() if n.startswith("recogniser.")}
+    v1 |= {"stream_" + n[len("spotter."):]: v for n, v in arrays.items()
+           if n.startswith("spotter.")}
+    r = meta["recogniser"]
+    old = {"format": "edge-app-nbnn/1", "package_version": "0.1.0", "created": "then",
+           "params": r["params"], "joint_set": r["joint_set"], "classes": r["classes"],
+           "train_lengths": r["train_lengths"], "n_train_segments": r["n_train_segments"],
+           "train_sha256": meta["provenance"]["train_sha256"], "training": {"x": 1},
+           "extra": {"train_durations_s": r["train_durations_s"], "n_background": 0,
+                     "proposal_scorer": {"coef": [0.0]},
+                     "stream_model": meta["spotter"]["payload"]},
+           "object_actions": {}}
+    np.savez(tmp_path / "v1.npz", **v1, meta=np.frombuffer(_json.dumps(old).encode(), np.uint8))
+    got = modelfile.load(tmp_path / "v1.npz")
+    assert got.provenance.migrated_from == "edge-app-nbnn/1" and got.provenance.training == \
+        {"x": 1}
+    np.testing.assert_array_equal(got.recogniser.decision_scores([j]), nb.decision_scores([j]))
+    assert got.spotter_part("decoding").decoder == model.decoder
+    with pytest.raises(ModelFormatError, match="no training-data digest"):
+        modelfile.check_data(got.provenance, samples)
+    bad = dict(arrays)
+    bad["recogniser.train"] = bad["recogniser.train"] + 1.0
+    np.savez(tmp_path / "bad.npz", **bad, meta=np.frombuffer(_json.dumps(meta).encode(),
+                                                              np.uint8))
+    with pytest.raises(ModelFormatError, match="do not match their sha256"):
+        modelfile.load(tmp_path / "bad.npz")
+    retired = dict(meta, spotter={**meta["spotter"], "kind": "proposals"})
+    np.savez(tmp_path / "ret.npz", **arrays, meta=np.frombuffer(_json.dumps(retired).encode(),
+                                                                np.uint8))
+    with pytest.raises(ModelFormatError, match=r"'proposals' is not one of decoding.*retired"):
+        modelfile.load(tmp_path / "ret.npz")
+    del meta["recogniser"]["n_background"]
+    np.savez(tmp_path / "gap.npz", **arrays, meta=np.frombuffer(_json.dumps(meta).encode(),
+                                                                np.uint8))
+    with pytest.raises(ModelFormatError, match="'n_background' is missing"):
+        modelfile.load(tmp_path / "gap.npz")
 
 
 def test_relabelling_gives_each_decoded_segment_the_classifier_label_of_its_frames(

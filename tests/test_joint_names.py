@@ -16,6 +16,7 @@ import pytest
 from drivers.errors import JointSetError
 from drivers.joints import JOINT_SETS, adapt, read_names
 from drivers.skeleton_dataset import DatasetFormatError, SkeletonDataset, load
+from edge_app import modelfile
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -116,7 +117,6 @@ def test_nite_order_reads_as_the_original(nite_and_original: tuple[Path, Path],
 
 def test_nite_order_evaluates_and_trains_as_the_original(
         nite_and_original: tuple[Path, Path], cli: Cli, tmp_path: Path) -> None:
-    from edge_app.recognition.nbnn import NBNNClassifier
 
     results, models = [], []
     for root, tag in zip(nite_and_original, ("nite", "original"), strict=True):
@@ -126,7 +126,7 @@ def test_nite_order_evaluates_and_trains_as_the_original(
         results.append(json.loads(out.read_text())["results"])
         model = tmp_path / f"{tag}.npz"
         assert cli(["train", str(root), "--out", str(model)]) == 0
-        models.append(NBNNClassifier.load(model))
+        models.append(modelfile.load(model).recogniser)
     assert results[0] == results[1]  # accuracy and the whole confusion matrix
     assert results[0][0]["n_test"] == 40 and results[0][0]["accuracy"] > 0.5
     original = load(nite_and_original[1])

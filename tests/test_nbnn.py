@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge_app.errors import ModelFormatError, NotFittedError, SegmentError, UsageError
+from edge_app import modelfile
+from edge_app.errors import ModelFormatError, NotFittedError, SegmentError
 from edge_app.recognition.descriptor import FeatureConfig
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.nbnn import NBNNClassifier, margin_confidence
 from edge_app.recognition.search import ExactSearch, FlannSearch
 
@@ -100,51 +102,54 @@ def test_confidence_is_relative_margin() -> None:
 def test_save_load_round_trip(tmp_path: Path) -> None:
     segs, labels = _toy()
     model = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels)
-    path = model.save(tmp_path / "m.npz", training={"dataset": "toy", "n": len(segs)})
-    loaded = NBNNClassifier.load(path, expect_joint_set="canonical15")
+    path = modelfile.save(tmp_path / "m.npz", model, training={"dataset": "toy", "n": len(segs)})
+    trained = modelfile.load(path, expect_joint_set="canonical15")
+    loaded = trained.recogniser
     np.testing.assert_array_equal(model.decision_scores(segs), loaded.decision_scores(segs))
     assert loaded.get_params()["features"] == CFG
-    assert loaded.meta_["training"]["dataset"] == "toy"
-    assert loaded.meta_["classes"] == ["raise_left", "raise_right", "squat"]
+    assert trained.provenance.training["dataset"] == "toy" and trained.spotter is None
+    assert loaded.classes_.tolist() == ["raise_left", "raise_right", "squat"]
     with zipfile.ZipFile(path) as z:  # arrays only: nothing a pickle could hide in
         assert all(name.endswith(".npy") for name in z.namelist())
 
 
 def test_load_refuses_other_joint_set_and_version(tmp_path: Path) -> None:
     segs, labels = _toy()
-    path = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels).save(tmp_path / "m.npz")
+    path = modelfile.save(tmp_path / "m.npz",
+                          NBNNClassifier(features=CFG, n_components=16).fit(segs, labels))
     with pytest.raises(ModelFormatError, match=r"joint set 'canonical15'.*'msr20'"):
-        NBNNClassifier.load(path, expect_joint_set="msr20")
+        modelfile.load(path, expect_joint_set="msr20")
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(arrays["meta"].tobytes())
-    meta["format"] = "edge-app-nbnn/999"
+    meta["format"] = "edge-app-model/999"
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     np.savez(tmp_path / "future.npz", **arrays)
-    with pytest.raises(ModelFormatError, match="edge-app-nbnn/999"):
-        NBNNClassifier.load(tmp_path / "future.npz")
+    with pytest.raises(ModelFormatError, match="edge-app-model/999"):
+        modelfile.load(tmp_path / "future.npz")
 
 
 def test_truncated_or_garbage_model_file(tmp_path: Path) -> None:
     segs, labels = _toy()
-    path = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels).save(tmp_path / "m.npz")
+    path = modelfile.save(tmp_path / "m.npz",
+                          NBNNClassifier(features=CFG, n_components=16).fit(segs, labels))
     data = path.read_bytes()
     (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(ModelFormatError, match=r"cut\.npz"):
-        NBNNClassifier.load(tmp_path / "cut.npz")
+        modelfile.load(tmp_path / "cut.npz")
     with pytest.raises(ModelFormatError, match="does not exist"):
-        NBNNClassifier.load(tmp_path / "nope.npz")
+        modelfile.load(tmp_path / "nope.npz")
 
 
 def test_not_fitted_and_bad_params() -> None:
     with pytest.raises(NotFittedError, match="not fitted"):
         NBNNClassifier().predict([np.zeros((5, 15, 3), np.float32)])
     segs, labels = _toy(2)
-    with pytest.raises(UsageError, match="normalisation='max'"):
+    with pytest.raises(RecognitionError, match="normalisation='max'"):
         NBNNClassifier(normalisation="max").fit(segs, labels)
-    with pytest.raises(UsageError, match="at least 2"):
+    with pytest.raises(RecognitionError, match="at least 2"):
         NBNNClassifier(features=CFG).fit(segs[:2], labels[:2])  # one class only
-    with pytest.raises(UsageError, match="3 segments but 2 labels"):
+    with pytest.raises(RecognitionError, match="3 segments but 2 labels"):
         NBNNClassifier(features=CFG).fit(segs[:3], labels[:2])
 
 

@@ -1,13 +1,12 @@
 """What a user brings: a model made with ``edge-app train`` deploys as it is (durations for the
-spotters, a stream model for the decoding spotter, or on request a proposal scorer, when the
-data has continuous recordings), a bare capture path is
+spotters, the decoding spotter's stream model from its continuous recordings or from synthetic
+streams of its segments), a bare capture path is
 ``replay:``, a model that cannot take the source's skeletons is refused in one line, and a
 recognition thread that crashes makes the process exit non-zero."""
 
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -15,9 +14,9 @@ import pytest
 from conftest import Imported
 from helpers import ListSource, make_frames
 
+from edge_app import modelfile
 from edge_app.data import sample_capture
 from edge_app.events.jsonl import JsonlSink
-from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.runtime import FrameContext, Runtime
 
 Cli = Callable[[Sequence[str]], int]
@@ -27,20 +26,25 @@ def _actions(out: str) -> list[str]:
     return [ln for ln in out.splitlines() if "(confidence" in ln]
 
 
-def test_a_model_trained_on_segments_only_deploys_with_the_voting_spotter(
+def test_a_model_trained_on_segments_only_gets_a_decoding_spotter_from_synthetic_streams(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """KARD has no continuous recordings: the model records its durations and objects, runs
-    with the voting spotter and, through the contact path, finds the sample's drink with its
-    cup (subject 10 held out: the sample is a person the model never saw)."""
+    """KARD has no continuous recordings: the model records its durations and objects, gets
+    a decoding spotter trained on synthetic streams chained from its own segments (the file's
+    spotter section, with the training data's digest) and, through the contact path, finds
+    the sample's drink with its cup (subject 10 held out: a person the model never saw)."""
     _, ds = kard
     model = tmp_path / "kard.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
                 "--classes", "drink,walk,phone_call,sit_down,stand_up",
                 "--exclude-subjects", "10", "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "spotter: voting" in out
-    m = NBNNClassifier.load(model)
-    assert m.proposal_scorer_ is None
+    assert "spotter: decoding (trained on synthetic streams" in out
+    trained = modelfile.load(model)
+    m = trained.recogniser
+    assert trained.spotter is not None and trained.spotter.kind == "decoding"
+    assert set(trained.spotter.part.actions) == {"drink", "walk", "phone_call", "sit_down",
+                                                 "stand_up"}
+    assert trained.provenance.data_sha256 is not None and trained.provenance.recipe is None
     assert set(m.train_durations_s_) == {"drink", "walk", "phone_call", "sit_down", "stand_up"}
     assert m.train_durations_s_["drink"] > 0.5 and "cup" in m.object_actions_
     assert cli(["--replay", str(sample_capture()), "--model", str(model)]) == 0
@@ -50,53 +54,31 @@ def test_a_model_trained_on_segments_only_deploys_with_the_voting_spotter(
 
 def test_a_model_trained_on_continuous_recordings_decodes_the_stream(
         cli: Cli, utk: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """UTKinect recordings of two subjects: the default spotter (auto) is the decoding one, its
-    stream model is in the file, and the runtime decodes the shipped UTKinect sample (subject
-    10, never seen) into actions."""
+    """UTKinect recordings of two subjects: the decoding spotter's stream model is trained on
+    them and kept in the file's spotter section, and the runtime decodes the shipped UTKinect
+    sample (subject 10, never seen) into actions."""
     _, ds = utk
     model = tmp_path / "utk.npz"
     held = ",".join(str(s) for s in range(3, 11))
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
                 "--exclude-subjects", held, "--no-progress"]) == 0
-    assert "spotter: decoding" in capsys.readouterr().out
-    m = NBNNClassifier.load(model)
-    assert m.stream_model_ is not None and m.proposal_scorer_ is None
-    assert m.n_background_ > 0
-    assert json.loads(json.dumps(m.meta_["training"]))["spotter"] == "decoding"
+    assert "spotter: decoding (trained on recordings" in capsys.readouterr().out
+    trained = modelfile.load(model)
+    assert trained.spotter is not None and trained.spotter.kind == "decoding"
+    assert trained.recogniser.n_background_ > 0
+    assert json.loads(json.dumps(trained.provenance.training))["spotter"] == "decoding"
     assert cli(["--replay", str(sample_capture("sample_utkinect.mcap")), "--model",
                 str(model)]) == 0
     assert len(_actions(capsys.readouterr().out)) >= 3
 
 
-@pytest.mark.skipif(not os.environ.get("EDGE_APP_SLOW_TESTS"),
-                    reason="minutes on two cores (the proposal scorer is trained by "
-                           "leave-one-subject-out on UTKinect recordings); set "
-                           "EDGE_APP_SLOW_TESTS=1 to run it")
-def test_a_model_trained_on_continuous_recordings_gets_a_proposal_scorer(
-        cli: Cli, utk: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """UTKinect recordings of two subjects: the scorer is trained by leave-one-subject-out on
-    them and the model runs with the proposal spotter on the shipped UTKinect sample."""
-    _, ds = utk
-    model = tmp_path / "utk.npz"
-    held = ",".join(str(s) for s in range(3, 11))
-    assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
-                "--exclude-subjects", held, "--spotter", "proposals", "--no-progress"]) == 0
-    assert "spotter: proposals" in capsys.readouterr().out
-    m = NBNNClassifier.load(model)
-    assert m.proposal_scorer_ is not None and m.n_background_ > 0
-    assert json.loads(json.dumps(m.meta_["training"]))["spotter"] == "proposals"
-    assert cli(["--replay", str(sample_capture("sample_utkinect.mcap")), "--model",
-                str(model)]) == 0
-    assert len(_actions(capsys.readouterr().out)) >= 3
-
-
-def test_voting_asked_for_and_proposals_without_recordings(
+def test_a_retired_spotter_is_refused_in_one_line(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _, ds = kard
-    assert cli(["train", str(ds.root), "--out", str(tmp_path / "m.npz"), "--spotter",
-                "proposals", "--classes", "drink,walk", "--no-progress"]) == 1
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--spotter voting" in err
+    with pytest.raises(SystemExit):  # argparse: not one of the registry's spotters
+        cli(["train", str(ds.root), "--out", str(tmp_path / "m.npz"), "--spotter",
+             "proposals", "--classes", "drink,walk", "--no-progress"])
+    assert "invalid choice: 'proposals'" in capsys.readouterr().err
 
 
 def test_a_bare_capture_path_is_replay(cli: Cli, tmp_path: Path) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from conftest import Imported
 
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app import modelfile
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -50,10 +50,10 @@ def test_train_writes_a_loadable_model(cli: Cli, florence: Imported, tmp_path: P
     model = tmp_path / "m.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "co",
                 "--exclude-subjects", "10"]) == 0
-    loaded = NBNNClassifier.load(model, expect_joint_set="canonical15")
-    assert loaded.meta_["training"]["excluded_subjects"] == ["10"]
-    assert loaded.meta_["params"]["features"]["co"] is True
-    assert len(loaded.classes_) == 9
+    trained = modelfile.load(model, expect_joint_set="canonical15")
+    assert trained.provenance.training["excluded_subjects"] == ["10"]
+    assert trained.recogniser.features_.co is True
+    assert len(trained.recogniser.classes_) == 9
 
 
 def test_bad_arguments_are_one_line(cli: Cli, msr: Imported,

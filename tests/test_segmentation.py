@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 from conftest import Imported
-from helpers import held_out_model
 
 from drivers.types import Frame, Skeleton
 from edge_app.commands.run import load_default_model
-from edge_app.spotting import ContactSegmenter, VotingSpotter
+from edge_app.spotting import ContactSegmenter, DecodingSpotter
 
 
 def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0: int = 0):
@@ -22,7 +21,7 @@ def test_contact_onset_segments_an_unseen_persons_drink(kard: Imported) -> None:
     """KARD subject 10 (held out of the shipped model) drinks; a cup contact at the onset opens
     a segment of the drink's mean training length, classified with the cup as object cue."""
     _, ds = kard
-    model = load_default_model()
+    model = load_default_model().recogniser
     seg = ContactSegmenter(model)
     assert seg.knows("cup") and not seg.knows("none") and not seg.knows("remote")
     joints = ds.joints("a16_s10_e01")  # drink
@@ -42,7 +41,7 @@ def test_contact_onset_segments_an_unseen_persons_drink(kard: Imported) -> None:
 
 def test_contact_at_stream_end_is_classified_on_what_there_is(kard: Imported) -> None:
     _, ds = kard
-    seg = ContactSegmenter(load_default_model())
+    seg = ContactSegmenter(load_default_model().recogniser)
     joints = ds.joints("a16_s10_e02")
     frames = list(_frames(joints, ds.fps, ds.joint_set))
     out = []
@@ -53,12 +52,12 @@ def test_contact_at_stream_end_is_classified_on_what_there_is(kard: Imported) ->
     assert out == []
 
 
-def test_rolling_window_on_a_still_person_reports_nothing(kard: Imported) -> None:
+def test_decoding_a_still_person_reports_nothing(kard: Imported) -> None:
     """'Nothing happening' (a person standing still) yields no action."""
     _, ds = kard
     still = np.repeat(ds.joints("a17_s10_e01")[:1], 300, axis=0)  # 10 s of one pose
     still = still + np.random.default_rng(0).normal(scale=0.005, size=still.shape)
-    spotter = VotingSpotter(load_default_model())
+    spotter = DecodingSpotter(load_default_model().spotter_part("decoding"))
     found = []
     for f in _frames(still.astype(np.float32), ds.fps, ds.joint_set):
         found.extend(spotter.push(f))
@@ -68,19 +67,19 @@ def test_rolling_window_on_a_still_person_reports_nothing(kard: Imported) -> Non
 
 def test_stream_start_and_end_are_handled(kard: Imported) -> None:
     """An action cut at the start of the stream and one running into its end are both still
-    found; an empty stream and a stream shorter than any window give nothing."""
+    found; an empty stream and a stream of three frames give nothing."""
     _, ds = kard
-    model = held_out_model(ds.root)  # KARD's subjects 1-9, so a14_s10_e01 is unseen
+    model = load_default_model().spotter_part("decoding")  # KARD subject 10 is held out
     walk = ds.joints("a14_s10_e01")
-    spotter = VotingSpotter(model)
+    spotter = DecodingSpotter(model)
     found = []
     for f in _frames(walk, ds.fps, ds.joint_set):
         found.extend(spotter.push(f))
     found.extend(spotter.finish())
     assert "walk" in [d.label for d in found]
     assert all(d.t_emit_ns >= d.t_end_ns for d in found)
-    empty = VotingSpotter(model)
+    empty = DecodingSpotter(model)
     assert list(empty.finish()) == []
-    short = VotingSpotter(model)
+    short = DecodingSpotter(model)
     got = [d for f in _frames(walk[:3], ds.fps, ds.joint_set) for d in short.push(f)]
     assert got + list(short.finish()) == []

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 from conftest import Imported
 
-from edge_app.errors import UsageError
+from edge_app import modelfile
 from edge_app.recognition import selection as S
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.descriptor import FeatureConfig, describe_prepared, prepare
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample, run_protocol, splits
 from edge_app.recognition.geometry import mirror
-from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.variants import (
     BEST_CANDIDATES,
     make_classifier,
@@ -136,7 +136,7 @@ def test_cross_view_selection_holds_out_views_and_never_the_test_view() -> None:
     want = S.inner_scores([samples[i] for i in train], "canonical15", ["co"], 16,
                           hold_out="view")["co"]
     assert sel.scores["co"] == want and sel.subjects == ("1", "2")
-    with pytest.raises(UsageError, match="use 'subject' or 'view'"):
+    with pytest.raises(RecognitionError, match="use 'subject' or 'view'"):
         S.select_variant(samples, "canonical15", hold_out="episode")
 
 
@@ -184,7 +184,7 @@ def test_variant_names() -> None:
     assert v.mirror and v.features.body_frame and v.features.co
     assert make_classifier("co/mirror", "canonical15").mirror
     for bad in ("nope", "co/zz", "co/fcn2", "auto"):
-        with pytest.raises(UsageError, match="--variant"):
+        with pytest.raises(RecognitionError, match="--variant"):
             parse_variant(bad)
 
 
@@ -195,7 +195,7 @@ def test_mirrored_training_and_its_round_trip(tmp_path: Path) -> None:
     m2 = make_classifier("co/body", "canonical15", n_components=16).fit(
         segs + [mirror(s, "canonical15") for s in segs], labels * 2)
     np.testing.assert_array_equal(m1.decision_scores(segs), m2.decision_scores(segs))
-    loaded = NBNNClassifier.load(m1.save(tmp_path / "m.npz"))
+    loaded = modelfile.load(modelfile.save(tmp_path / "m.npz", m1)).recogniser
     assert loaded.mirror and loaded.features_.body_frame
     np.testing.assert_array_equal(loaded.decision_scores(segs), m1.decision_scores(segs))
     # mirroring teaches the other hand: a model trained only on right-wrist raises, mirrored,
@@ -230,8 +230,8 @@ def test_train_defaults_to_auto(cli: Cli, florence: Imported, tmp_path: Path,
     assert cli(["train", str(florence[1].root), "--out", str(model),
                 "--exclude-subjects", "6,7,8,9,10"]) == 0
     assert "auto: " in capsys.readouterr().out
-    loaded = NBNNClassifier.load(model, expect_joint_set="canonical15")
-    training = loaded.meta_["training"]
+    trained = modelfile.load(model, expect_joint_set="canonical15")
+    loaded, training = trained.recogniser, trained.provenance.training
     assert training["variant"] == "auto"
     chosen = parse_variant(training["chosen_variant"])
     assert training["selection"]["chosen_variant"] == training["chosen_variant"]

@@ -30,7 +30,7 @@ def drink_capture(kard: Imported, tmp_path_factory: pytest.TempPathFactory) -> P
 
 
 def test_detector_contact_and_recogniser_on_the_drink_capture(drink_capture: Path) -> None:
-    model = load_default_model()
+    model = load_default_model().recogniser
     detector = ObjectDetector(min_score=0.12, classes=["cup", "bottle", "cell phone"]).load()
     contact = ContactDetector()
     segmenter = ContactSegmenter(model)
@@ -64,7 +64,7 @@ def test_detector_contact_and_recogniser_on_the_drink_capture(drink_capture: Pat
 
 def test_the_object_cue_never_turns_the_drink_wrong(kard: Imported) -> None:
     _, ds = kard
-    model = load_default_model()
+    model = load_default_model().recogniser
     drinks = [s.id for s in ds.sequences if s.label == "drink" and s.subject == "10"]
     segs = [ds.joints(i) for i in drinks]
     segs = [adapt(s, ds.joint_set, "canonical15") for s in segs]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import collections
 import hashlib
-import sys
 from functools import partial
 from typing import Any
 
@@ -145,7 +144,7 @@ def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, sh
     print(f"auto: {selection.variant} ({selection.note})" if selection.note else
           f"auto: {selection.variant} (inner leave-one-subject-out "
           f"{100 * selection.inner_accuracy:.1f}% over {len(selection.subjects)} subjects, "
-          f"{len(selection.scores)} candidates, {selection.seconds:.0f} s)", file=sys.stderr)
+          f"{len(selection.scores)} candidates, {selection.seconds:.0f} s)")
     return selection.variant, selection
 
 
