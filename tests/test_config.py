@@ -41,7 +41,10 @@ def test_empty_file_gives_defaults(tmp_path: Path) -> None:
     ("source: {uri: 3}", r"source.uri: expected a string, got 3"),
     ("source: {queue_size: 0}", r"source.queue_size: must be > 0, got 0"),
     ("recognition: {blas_threads: 0}", r"recognition.blas_threads: must be > 0, got 0"),
-    ("recognition: {wait_s: -1}", r"recognition.wait_s: must be ≥ 0, got -1"),
+    ("recognition: {decoding: {lag_s: -1}}", r"recognition.decoding.lag_s: must be ≥ 0, got -1"),
+    ("recognition: {wait_s: 1}", r"recognition.wait_s: a setting of the proposal spotter, "
+                                 r"which was retired"),
+    ("recognition: {spotter: voting}", r"recognition.spotter: 'voting' was retired"),
     ("tracking: {enabled: maybe}", r"tracking.enabled: 'maybe' is not allowed; allowed values: "
                                    r"'auto', 'on', 'off'"),
     ("detection: {min_score: 2}", r"detection.min_score: must be between 0 and 1"),
@@ -198,8 +201,8 @@ def _write(tmp_path: Path, text: str, name: str = "c.yaml") -> Path:
 
 def test_nan_wait_passes_neither_check_nor_run(cli: Cli, tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    p = _write(tmp_path, "recognition: {wait_s: .nan}\n")
-    msg = "recognition.wait_s: must be a finite number, got nan"
+    p = _write(tmp_path, "recognition: {decoding: {lag_s: .nan}}\n")
+    msg = "recognition.decoding.lag_s: must be a finite number, got nan"
     _one_line_error(cli, ["config", "check", str(p)], capsys, str(p), msg)
     _one_line_error(cli, ["run", "--source", "replay:", "--frames", "2", "--config", str(p)],
                     capsys, msg)
