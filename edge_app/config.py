@@ -202,7 +202,8 @@ def _migrate_recognition(obj: Any) -> Any:
     for old, (block, new) in _MOVED_RECOGNITION.items():
         if old not in sec:
             continue
-        given = sec.get(block) if isinstance(sec.get(block), dict) else {}
+        raw = sec.get(block)
+        given: dict[str, Any] = raw if isinstance(raw, dict) else {}
         if new in given and given[new] != sec[old]:
             raise ConfigError(f"recognition.{old}: {sec[old]} and recognition.{block}.{new}: "
                               f"{given[new]} disagree; {old} is the older name: remove it")
