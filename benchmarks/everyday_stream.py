@@ -35,10 +35,10 @@ from benchmarks.common import SHARED, log, stamp, table, write_section
 from drivers.skeleton_dataset import Segment
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.spotting.stream_model import StreamModel
 from edge_app.recognition.variants import make_classifier
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.stream_eval import score
+from edge_app.spotting.stream_model import StreamModel
 from edge_app.spotting.stream_training import (
     DescriptorCache,
     LabelledStream,
@@ -126,6 +126,7 @@ def _classifier(samples: Sequence[Sample]) -> NBNNClassifier:
 def run_proposals(data: Inputs, name: str, opt: StreamTraining) -> dict[str, Any]:
     """The proposal spotter nested over the stream model's subject groups (the same split)."""
     from edge_app.spotting.training import nested_proposal_f1
+
     from tools.build_recogniser import _held_out_stream
 
     train = [s for s in data.samples if s.subject.split(":")[1] != HELD_OUT]

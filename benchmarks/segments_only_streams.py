@@ -18,8 +18,8 @@ import json
 import tempfile
 import time
 import warnings
-from dataclasses import replace
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
