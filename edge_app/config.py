@@ -191,7 +191,9 @@ class MqttConfig:
     host: str = "localhost"
     port: int = tcp_port(1883)
     topic_prefix: str = "edge-app"
-    client_id: str = "edge-app"
+    # topics PREFIX/ROBOT/...; None: client_id if given, else the host name (events/mqtt.py)
+    robot_id: str | None = None
+    client_id: str | None = None  # None: edge-app-ROBOT (one per robot on a shared broker)
     username: str | None = None
     password: str | None = None
     password_file: str | None = None
@@ -199,6 +201,22 @@ class MqttConfig:
     keepalive_s: int = positive(30)
     outbox: str = "mqtt-outbox.sqlite"
     drain_timeout_s: float = positive(5.0)
+
+
+_TOPIC_LEVEL_BAD = re.compile(r"[/+#\x00]")
+
+
+def _check_mqtt(m: MqttConfig | None) -> None:
+    """What one key cannot say: password vs password_file; ids usable as one topic level."""
+    if m is None:
+        return
+    if m.password is not None and m.password_file is not None:
+        raise ConfigError("events.mqtt: give either 'password' or 'password_file', not both")
+    key = "robot_id" if m.robot_id is not None else "client_id"
+    value = m.robot_id if m.robot_id is not None else m.client_id
+    if value is not None and (not value or _TOPIC_LEVEL_BAD.search(value)):
+        raise ConfigError(f"events.mqtt.{key}: {value!r} cannot be one MQTT topic level (the "
+                          "robot's id); use letters, digits, '-', '_', '.' (no '/', '+', '#')")
 
 
 @dataclass(frozen=True)
@@ -435,9 +453,7 @@ def from_dict(obj: Any) -> Config:
     cfg: Config = _migrate_threads(_build(Config, obj, ""), obj)
     thread_budget(cfg.threads)
     _check_rules(cfg)
-    m = cfg.events.mqtt
-    if m is not None and m.password is not None and m.password_file is not None:
-        raise ConfigError("events.mqtt: give either 'password' or 'password_file', not both")
+    _check_mqtt(cfg.events.mqtt)
     return cfg
 
 

@@ -6,14 +6,17 @@ restarts mid-run loses nothing: events wait on disk (also across app restarts) a
 order once it is back. Delivery is **at least once**: a PUBACK lost with the connection means the
 event is sent again, with the same ``id`` — consumers deduplicate by ``id``.
 
-Topics: ``PREFIX/CLIENT/events/TYPE`` (JSON event) and ``PREFIX/CLIENT/status`` (retained
+Topics: ``PREFIX/ROBOT/events/TYPE`` (JSON event) and ``PREFIX/ROBOT/status`` (retained
 ``online``/``offline``; the last will sets ``offline`` if the app dies without saying goodbye).
+ROBOT is :func:`robot_id`, so a fleet's events can meet on one central broker (README, Fleet).
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import re
+import socket
 import sqlite3
 import ssl
 import threading
@@ -27,6 +30,23 @@ from edge_app.config import MqttConfig
 from edge_app.events.schema import Event, EventError
 
 log = logging.getLogger(__name__)
+_NOT_IN_A_LEVEL = re.compile(r"[/+#\x00]")
+
+
+def robot_id(cfg: MqttConfig) -> str:
+    """The robot's id, one topic level: ``robot_id``, else ``client_id``, else the host name
+    (its first label; characters MQTT reserves in topics become ``-``)."""
+    if cfg.robot_id is not None:
+        return cfg.robot_id
+    if cfg.client_id is not None:
+        return cfg.client_id  # configs before robot_id: the topics stay what they were
+    host = socket.gethostname().split(".")[0]
+    return _NOT_IN_A_LEVEL.sub("-", host) or "edge-app"
+
+
+def client_id(cfg: MqttConfig) -> str:
+    """The MQTT client id: ``client_id``, else ``edge-app-ROBOT`` (unique per robot)."""
+    return cfg.client_id if cfg.client_id is not None else f"edge-app-{robot_id(cfg)}"
 
 
 class MqttSink:
@@ -35,7 +55,8 @@ class MqttSink:
     def __init__(self, cfg: MqttConfig, ack_timeout_s: float = 5.0) -> None:
         self.cfg = cfg
         self.ack_timeout_s = ack_timeout_s
-        base = f"{cfg.topic_prefix.rstrip('/')}/{cfg.client_id}"
+        self.robot_id = robot_id(cfg)
+        base = f"{cfg.topic_prefix.rstrip('/')}/{self.robot_id}"
         self.status_topic = f"{base}/status"
         self.events_topic = f"{base}/events"
         self._db: sqlite3.Connection | None = None
@@ -71,7 +92,7 @@ class MqttSink:
         self._thread.start()
 
     def _make_client(self) -> mqtt.Client:
-        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=self.cfg.client_id,
+        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id(self.cfg),
                         protocol=mqtt.MQTTv311)
         c.will_set(self.status_topic, "offline", qos=1, retain=True)
         password = self.cfg.password
