@@ -14,7 +14,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import paho.mqtt.client as mqtt
@@ -36,19 +36,25 @@ def _free_port() -> int:
 
 
 class Broker:
-    """mosquitto on 127.0.0.1:port with persistence in ``folder``; restartable."""
+    """mosquitto on 127.0.0.1:port with persistence in ``folder``; restartable. ``conf_d``:
+    instead of the listener and auth lines here, a conf.d file's text for the chosen port (on
+    top of the persistence lines, as Debian's mosquitto.conf sets them)."""
 
-    def __init__(self, folder: Path, password_file: Path | None = None) -> None:
+    def __init__(self, folder: Path, password_file: Path | None = None,
+                 conf_d: Callable[[int], str] | None = None) -> None:
         self.port = _free_port()
         self.conf = folder / "mosquitto.conf"
-        lines = [f"listener {self.port} 127.0.0.1", "persistence true",
-                 f"persistence_location {folder}/", "autosave_interval 1",
+        lines = ["persistence true", f"persistence_location {folder}/",
                  f"user {getpass.getuser()}"]  # as root it would switch to 'mosquitto' and
         # then fail to save the persistent sessions in this folder
-        if password_file is None:
-            lines.append("allow_anonymous true")
+        if conf_d is not None:
+            lines.append(conf_d(self.port))
+        elif password_file is None:
+            lines += [f"listener {self.port} 127.0.0.1", "autosave_interval 1",
+                      "allow_anonymous true"]
         else:
-            lines += ["allow_anonymous false", f"password_file {password_file}"]
+            lines += [f"listener {self.port} 127.0.0.1", "autosave_interval 1",
+                      "allow_anonymous false", f"password_file {password_file}"]
         self.conf.write_text("\n".join(lines) + "\n")
         self.log = folder / "mosquitto.log"
         self.proc: subprocess.Popen[bytes] | None = None
