@@ -197,7 +197,24 @@ def test_every_event_reaches_the_central_broker_once_across_its_restart(
            f"{robot.log.read_text()})")
     time.sleep(0.5)  # repeats, if any, arrive now; nothing new may
     with consumer.lock:
-        got = list(consumer.events)
+        got, repeats = list(consumer.events), consumer.repeats
         status = consumer.last.get(f"edge-app/{ROBOT}/status")
     assert sorted(got) == sorted((ROBOT, i) for i in written)  # every event, each once
     assert status == "offline"  # the app's clean goodbye came through the bridge too
+    print(f"fleet: {len(written)} events, {up_at - down_at} written while the central broker "
+          f"was down, {repeats} QoS 1 repeats dropped, arrival order "
+          f"{'kept' if got == [(ROBOT, i) for i in written] else 'changed'}")
+    _resend(robot.port, jsonl.read_text().splitlines()[down_at])
+    _until(lambda: consumer.repeats > repeats, 10, "the resent copy at the consumer")
+    assert consumer.events == got  # a repeat (same id) is not a new event
+
+
+def _resend(port: int, line: str) -> None:
+    """Publish an event again, as the app's outbox does when a PUBACK was lost."""
+    ev = json.loads(line)
+    c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="outbox-resend")
+    c.connect("127.0.0.1", port)
+    c.loop_start()
+    c.publish(f"edge-app/{ROBOT}/events/{ev['type']}", line, qos=1).wait_for_publish(5)
+    c.disconnect()
+    c.loop_stop()
