@@ -9,6 +9,8 @@ and restarted during the replay; a consumer on the central broker that keeps the
 from __future__ import annotations
 
 import json
+import shutil
+import socket
 import ssl
 import subprocess
 import sys
@@ -21,12 +23,41 @@ import paho.mqtt.client as mqtt
 import pytest
 from test_events_mqtt import MOSQUITTO, Broker
 
+from edge_app.config import ConfigError, MqttConfig, from_dict
+from edge_app.events.mqtt import MqttSink, client_id, robot_id
+
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 ROBOT = "robot-1"  # the robot id the shipped bridge example is written for
-pytestmark = pytest.mark.skipif(
-    not Path(MOSQUITTO).exists() or not Path("/usr/bin/mosquitto_passwd").exists()
-    or not Path("/usr/bin/openssl").exists(),
+needs_brokers = pytest.mark.skipif(
+    not Path(MOSQUITTO).exists() or shutil.which("mosquitto_passwd") is None
+    or shutil.which("openssl") is None,
     reason="needs mosquitto, mosquitto_passwd (Debian package mosquitto) and openssl")
+
+
+def test_the_topics_carry_the_robot_id() -> None:
+    """robot_id names the topic level; configs from before it (client_id only) keep their
+    topics; with neither, the host name's first label; the client id follows the robot id."""
+    sink = MqttSink(MqttConfig(robot_id="kitchen-3", topic_prefix="home/"))
+    assert sink.events_topic == "home/kitchen-3/events"
+    assert sink.status_topic == "home/kitchen-3/status"
+    assert client_id(sink.cfg) == "edge-app-kitchen-3"
+    old = MqttConfig(client_id="robot-1")
+    assert (robot_id(old), client_id(old)) == ("robot-1", "robot-1")
+    host = socket.gethostname().split(".")[0]
+    assert robot_id(MqttConfig()) == host and client_id(MqttConfig()) == f"edge-app-{host}"
+    both = MqttConfig(robot_id="r2", client_id="cid/with/slash")  # only the topic level is
+    assert MqttSink(both).events_topic == "edge-app/r2/events"  # checked, not the client id
+
+
+@pytest.mark.parametrize(("mqtt", "key"), [({"robot_id": "a/b"}, "robot_id"),
+                                           ({"robot_id": "+"}, "robot_id"),
+                                           ({"robot_id": ""}, "robot_id"),
+                                           ({"client_id": "r#1"}, "client_id")])
+def test_a_robot_id_that_is_not_one_topic_level_is_refused(mqtt: dict[str, str],
+                                                           key: str) -> None:
+    with pytest.raises(ConfigError, match=rf"^events\.mqtt\.{key}: .* cannot be one MQTT topic "
+                                          r"level .*no '/', '\+', '#'"):
+        from_dict({"events": {"mqtt": mqtt}})
 
 
 def _render(name: str, changes: dict[str, str]) -> str:
@@ -164,6 +195,7 @@ def fleet(tmp_path: Path) -> Iterator[tuple[Broker, Broker, Consumer]]:
         central.stop()
 
 
+@needs_brokers
 def test_every_event_reaches_the_central_broker_once_across_its_restart(
         fleet: tuple[Broker, Broker, Consumer], tmp_path: Path) -> None:
     central, robot, consumer = fleet
