@@ -74,8 +74,9 @@ events:
   mqtt:                   # example; omit for none
     host: localhost
     port: 1883
-    topic_prefix: edge-app            # topics: PREFIX/CLIENT/events/TYPE, PREFIX/CLIENT/status (retained online/offline)
-    client_id: robot-1
+    topic_prefix: edge-app            # topics: PREFIX/ROBOT/events/TYPE, PREFIX/ROBOT/status (retained online/offline)
+    robot_id: robot-1                 # ROBOT in the topics (README, Fleet); null: client_id if set, else the host name
+    client_id: null                   # MQTT client id; null: edge-app-ROBOT
     username: null
     password: null                    # or password_file (not both)
     password_file: null
