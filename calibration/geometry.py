@@ -46,12 +46,6 @@ def camera_pose(x: float, y: float, z: float, yaw: float, pitch: float, roll: fl
     return t
 
 
-def up_in_camera(pitch: float, roll: float) -> F64:
-    """The base +z (up) direction seen in the optical frame of a camera with that attitude."""
-    return np.array([-math.cos(pitch) * math.sin(roll), -math.cos(pitch) * math.cos(roll),
-                     -math.sin(pitch)])
-
-
 def attitude_from_up(up_cam: npt.ArrayLike) -> tuple[float, float]:
     """(pitch, roll) in radians from the up direction (3,) in the optical frame."""
     u = np.asarray(up_cam, dtype=np.float64)
@@ -59,17 +53,6 @@ def attitude_from_up(up_cam: npt.ArrayLike) -> tuple[float, float]:
     pitch = math.asin(float(np.clip(-u[2], -1.0, 1.0)))
     roll = math.atan2(float(-u[0]), float(-u[1]))
     return pitch, roll
-
-
-def pose_from_matrix(t: npt.ArrayLike) -> dict[str, float]:
-    """x, y, z (m) and yaw, pitch, roll (rad) of a T_base_camera (inverse of camera_pose)."""
-    m = np.asarray(t, dtype=np.float64)
-    r = m[:3, :3] @ R_LEVEL.T  # = Rz(yaw) Ry(pitch) Rx(roll)
-    pitch = math.asin(float(np.clip(-r[2, 0], -1.0, 1.0)))
-    roll = math.atan2(float(r[2, 1]), float(r[2, 2]))
-    yaw = math.atan2(float(r[1, 0]), float(r[0, 0]))
-    return {"x": float(m[0, 3]), "y": float(m[1, 3]), "z": float(m[2, 3]), "yaw": yaw,
-            "pitch": pitch, "roll": roll}
 
 
 def rigid(rotation: npt.ArrayLike, translation: npt.ArrayLike) -> F64:
@@ -85,21 +68,9 @@ def rigid(rotation: npt.ArrayLike, translation: npt.ArrayLike) -> F64:
     return t
 
 
-def invert(t: npt.ArrayLike) -> F64:
-    m = np.asarray(t, dtype=np.float64)
-    out = np.eye(4)
-    out[:3, :3] = m[:3, :3].T
-    out[:3, 3] = -m[:3, :3].T @ m[:3, 3]
-    return out
-
-
 def wrap_angle(a: float) -> float:
     """An angle in (-pi, pi]."""
     return math.atan2(math.sin(a), math.cos(a))
-
-
-def camera_matrix(k: Intrinsics) -> F64:
-    return k.matrix()
 
 
 def dist_coeffs(k: Intrinsics) -> F64:

@@ -174,33 +174,10 @@ class Calibration:
         raise KeyError(f"no zone {name!r} in the calibration of {self.device_serial!r}; "
                        f"zones: {', '.join(z.name for z in self.zones) or 'none'}")
 
-    def points_in_zone(self, zone: Zone, points_camera_m: npt.ArrayLike
-                       ) -> npt.NDArray[np.bool_]:
-        """Which camera-frame points (N, 3) lie inside ``zone`` (in whichever frame it is)."""
-        p = np.asarray(points_camera_m, dtype=np.float64).reshape(-1, 3)
-        return zone.contains(self.camera_to_base(p) if zone.frame == "base" else p)
-
     def zone_corners_camera(self, zone: Zone) -> npt.NDArray[np.float64]:
         """The zone's 8 corners (8, 3) in the camera frame (for drawing it into an image)."""
         c = zone.corners()
         return self.base_to_camera(c) if zone.frame == "base" else c
-
-    def zone_in_camera(self, zone: Zone
-                       ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """(min_m, max_m) of the camera-frame axis-aligned box that encloses ``zone``: exact
-        for a camera-frame zone, conservative (larger) for a base-frame zone under rotation."""
-        c = self.zone_corners_camera(zone)
-        lo, hi = c.min(axis=0), c.max(axis=0)
-        return ((float(lo[0]), float(lo[1]), float(lo[2])),
-                (float(hi[0]), float(hi[1]), float(hi[2])))
-
-    def tag_name(self, marker_id: int) -> str | None:
-        """The object name of an ArUco marker id, or None for an id not registered."""
-        for t in self.tagged_objects:
-            if t.marker_id == marker_id:
-                return t.name
-        return None
-
 
 def _apply(t: npt.NDArray[np.float64], points_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
     p = np.asarray(points_m, dtype=np.float64)

@@ -220,10 +220,3 @@ def _gather_index(source: str, target: str) -> npt.NDArray[np.intp]:
     rows = [np.flatnonzero(w) for w in weights]
     k = int(np.lcm.reduce([len(r) for r in rows]))
     return np.stack([np.tile(r, k // len(r)) for r in rows])
-
-
-def adapt_confidence(conf: npt.ArrayLike, source: str,
-                     target: str = CANONICAL) -> npt.NDArray[np.float32]:
-    """Per-joint confidence (..., J_source) to the target set: min over the joints averaged."""
-    arr = np.asarray(conf, dtype=np.float32)
-    return arr[..., _gather_index(source, target)].min(axis=-1).astype(np.float32)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_refs import points_in_zone, pose_from_matrix
 from synthetic_scenes import (
     DemoTruth,
     board_view_pose,
@@ -21,7 +22,6 @@ from synthetic_scenes import (
 from calibration import load
 from calibration.boards import Board
 from calibration.cli import main
-from calibration.geometry import pose_from_matrix
 from drivers.capture import CaptureWriter
 from drivers.types import Frame
 
@@ -89,7 +89,7 @@ def test_done_when_file_and_report_match_ground_truth(
         assert np.allclose(np.subtract(zone.max_m, zone.min_m), 0.30)
         # the marker, seen by the camera, lies in its zone
         cam = cal.base_to_camera(np.array(truth.markers[mid]))
-        assert cal.points_in_zone(zone, cam[None]).all()
+        assert points_in_zone(cal, zone, cam[None]).all()
     assert [(t.marker_id, t.name, t.size_m) for t in cal.tagged_objects] == \
         [(30, "pill_box", 0.04), (31, "cup", 0.05)]
     assert cal.tool_version.startswith("edge-calibrate ")
@@ -322,7 +322,9 @@ def test_zones_from_picked_pixels_and_boxes(tmp_path: Path,
                                             demo: tuple[list[Frame], DemoTruth]) -> None:
     """px: one point gives a cube; several (the fridge door's corners) their bounding box; box:
     is taken as it is."""
-    from calibration.geometry import invert, project
+    from geometry_refs import invert
+
+    from calibration.geometry import project
 
     frames, truth = demo
     t_cb = invert(truth.T_base_camera)

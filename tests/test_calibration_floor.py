@@ -7,17 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from geometry_refs import invert, pose_from_matrix, up_in_camera
 from synthetic_scenes import TRUE_INTRINSICS, Scene, camera_pose_deg
 
 from calibration.errors import FloorNotFound, NotEnoughDepth
 from calibration.floor import depth_noise, fit_floor, median_depth
-from calibration.geometry import (
-    attitude_from_up,
-    camera_pose,
-    invert,
-    pose_from_matrix,
-    up_in_camera,
-)
+from calibration.geometry import attitude_from_up, camera_pose
 from calibration.pose import BoardPlacement, pose_from_floor
 from calibration.session import suggest_contact_m
 

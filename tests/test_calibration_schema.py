@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from geometry_refs import points_in_zone, pose_from_matrix, tag_name, zone_in_camera
 
 from calibration import (
     SCHEMA,
@@ -23,7 +24,7 @@ from calibration import (
     load,
     save,
 )
-from calibration.geometry import camera_pose, pose_from_matrix
+from calibration.geometry import camera_pose
 from drivers.types import Intrinsics
 
 K = Intrinsics(fx=530.0, fy=528.0, cx=322.5, cy=241.0, width=640, height=480,
@@ -82,15 +83,15 @@ def test_frames_and_zone_helpers() -> None:
 
     fridge = cal.zone("fridge_door")
     inside_cam = cal.base_to_camera(np.array(fridge.center_m))
-    assert cal.points_in_zone(fridge, inside_cam[None]).tolist() == [True]
-    assert cal.points_in_zone(fridge, p_cam).tolist() == [False, False]
-    lo, hi = cal.zone_in_camera(fridge)
+    assert points_in_zone(cal, fridge, inside_cam[None]).tolist() == [True]
+    assert points_in_zone(cal, fridge, p_cam).tolist() == [False, False]
+    lo, hi = zone_in_camera(cal, fridge)
     corners = cal.zone_corners_camera(fridge)
     assert np.all(corners >= np.array(lo) - 1e-12) and np.all(corners <= np.array(hi) + 1e-12)
     near = cal.zone("near")
-    assert cal.zone_in_camera(near) == (near.min_m, near.max_m)
-    assert cal.points_in_zone(near, p_cam).tolist() == [False, True]
-    assert cal.tag_name(30) == "pill_box" and cal.tag_name(31) is None
+    assert zone_in_camera(cal, near) == (near.min_m, near.max_m)
+    assert points_in_zone(cal, near, p_cam).tolist() == [False, True]
+    assert tag_name(cal, 30) == "pill_box" and tag_name(cal, 31) is None
     with pytest.raises(KeyError, match="fridge_door"):
         cal.zone("cupboard")
 

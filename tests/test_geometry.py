@@ -8,8 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from geometry_refs import up_in_camera
 
-from calibration.geometry import camera_pose, up_in_camera
 from drivers.joints import JOINT_SETS, joint_names
 from edge_app.errors import SegmentError
 from edge_app.recognition import geometry as G
@@ -69,11 +69,6 @@ def test_mirror_swaps_left_and_right_on_the_canonical_set() -> None:
 def test_up_matches_the_calibration_convention(pitch_deg: float, roll_deg: float) -> None:
     p, r = math.radians(pitch_deg), math.radians(roll_deg)
     np.testing.assert_allclose(G.up_from_attitude(p, r), up_in_camera(p, r), atol=1e-12)
-    pose = camera_pose(0.1, 0.0, 0.8, math.radians(25), p, r)  # yaw does not change up
-    np.testing.assert_allclose(G.up_from_rotation(pose), up_in_camera(p, r), atol=1e-12)
-    np.testing.assert_allclose(G.up_from_rotation(pose[:3, :3]), up_in_camera(p, r), atol=1e-12)
-    with pytest.raises(SegmentError, match="not a rotation"):
-        G.up_from_rotation(2 * np.eye(3))
 
 
 def test_gravity_rotation_is_a_rotation_that_levels_up() -> None:

@@ -13,7 +13,6 @@ from drivers.joints import (
     CANONICAL,
     JOINT_SETS,
     adapt,
-    adapt_confidence,
     adapter_matrix,
     identify,
     joint_names,
@@ -120,14 +119,6 @@ def test_kard_hand_becomes_wrist_and_msr_keeps_wrist() -> None:
     msr = _named("msr20", {"right_wrist": (1.0, 2.0, 3.0), "right_hand": (7.0, 7.0, 7.0)})
     np.testing.assert_allclose(adapt(msr, "msr20")[c.index("right_wrist")], [1.0, 2.0, 3.0])
 
-
-def test_confidence_is_min_over_averaged_joints() -> None:
-    conf = np.ones(17, dtype=np.float32)
-    conf[JOINT_SETS["coco17"].index("right_shoulder")] = 0.25
-    out = adapt_confidence(conf, "coco17")
-    c = JOINT_SETS[CANONICAL]
-    assert out[c.index("neck")] == 0.25 and out[c.index("right_shoulder")] == 0.25
-    assert out[c.index("head")] == 1.0
 
 
 def test_wrong_shape_and_unknown_set_are_clear() -> None:

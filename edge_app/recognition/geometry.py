@@ -77,20 +77,6 @@ def up_from_attitude(pitch_rad: float, roll_rad: float) -> F64:
     return np.array([-cp * math.sin(roll_rad), -cp * math.cos(roll_rad), -math.sin(pitch_rad)])
 
 
-def up_from_rotation(r_base_camera: npt.ArrayLike) -> F64:
-    """Up (3,) in the optical frame from the camera's pose on the robot: ``T_base_camera`` (4, 4)
-    or its rotation (3, 3), base z up. Up in camera coordinates is Rᵀ e_z, the third row."""
-    m = np.asarray(r_base_camera, dtype=np.float64)
-    if m.shape not in ((3, 3), (4, 4)):
-        raise SegmentError(f"camera pose of shape {m.shape}; expected T_base_camera (4, 4) or "
-                           "its rotation (3, 3)")
-    up = m[2, :3]
-    norm = float(np.linalg.norm(up))
-    if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
-        raise SegmentError(f"camera pose rotation has a third row of norm {norm:.4f}, not 1; "
-                           "it is not a rotation (check the calibration file)")
-    return up / norm
-
 
 def gravity_rotation(up_cam: npt.ArrayLike, heading_cam: npt.ArrayLike | None = None) -> F64:
     """Rotation (3, 3) from camera coordinates to the gravity frame: ``p_body = R @ p_cam``.
