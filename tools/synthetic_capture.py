@@ -4,7 +4,7 @@ the hand holds it. For tests and the README demo: the real detector must find th
 contact must fire and the action must be recognised, all through the normal capture path.
 
 Rendering: the body is capsules along the skeleton's bones (painter's order, far to near) over
-a floor and a back wall; depth is registered to color (same intrinsics).
+a floor and a back wall (``edge_app.pose.body_render``); depth is registered to color.
 """
 
 from __future__ import annotations
@@ -22,16 +22,7 @@ from drivers.capture import CaptureWriter
 from drivers.joints import adapt, joint_names
 from drivers.types import Frame, Intrinsics, Skeleton
 from edge_app.errors import EdgeAppError
-
-# PrimeSense / Kinect v1 factory values for the 640x480 depth registered to color.
-KINECT_640 = Intrinsics(fx=525.0, fy=525.0, cx=319.5, cy=239.5, width=640, height=480)
-BONES = (("head", "neck"), ("neck", "spine"), ("left_shoulder", "right_shoulder"),
-         ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
-         ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"),
-         ("left_hip", "right_hip"), ("spine", "left_hip"), ("spine", "right_hip"),
-         ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "right_knee"),
-         ("right_knee", "right_ankle"))
-RADIUS_M = {"head": 0.10, "spine": 0.14, "neck": 0.07}
+from edge_app.pose.body_render import KINECT_640, background, render
 
 
 class SyntheticError(EdgeAppError, ValueError):
@@ -58,51 +49,6 @@ def coffee_cup() -> npt.NDArray[np.uint8]:
                              "scikit-image (it is in the [test] extra)") from None
     rgb = data.coffee()
     return np.ascontiguousarray(rgb[10:280, 150:440, ::-1])
-
-
-def _background(k: Intrinsics, camera_height_m: float, wall_m: float
-                ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
-    """Depth and color of a back wall at wall_m and a level floor camera_height_m below."""
-    v, _ = np.mgrid[0:k.height, 0:k.width].astype(np.float64)
-    ray_y = (v - k.cy) / k.fy  # y down
-    z_floor = np.where(ray_y > 1e-6, camera_height_m / np.maximum(ray_y, 1e-6), np.inf)
-    z = np.minimum(z_floor, wall_m)
-    depth = np.round(z * 1000).astype(np.uint16)
-    color = np.empty((k.height, k.width, 3), np.uint8)
-    floor = z_floor < wall_m
-    shade = np.clip(200 - 40 * ray_y, 0, 255).astype(np.uint8)
-    color[...] = np.stack([shade, shade - 10, shade - 25], axis=-1)[..., :3]
-    color[floor] = (90, 110, 140)
-    return depth, color
-
-
-def render(joints_m: npt.NDArray[np.float32], joint_set: str, k: Intrinsics,
-           bg_depth: npt.NDArray[np.uint16], bg_color: npt.NDArray[np.uint8]
-           ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
-    """One frame: body capsules drawn far to near into copies of the background."""
-    import cv2
-
-    names = joint_names("canonical15")
-    j = adapt(joints_m, joint_set, "canonical15")
-    depth, color = bg_depth.copy(), bg_color.copy()
-    blobs = []
-    for a, b in BONES:
-        pa, pb = j[names.index(a)], j[names.index(b)]
-        if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
-            continue
-        r = RADIUS_M.get(a, 0.05)
-        for t in np.linspace(0, 1, 8):
-            blobs.append((pa * (1 - t) + pb * t, r))
-    blobs.append((j[names.index("head")], RADIUS_M["head"]))
-    for p, r in sorted(blobs, key=lambda x: -float(x[0][2])):
-        if p[2] <= 0.2:
-            continue
-        u = round(k.fx * p[0] / p[2] + k.cx)
-        v = round(k.fy * p[1] / p[2] + k.cy)
-        rad = max(1, round(k.fx * r / p[2]))
-        cv2.circle(depth, (u, v), rad, int((p[2] - r * 0.5) * 1000), -1)
-        cv2.circle(color, (u, v), rad, (60, 90, 160), -1)
-    return depth, color
 
 
 def _paste(color: npt.NDArray[np.uint8], depth: npt.NDArray[np.uint16], obj: Held,
@@ -138,7 +84,7 @@ def frames(joints_m: npt.NDArray[np.float32], joint_set: str, fps: float, held: 
     n_pre, n_post = round(pre_s * fps), round(post_s * fps)
     seq = np.concatenate([np.repeat(j[:1], n_pre, 0), j, np.repeat(j[-1:], n_post, 0)])
     feet_y = float(np.nanmax(adapt(j, joint_set, "canonical15")[:, [11, 14], 1]))
-    bg_depth, bg_color = _background(k, camera_height_m=feet_y, wall_m=distance_m + 1.5)
+    bg_depth, bg_color = background(k, camera_height_m=feet_y, wall_m=distance_m + 1.5)
     hand = joint_names("canonical15").index(held.hand) if held else 0
     end = (held.end if held and held.end >= 0 else len(j) - 1) if held else -1
     conf = np.ones(j.shape[1], np.float32)

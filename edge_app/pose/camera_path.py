@@ -1,0 +1,238 @@
+"""The camera path as data: a sensor skeleton turned into the skeleton the robot's runtime would
+make of the same motion, frame by frame.
+
+1. The joints (metres, optical frame) become MoveNet's COCO-17 points: limbs and hips at the
+   joint centres (a COCO hip marks the hip joint in the image; its depth then comes from the
+   pelvis surface), nose, eyes and ears on a head of adult size (:func:`face_points`).
+2. They are projected with real intrinsics (pinhole, as the lift reads them).
+3. 2D error per keypoint (:class:`KeypointNoise`): COCO's per-keypoint OKS sigma times the
+   person's size (a slow error, AR(1)), plus MoveNet's frame-to-frame jitter measured on
+   scikit-image's astronaut (``tools/movenet_jitter.py``: 0.13 sigma of the shoulder breadth).
+4. Keypoints MoveNet loses are dropped (NaN, low confidence): outside the image, a face point
+   turned away from the camera, a wrist in front of the face.
+5. The body is rendered to registered depth and color (:mod:`edge_app.pose.body_render`) and
+   the frame goes through the runtime's own :class:`SkeletonTracker` with these keypoints in
+   place of the pose model's: its crop, its reuse of keypoints while the image is still, the
+   depth lifting, One Euro smoothing, and finally ``adapt(…, "coco17")`` to canonical15.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from drivers.joints import adapt, joint_names
+from drivers.types import Frame, Intrinsics
+from edge_app.pose.body_render import KINECT_640, RADIUS_M, background, render
+from edge_app.pose.errors import PoseInputError
+from edge_app.pose.estimator import COCO17, Person2D, PoseEstimator2D
+from edge_app.pose.tracker import JOINT_SET, SkeletonTracker, StillOptions
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+C15 = {n: i for i, n in enumerate(joint_names("canonical15"))}
+K17 = {n: i for i, n in enumerate(COCO17)}
+
+# COCO keypoint OKS sigmas (cocoapi, COCOeval.kpt_oks_sigmas): the std of the annotators' 2D
+# error over the object scale s = sqrt(segment area), in COCO-17 order.
+OKS_SIGMAS = np.array([.26, .25, .25, .35, .35, .79, .79, .72, .72, .62, .62, 1.07, 1.07, .87,
+                       .87, .89, .89]) / 10.0
+# MoveNet lightning on the astronaut, 40 copies shifted ±2 px, scaled ±3 %, grey noise σ 2:
+# per-axis std of the confident keypoints (nose, eyes, ears, shoulders) ≈ 0.13 · sigma · the
+# shoulder breadth in pixels (nose 0.0041 measured / 0.0034 so predicted, eyes 0.0034 / 0.0032,
+# ears 0.0041 / 0.0045, shoulders 0.0102 / 0.0102); tools/movenet_jitter.py measures it.
+JITTER_PER_SIGMA = 0.13
+SLOW_ERROR_TAU_S = 0.5  # assumption: the model's own error follows the pose, not the frame
+CONF_SEEN = 0.7  # median confidence of the keypoints MoveNet saw on the astronaut
+CONF_LOST = 0.05
+# Head of adult size around the sensor's head joint (the head's centre, at ear height), metres
+# (forward, left, up): pupils 63 mm apart (Dodgson 2004), tragion 0.14 m apart (ANSUR II
+# bitragion breadth), pupils 8 cm and the nose tip 10 cm ahead of the ears (half the 0.195 m
+# head length, plus the nose), the nose tip 3 cm below the pupils.
+FACE_OFFSETS_M = np.array([(0.10, 0.0, -0.02), (0.08, 0.0315, 0.01), (0.08, -0.0315, 0.01),
+                           (0.0, 0.07, 0.0), (0.0, -0.07, 0.0)])
+FACE_SEEN_COS = -0.25  # a face point is seen up to ~105° between its outward normal and the eye
+
+
+@dataclass(frozen=True)
+class CameraPathOptions:
+    """seed: of the 2D error (each sequence draws from (seed, its id)); noise: 2D error on or
+    off (drops, reuse and the depth are the same either way); intrinsics: the camera's; still:
+    the tracker's reuse rule (the runtime's default; None: the model runs on every frame);
+    wall_behind_m: the back wall's distance behind the body's farthest joint."""
+
+    seed: int = 0
+    noise: bool = True
+    intrinsics: Intrinsics = KINECT_640
+    still: StillOptions | None = field(default_factory=StillOptions)
+    wall_behind_m: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class CameraPathSequence:
+    """One sequence on the camera path. joints_m: float32 (T, 15, 3) canonical15 (NaN: not
+    tracked); coco_m: (T, 17, 3) the tracker's lifted, smoothed keypoints; keypoints_px:
+    (T, 17, 2) what the pose model gave (NaN: lost); lost: (T, 17) bool; reused: frames whose
+    keypoints were reused (still image)."""
+
+    joints_m: F32
+    coco_m: F32
+    keypoints_px: F32
+    lost: npt.NDArray[np.bool_]
+    reused: int
+
+
+def head_frame(c15: F64) -> tuple[F64, F64, F64]:
+    """(forward, left, up) unit vectors (..., 3) of the head: up along neck → head, left along
+    right → left shoulder made square to it, forward = left × up (towards what the face sees)."""
+    up = c15[..., C15["head"], :] - c15[..., C15["neck"], :]
+    up = up / np.linalg.norm(up, axis=-1, keepdims=True)
+    side = c15[..., C15["left_shoulder"], :] - c15[..., C15["right_shoulder"], :]
+    left = side - (side * up).sum(axis=-1, keepdims=True) * up
+    left = left / np.linalg.norm(left, axis=-1, keepdims=True)
+    return np.cross(left, up), left, up
+
+
+def face_points(c15: npt.ArrayLike) -> F64:
+    """(..., 5, 3) nose, left/right eye, left/right ear from canonical15 joints (..., 15, 3)."""
+    c = np.asarray(c15, np.float64)
+    fwd, left, up = head_frame(c)
+    basis = np.stack([fwd, left, up], axis=-2)  # (..., 3 axes, 3)
+    return c[..., None, C15["head"], :] + FACE_OFFSETS_M @ basis
+
+
+def coco_points(joints_m: npt.ArrayLike, joint_set: str) -> F64:
+    """(..., 17, 3) COCO-17 points of a skeleton in any joint set (through canonical15)."""
+    c15 = adapt(joints_m, joint_set, "canonical15").astype(np.float64)
+    out = np.empty((*c15.shape[:-2], 17, 3))
+    out[..., :5, :] = face_points(c15)
+    for name in COCO17[5:]:
+        out[..., K17[name], :] = c15[..., C15[name], :]
+    return out
+
+
+def project(points_m: npt.ArrayLike, k: Intrinsics) -> F64:
+    """(..., 2) pixels of points (..., 3) (pinhole; NaN where z ≤ 0)."""
+    p = np.asarray(points_m, np.float64)
+    z = np.where(p[..., 2] > 0, p[..., 2], np.nan)
+    return np.stack([k.fx * p[..., 0] / z + k.cx, k.fy * p[..., 1] / z + k.cy], axis=-1)
+
+
+def lost_keypoints(coco_m: F64, xy: F64, k: Intrinsics) -> npt.NDArray[np.bool_]:
+    """(..., 17) keypoints MoveNet would not give: unknown, outside the image, a face point
+    turned away from the camera, a wrist in front of the face (within the head's disc in the
+    image and nearer than the head)."""
+    lost = ~np.isfinite(xy).all(axis=-1)
+    lost |= (xy[..., 0] < -0.5) | (xy[..., 0] > k.width - 0.5)
+    lost |= (xy[..., 1] < -0.5) | (xy[..., 1] > k.height - 0.5)
+    head = coco_m[..., 3:5, :].mean(axis=-2)  # the ears' midpoint: the head's centre
+    normal = coco_m[..., :5, :] - head[..., None, :]
+    eye = -coco_m[..., :5, :]
+    cos = (normal * eye).sum(axis=-1) / (np.linalg.norm(normal, axis=-1)
+                                         * np.linalg.norm(eye, axis=-1))
+    lost[..., :5] |= ~(cos > FACE_SEEN_COS)
+    head_px = project(head, k)
+    radius_px = k.fx * RADIUS_M["head"] / head[..., 2]
+    for w in (K17["left_wrist"], K17["right_wrist"]):
+        near = np.linalg.norm(xy[..., w, :] - head_px, axis=-1) <= radius_px
+        lost[..., w] |= near & (coco_m[..., w, 2] < head[..., 2])
+    return lost
+
+
+@dataclass(frozen=True)
+class KeypointNoise:
+    """Standardised 2D error of one sequence: slow (T, 17, 2), an AR(1) with time constant
+    SLOW_ERROR_TAU_S and unit variance, and white (T, 17, 2) jitter."""
+
+    slow: F64
+    white: F64
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, n_frames: int, fps: float) -> KeypointNoise:
+        rho = math.exp(-1.0 / (fps * SLOW_ERROR_TAU_S))
+        innov = rng.standard_normal((n_frames, 17, 2))
+        slow = np.empty_like(innov)
+        for t in range(n_frames):
+            slow[t] = innov[t] if t == 0 else rho * slow[t - 1] + math.sqrt(1 - rho**2) * innov[t]
+        return cls(slow, rng.standard_normal((n_frames, 17, 2)))
+
+    def pixels(self, t: int, scale_px: float, shoulder_px: float) -> F64:
+        """(17, 2) error of frame t: per axis sigma·s/√2 (s: the person's scale, the square root
+        of their area in the image) slow, and JITTER_PER_SIGMA·sigma·shoulder breadth white."""
+        sig = OKS_SIGMAS[:, None]
+        return (self.slow[t] * sig * scale_px / math.sqrt(2.0)
+                + self.white[t] * sig * JITTER_PER_SIGMA * shoulder_px)
+
+
+class SimulatedPoseModel(PoseEstimator2D):
+    """The shipped MoveNet's interface (input size, crop and warp) giving ``person`` instead of
+    running the network: the tracker around it does everything else as it does live."""
+
+    person: Person2D | None = None
+
+    def estimate_input(self, img: npt.NDArray[np.uint8], m: npt.NDArray[np.float64]
+                       ) -> list[Person2D]:
+        p = self.person
+        return [] if p is None or p.score < self.min_score else [p]
+
+
+def _person(xy: F64, lost: npt.NDArray[np.bool_]) -> Person2D:
+    """The pose model's answer: seen keypoints at ``xy`` with CONF_SEEN, lost ones NaN."""
+    conf = np.where(lost, CONF_LOST, CONF_SEEN).astype(np.float32)
+    pts = np.where(lost[:, None], np.nan, xy).astype(np.float32)
+    return Person2D(float(conf.mean()), pts, conf)
+
+
+def _scene(joints_m: F32, joint_set: str, opts: CameraPathOptions
+           ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
+    """The room behind the person: the floor under their lowest ankle, a wall behind them."""
+    c15 = adapt(joints_m, joint_set, "canonical15")
+    ankles = c15[:, [C15["left_ankle"], C15["right_ankle"]], 1]
+    z = c15[..., 2]
+    if not (np.isfinite(ankles).any() and np.isfinite(z).any()):
+        raise PoseInputError("a sequence has no finite joints; re-import the dataset")
+    feet_y = max(float(np.nanmax(ankles)), 0.3)  # the floor below the camera
+    return background(opts.intrinsics, feet_y, float(np.nanmax(z)) + opts.wall_behind_m)
+
+
+def camera_path_sequence(joints_m: npt.ArrayLike, joint_set: str, fps: float,
+                         opts: CameraPathOptions, model: SimulatedPoseModel,
+                         rng: np.random.Generator) -> CameraPathSequence:
+    """One sequence (T, J, 3) of ``joint_set`` through the camera path (see the module)."""
+    j = np.asarray(joints_m, np.float32)
+    k = opts.intrinsics
+    bg_depth, bg_color = _scene(j, joint_set, opts)
+    truth = coco_points(j, joint_set)
+    xy_true = project(truth, k)
+    lost = lost_keypoints(truth, xy_true, k)
+    noise = KeypointNoise.draw(rng, len(j), fps) if opts.noise else None
+    tracker = SkeletonTracker(model, still=opts.still)
+    n = len(j)
+    coco = np.full((n, 17, 3), np.nan, np.float32)
+    given = np.full((n, 17, 2), np.nan, np.float32)
+    for t in range(n):
+        depth, color = render(j[t], joint_set, k, bg_depth, bg_color)
+        xy = xy_true[t]
+        if noise is not None:
+            scale_px = math.sqrt(np.count_nonzero(depth != bg_depth))
+            sh = truth[t, [K17["left_shoulder"], K17["right_shoulder"]]]
+            shoulder_px = k.fx * float(np.linalg.norm(sh[0] - sh[1]) / sh[:, 2].mean())
+            xy = xy + noise.pixels(t, scale_px, shoulder_px)
+        model.person = _person(xy, lost[t])
+        t_ns = round(t * 1e9 / fps)
+        people = tracker.track_frame(Frame(t, t_ns, t_ns, depth, color, True, k))
+        if people:
+            coco[t] = people[0].joints_m
+        if tracker.last_person is not None:
+            given[t] = tracker.last_person.xy
+    c15 = adapt(coco, JOINT_SET, "canonical15")
+    return CameraPathSequence(c15, coco, given, lost, tracker.reused)
+
+
+def sequence_rng(seed: int, seq_id: str) -> np.random.Generator:
+    """The generator of one sequence: the same for a seed and an id, whatever else is run."""
+    return np.random.default_rng([seed, zlib.crc32(seq_id.encode("utf-8"))])
