@@ -4,6 +4,7 @@ an imported folder."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Callable
@@ -19,7 +20,7 @@ FORMATS = ("msr-action3d", "msr-action3d-screen", "utkinect", "florence3d", "kar
 
 
 def add_parser(sub: Any) -> None:
-    """Register ``dataset import`` and ``dataset info`` on the CLI's subparsers."""
+    """Register ``dataset import``, ``info`` and ``camera-path`` on the CLI's subparsers."""
     p = sub.add_parser("dataset", help="import or summarise skeleton datasets",
                        description="Import public skeleton datasets into skeleton-dataset/1, "
                        "or summarise an imported folder.")
@@ -47,6 +48,23 @@ def add_parser(sub: Any) -> None:
     info.add_argument("dir", type=Path, metavar="DIR")
     info.add_argument("--json", action="store_true", help="print JSON instead of text")
     info.set_defaults(handler=run_info)
+
+    cam = actions.add_parser(
+        "camera-path", help="the skeletons the robot's camera path would make of a dataset",
+        description="Turn a skeleton-dataset/1 folder into the skeletons the runtime would "
+        "produce for the same motion (MoveNet keypoints, 2D error, lost keypoints, depth "
+        "lifting, the tracker); see edge_app.pose.camera_path.")
+    cam.add_argument("src", type=Path, metavar="SRC", help="skeleton-dataset/1 folder")
+    cam.add_argument("dest", type=Path, metavar="DEST", help="output dataset folder")
+    cam.add_argument("--seed", type=int, default=0, help="seed of the 2D error (default 0)")
+    cam.add_argument("--noise", choices=("on", "off"), default="on",
+                     help="2D keypoint error (default on)")
+    cam.add_argument("--intrinsics", type=Path, default=None, metavar="FILE",
+                     help="calibration file or capture (.mcap) whose camera to use "
+                     "(default Kinect v1 640x480, fx = fy = 525, as the shipped sample)")
+    cam.add_argument("--force", action="store_true", help="replace the dataset already in DEST")
+    cam.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cam.set_defaults(handler=run_camera_path)
 
 
 def _no_action(parser: argparse.ArgumentParser) -> int:
@@ -88,6 +106,14 @@ def _importer(args: argparse.Namespace) -> Callable[[], ImportReport]:
 
 def run_import(args: argparse.Namespace) -> int:
     """Import SRC into DEST; refuses to replace an existing dataset without --force."""
+    _check_dest(args)
+    report = _importer(args)()
+    print(report.format())
+    return 0
+
+
+def _check_dest(args: argparse.Namespace) -> None:
+    """DEST is a folder without a dataset (or --force) and does not overlap SRC."""
     dest: Path = args.dest
     if dest.exists() and not dest.is_dir():
         raise UsageError(f"DEST {dest} is a file; give a folder for the dataset")
@@ -98,8 +124,17 @@ def run_import(args: argparse.Namespace) -> int:
     if src == out or src in out.parents or out in src.parents:
         raise UsageError(f"DEST {dest} overlaps SRC {args.src}; write the dataset to a folder "
                          "outside the source")
-    report = _importer(args)()
-    print(report.format())
+
+
+def run_camera_path(args: argparse.Namespace) -> int:
+    """Write the camera path of SRC to DEST (see edge_app.pose.camera_path)."""
+    from edge_app.pose.camera_path import CameraPathOptions, convert_dataset, load_intrinsics
+
+    _check_dest(args)
+    opts = CameraPathOptions(seed=args.seed, noise=args.noise == "on")
+    if args.intrinsics is not None:
+        opts = dataclasses.replace(opts, intrinsics=load_intrinsics(args.intrinsics))
+    print(convert_dataset(args.src, args.dest, opts, not args.no_progress).format())
     return 0
 
 

@@ -19,8 +19,10 @@ make of the same motion, frame by frame.
 from __future__ import annotations
 
 import math
+import os
 import zlib
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -236,3 +238,98 @@ def camera_path_sequence(joints_m: npt.ArrayLike, joint_set: str, fps: float,
 def sequence_rng(seed: int, seq_id: str) -> np.random.Generator:
     """The generator of one sequence: the same for a seed and an id, whatever else is run."""
     return np.random.default_rng([seed, zlib.crc32(seq_id.encode("utf-8"))])
+
+
+@dataclass(frozen=True)
+class CameraPathReport:
+    """What a dataset conversion did: counts of sequences and frames, frames without a person,
+    keypoints lost (of all seen frames × 17) and frames whose keypoints were reused."""
+
+    dest: str
+    sequences: int
+    frames: int
+    frames_without_person: int
+    keypoints_lost: float
+    frames_reused: int
+
+    def format(self) -> str:
+        return (f"wrote {self.dest}: {self.sequences} sequences, {self.frames} frames on the "
+                f"camera path; no person in {self.frames_without_person} frames, "
+                f"{100 * self.keypoints_lost:.1f} % of keypoints lost, keypoints reused "
+                f"(still image) in {self.frames_reused} frames")
+
+
+def notes(opts: CameraPathOptions, src: str) -> list[str]:
+    """The lines dataset.json's notes get: what was done, with which seed and camera."""
+    k = opts.intrinsics
+    return [
+        f"camera path of {src} (edge-app dataset camera-path, seed {opts.seed}, noise "
+        f"{'on' if opts.noise else 'off'}): joints mapped to MoveNet's COCO-17 (face points on "
+        "an adult head, hips at the hip joints), projected with fx={k.fx:g} fy={k.fy:g} "
+        f"cx={k.cx:g} cy={k.cy:g} {k.width}x{k.height}",
+        "2D error: COCO OKS sigma x the person's scale (AR(1), tau "
+        f"{SLOW_ERROR_TAU_S} s) + MoveNet jitter {JITTER_PER_SIGMA} sigma x shoulder breadth "
+        "(measured on scikit-image's astronaut); lost: outside the image, face points turned "
+        "away, a wrist in front of the face",
+        "body rendered to depth (edge_app.pose.body_render capsules) and tracked by the "
+        "runtime's SkeletonTracker (crop, still-image reuse "
+        f"{'off' if opts.still is None else 'on'}, depth lifting, One Euro), coco17 -> "
+        "canonical15 by drivers.joints.adapt; frames with no person are NaN",
+    ]
+
+
+def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
+                    opts: CameraPathOptions, progress: bool = True) -> CameraPathReport:
+    """Write the camera path of the skeleton-dataset/1 folder ``src`` to ``dest`` (same
+    sequences, segments and objects; canonical15 joints)."""
+    from drivers.skeleton_dataset import DatasetWriter, load
+    from edge_app.progress import track
+
+    ds = load(src)
+    model = SimulatedPoseModel()
+    model.load()
+    keep = {k: v for k, v in ds.meta.items() if k not in ("joint_set", "source", "notes")}
+    old = ds.meta.get("notes")
+    old_notes = [str(n) for n in old] if isinstance(old, list) else []
+    frames = empty = reused = 0
+    lost = 0.0
+    with DatasetWriter(dest, f"{ds.name} (camera path)", "canonical15", ds.fps, **keep,
+                       source=f"{ds.meta.get('source', ds.name)}, on the camera path",
+                       notes=old_notes + notes(opts, str(src))) as w:
+        for info in track(ds.sequences, len(ds.sequences), "camera path", "seq", progress):
+            out = camera_path_sequence(ds.joints(info.id), ds.joint_set, ds.fps, opts, model,
+                                       sequence_rng(opts.seed, info.id))
+            w.add(info, out.joints_m)
+            frames += len(out.joints_m)
+            empty += int((~np.isfinite(out.coco_m).any(axis=(1, 2))).sum())
+            lost += float(out.lost.sum())
+            reused += out.reused
+        w.add_segments(ds.segments)
+        w.add_objects(ds.objects)
+    return CameraPathReport(str(dest), len(ds.sequences), frames, empty,
+                            lost / max(1, 17 * frames), reused)
+
+
+def load_intrinsics(path: str | os.PathLike[str]) -> Intrinsics:
+    """The camera of a calibration file (``edge-calibrate``'s JSON) or of a capture (.mcap:
+    its first frame with intrinsics, e.g. the shipped sample's)."""
+    p = Path(path)
+    if not p.is_file():
+        raise PoseInputError(f"--intrinsics {p}: no such file; give a calibration file or a "
+                             "capture (.mcap)")
+    if p.suffix != ".mcap":
+        from calibration.errors import CalibrationError
+        from calibration.schema import load as load_calibration
+
+        try:
+            return load_calibration(p).intrinsics
+        except CalibrationError as exc:
+            raise PoseInputError(f"--intrinsics {p}: {exc}") from None
+    from drivers import create_source
+
+    with create_source(f"replay:{p}") as source:
+        for frame in source.frames():
+            if frame.intrinsics is not None:
+                return frame.intrinsics
+    raise PoseInputError(f"--intrinsics {p}: the capture has no frame with intrinsics; give "
+                         "an RGB-D capture or a calibration file")
