@@ -43,10 +43,10 @@ K17 = {n: i for i, n in enumerate(COCO17)}
 # error over the object scale s = sqrt(segment area), in COCO-17 order.
 OKS_SIGMAS = np.array([.26, .25, .25, .35, .35, .79, .79, .72, .72, .62, .62, 1.07, 1.07, .87,
                        .87, .89, .89]) / 10.0
-# MoveNet lightning on the astronaut, 40 copies shifted ±2 px, scaled ±3 %, grey noise σ 2:
-# per-axis std of the confident keypoints (nose, eyes, ears, shoulders) ≈ 0.13 · sigma · the
-# shoulder breadth in pixels (nose 0.0041 measured / 0.0034 so predicted, eyes 0.0034 / 0.0032,
-# ears 0.0041 / 0.0045, shoulders 0.0102 / 0.0102); tools/movenet_jitter.py measures it.
+# MoveNet lightning on the astronaut, 40 copies shifted ±2 px, scaled ±3 %, grey noise σ 2
+# (tools/movenet_jitter.py): the per-axis std of each keypoint it sees confidently (nose, eyes,
+# right ear, shoulders) over the shoulder breadth in pixels is 0.11 to 0.16 times its OKS sigma,
+# median 0.134: the harder a keypoint is for annotators, the more the model jitters on it.
 JITTER_PER_SIGMA = 0.13
 SLOW_ERROR_TAU_S = 0.5  # assumption: the model's own error follows the pose, not the frame
 CONF_SEEN = 0.7  # median confidence of the keypoints MoveNet saw on the astronaut
