@@ -192,7 +192,7 @@ def test_cli_writes_a_dataset_that_reads_back_the_same_for_a_seed(
         assert cli(["dataset", "camera-path", str(tmp_path / "src"), str(tmp_path / out),
                     "--seed", "3", "--no-progress"]) == 0
     src, a, b = (load(tmp_path / n) for n in ("src", "a", "b"))
-    assert a.joint_set == "canonical15" and a.fps == 30.0
+    assert a.joint_set == "canonical15" and a.fps == 30.0 and a.name == src.name
     assert a.sequences == src.sequences and a.segments == src.segments
     assert a.objects == src.objects
     notes = str(a.meta["notes"])

@@ -280,7 +280,7 @@ def notes(opts: CameraPathOptions, src: str) -> list[str]:
 
 def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
                     opts: CameraPathOptions, progress: bool = True) -> CameraPathReport:
-    """Write the camera path of the skeleton-dataset/1 folder ``src`` to ``dest`` (same
+    """Write the camera path of the skeleton-dataset/1 folder ``src`` to ``dest`` (same name,
     sequences, segments and objects; canonical15 joints)."""
     from drivers.skeleton_dataset import DatasetWriter, load
     from edge_app.progress import track
@@ -293,7 +293,8 @@ def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
     old_notes = [str(n) for n in old] if isinstance(old, list) else []
     frames = empty = reused = 0
     lost = 0.0
-    with DatasetWriter(dest, f"{ds.name} (camera path)", "canonical15", ds.fps, **keep,
+    # the same name: label maps and benchmarks key on it (the camera path is in source, notes)
+    with DatasetWriter(dest, ds.name, "canonical15", ds.fps, **keep,
                        source=f"{ds.meta.get('source', ds.name)}, on the camera path",
                        notes=old_notes + notes(opts, str(src))) as w:
         for info in track(ds.sequences, len(ds.sequences), "camera path", "seq", progress):
