@@ -23,7 +23,6 @@ import os
 import sys
 import time
 import warnings
-from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -33,7 +32,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import models
 from benchmarks.common import SHARED, log, stamp, table, write_section
 from drivers.skeleton_dataset import Segment
-from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.stream_model import StreamModel
 from edge_app.recognition.variants import make_classifier
@@ -42,7 +40,6 @@ from edge_app.spotting.stream_eval import score
 from edge_app.spotting.stream_training import (
     DescriptorCache,
     LabelledStream,
-    Relabeller,
     StreamTraining,
     deployed_f1,
     from_recording,
@@ -50,47 +47,38 @@ from edge_app.spotting.stream_training import (
 )
 from tools.build_recogniser import HELD_OUT, NAME, STREAM, UTK_FPS, Inputs, load_inputs
 
+
+def _pools(**changes: Any) -> StreamTraining:
+    """The build's settings with these pool options changed."""
+    return replace(STREAM, pools=replace(STREAM.pools, **changes))
+
+
 # (name, what, options, extra): extra "no_distractors" leaves MSR's background movement out,
 # "utk_only" trains on UTKinect alone
 LEVERS: list[tuple[str, str, StreamTraining, str]] = [
     ("build", "the build's settings: pools of 3000 random frames per class", STREAM, ""),
-    ("k-means 3000", "pools of 3000 k-means centres per class", replace(STREAM, compress="kmeans"),
-     ""),
+    ("k-means 3000", "pools of 3000 k-means centres per class", _pools(compress="kmeans"), ""),
     ("hnsw all frames", "every training frame pooled, hnswlib search",
-     replace(STREAM, class_rows=0, background_rows=0, search="hnsw"), ""),
+     _pools(class_rows=0, background_rows=0, search="hnsw"), ""),
     ("hnsw k-means 10000", "10000 k-means centres per class, hnswlib search",
-     replace(STREAM, class_rows=10000, background_rows=10000, compress="kmeans",
-             search="hnsw"), ""),
+     _pools(class_rows=10000, background_rows=10000, compress="kmeans", search="hnsw"), ""),
     ("tuned on real only", "settings tuned on the real recordings only",
-     replace(STREAM, tune_synthetic=False), ""),
+     replace(STREAM, tune_synthetic=0), ""),
     ("no MSR background", "synthetic joins without MSR Action3D's movement", STREAM,
      "no_distractors"),
-    ("per-class biases", "fitted on the other groups (nested)",
-     replace(STREAM, class_bias=True), ""),
-    ("real only + per-class biases", "tuned on the real recordings, then per-class biases "
-     "fitted on the other groups (nested)",
-     replace(STREAM, tune_synthetic=False, class_bias=True), ""),
-    ("relabel by the segment classifier", "each decoded segment labelled by the shipped "
-     "variant's NBNN classifier (fitted without the held-out group in validation)",
-     replace(STREAM, relabel=True), "relabel"),
-    ("real only + relabel", "each decoded segment labelled by the shipped variant's NBNN "
-     "classifier, settings tuned on the real recordings only",
-     replace(STREAM, relabel=True, tune_synthetic=False), "relabel"),
     ("no verifier", "no logistic verifier of decoded segments (the build keeps it where its "
      "nested F1 wins)", replace(STREAM, verifier=False), ""),
     ("verifier without re-tuning", "the verifier on the decoder as tuned without it (the build "
      "tunes bias, rate bias and minimum confidence again on the verifier's nested F1)",
      replace(STREAM, verifier_tune=False), ""),
     ("no minimum confidence", "every final segment reported, whatever its margin",
-     replace(STREAM, min_confidence=False), ""),
+     replace(STREAM, held=(("min_confidence", 0.0),)), ""),
     ("no refractory gap", "a repeat of the action just reported is a new action",
-     replace(STREAM, refractory=False), ""),
+     replace(STREAM, held=(("refractory_s", 0.0),)), ""),
     ("9 subject groups", "inner folds of one subject per dataset (8/9 of the subjects pool, as "
      "in the proposal scorer's leave-one-subject-out)", replace(STREAM, n_folds=9), ""),
     ("UTKinect only", "UTKinect's segments and recordings only (9 of the 15 actions)", STREAM,
      "utk_only"),
-    ("boundary shifts", "per-class start/end shifts (median offsets)",
-     replace(STREAM, boundary=True), ""),
     ("proposals (same groups)", "the proposal spotter (shipped variant, its scorer and "
      "threshold) validated as the stream model is: each subject group's recordings by a "
      "classifier fitted without it, windows scored by a scorer fitted on the other groups; "
@@ -98,29 +86,18 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
 ]
 
 
-def _held_out(m: StreamModel, streams: list[LabelledStream], cache: DescriptorCache,
-              clf: NBNNClassifier | None = None) -> dict[str, Any]:
+def _held_out(m: StreamModel, streams: list[LabelledStream],
+              cache: DescriptorCache) -> dict[str, Any]:
     results = []
-    relabel = None if clf is None else Relabeller({s.subject: clf for s in streams})
     for s in streams:
         c = m.costs(cache.get(s, m.features, m.joint_set))
         dets = decode(s.times_ns, s.seqs, c, m.classes, m.decoder)
-        if relabel is not None:
-            dets = [relabel(s, d) for d in dets]
         results.append((dets, [Segment(s.subject, lab, a, b) for lab, a, b in s.segments]))
     sc = score(results, UTK_FPS)
     return {"f1": sc.f1, "precision": sc.precision, "recall": sc.recall,
             "per_class": {k: v for k, v in sc.to_json().get("per_class", {}).items()},
             "latency_s": sc.latency_s, "n_detections": sc.n_detections,
             "n_actions": sc.n_ground_truth}
-
-
-def _classifier(samples: Sequence[Sample]) -> NBNNClassifier:
-    """The shipped model's variant (models/manifest.json) fitted on ``samples``."""
-    variant = models.entry(NAME)["variant"]
-    return make_classifier(variant, "canonical15").fit(
-        [s.joints for s in samples], [s.label for s in samples],
-        fps=[float(s.fps or 30.0) for s in samples])
 
 
 def run_proposals(data: Inputs, name: str, opt: StreamTraining) -> dict[str, Any]:
@@ -169,25 +146,20 @@ def run_lever(data: Inputs, name: str, opt: StreamTraining, extra: str,
                                 isolated=[s for s in train if s.id not in from_recs],
                                 distractors=[] if extra in ("no_distractors", "utk_only")
                                 else data.distractors,
-                                cache=cache, progress=lambda x: log(f"    {name}: {x}"),
-                                classifier=_classifier if extra == "relabel" else None,
-                                measure_only=True)
+                                cache=cache)
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     real = rep.inner["real"]
-    extra_inner = {k: rep.inner[k] for k in ("real_decoder_labels", "relabelled_segments",
-                                             "verifier_threshold", "f1_tuned",
+    extra_inner = {k: rep.inner[k] for k in ("verifier_threshold", "f1_tuned",
                                              "verifier_kept", "verifier_features",
                                              "verifier_by_features", "f1_verifier_nested")
                    if k in rep.inner}
-    f1 = (rep.inner["f1_class_bias_nested"] if opt.class_bias else
-          rep.inner["real_boundary"] if opt.boundary else deployed_f1(rep))
+    f1 = deployed_f1(rep)
     for s in held:  # descriptors first: the timing is the search and the decoder
         cache.get(s, m.features, m.joint_set)
-    clf = _classifier(train) if extra == "relabel" else None
     q0 = time.process_time()
-    ho = _held_out(m, held, cache, clf)
+    ho = _held_out(m, held, cache)
     n_frames = sum(s.seqs.shape[0] for s in held)
-    verified = bool(rep.inner.get("verifier_kept")) and not (opt.class_bias or opt.boundary)
+    verified = bool(rep.inner.get("verifier_kept"))
     return {"lever": name, "inner_f1": f1,
             "precision": rep.inner["verifier_precision"] if verified else real["precision"],
             "recall": rep.inner["verifier_recall"] if verified else real["recall"],

@@ -118,6 +118,11 @@ def _evaluate_stream(utk: Path, out: Path, *extra: str) -> dict[str, Any]:
     return doc
 
 
+def _pools(**changes: Any) -> StreamTraining:
+    """The chosen settings with these pool options changed."""
+    return replace(DEFAULT, pools=replace(DEFAULT.pools, **changes))
+
+
 # The levers, each measured inside the training subjects (subject groups held out in turn,
 # F1@0.5 over their real recordings); "chosen" is what evaluate-stream and the build use.
 # (name, what, options, which inner figure is the lever's: "real" = at the tuned settings, with
@@ -128,41 +133,37 @@ LEVERS: list[tuple[str, str, StreamTraining, str]] = [
      "it wins", DEFAULT, "real"),
     ("1 no synthetic streams", "", replace(DEFAULT, synthetic_per_subject=0), "real"),
     ("1 synthetic: pools only", "settings tuned on the real recordings only",
-     replace(DEFAULT, tune_synthetic=False), "real"),
+     replace(DEFAULT, tune_synthetic=0), "real"),
     ("1 synthetic: tuning only", "pools of the real recordings only",
      replace(DEFAULT, synthetic_pools=False), "real"),
     ("1 synthetic ×4", "4 passes", replace(DEFAULT, synthetic_per_subject=4), "real"),
-    ("2 per-class biases", "fitted on the other groups (nested)",
-     replace(DEFAULT, class_bias=True), "f1_class_bias_nested"),
-    ("2 boundary shifts", "per-class start/end shifts (median offsets)",
-     replace(DEFAULT, boundary=True), "real_boundary"),
     ("2 late segments reported", "no max delay", replace(DEFAULT, max_delay_s=None), "real"),
     ("2 no refractory gap", "a repeat of the action just reported is a new action",
-     replace(DEFAULT, refractory=False), "real"),
+     replace(DEFAULT, held=(("refractory_s", 0.0),)), "real"),
     ("2 no verifier", "no logistic verifier of decoded segments (chosen: kept where its "
      "nested F1 wins)", replace(DEFAULT, verifier=False), "real"),
     ("2 verifier without re-tuning", "the verifier on the decoder as tuned without it",
      replace(DEFAULT, verifier_tune=False), "real"),
     ("2 no minimum confidence", "every final segment reported, whatever its margin",
-     replace(DEFAULT, min_confidence=False), "real"),
+     replace(DEFAULT, held=(("min_confidence", 0.0),)), "real"),
     ("2 no duration model", "duration weight 0 (only the duration bounds kept)",
-     replace(DEFAULT, duration_model=False), "real"),
+     replace(DEFAULT, held=(("duration_weight", 0.0),)), "real"),
     ("3 background: 1000 k-means centres", "",
-     replace(DEFAULT, background_rows=1000), "real"),
+     _pools(background_rows=1000), "real"),
     ("3 background: 1000 random frames", "",
-     replace(DEFAULT, background_rows=1000, compress="random"), "real"),
+     _pools(background_rows=1000, compress="random"), "real"),
     ("3 every pool: 500 random frames", "",
-     replace(DEFAULT, background_rows=500, class_rows=500, compress="random"), "real"),
+     _pools(background_rows=500, class_rows=500, compress="random"), "real"),
     ("3 exact search", "the reference for the chosen hnswlib graphs (M 16, ef 32)",
-     replace(DEFAULT, search="exact"), "real"),
+     _pools(search="exact"), "real"),
     ("4 lag 0.25 s", "", replace(DEFAULT, lag_s=0.25), "real"),
     ("4 lag 1.0 s", "", replace(DEFAULT, lag_s=1.0, max_delay_s=1.1), "real"),
     ("features: pose weight 0.5", "",
-     replace(DEFAULT, features=FrameFeatureConfig(pose_weight=0.5)), "real"),
+     _pools(features=FrameFeatureConfig(pose_weight=0.5)), "real"),
     ("features: + 2 s lag", "",
-     replace(DEFAULT, features=FrameFeatureConfig(lags_s=(0.133, 0.5, 1.0, 2.0))), "real"),
+     _pools(features=FrameFeatureConfig(lags_s=(0.133, 0.5, 1.0, 2.0))), "real"),
     ("features: body size over 10 s", "",
-     replace(DEFAULT, features=FrameFeatureConfig(scale_s=10.0)), "real"),
+     _pools(features=FrameFeatureConfig(scale_s=10.0)), "real"),
 ]
 
 
@@ -188,7 +189,7 @@ def levers(samples: list[Any], js: str, ds: Any, recs: dict[str, Any],
             log(f"  lever {name}: kept from {kept}")
             continue
         c0, t0 = time.process_time(), time.perf_counter()
-        m, rep = train_stream_model(tr, streams, js, opt, cache=cache, measure_only=True)
+        m, rep = train_stream_model(tr, streams, js, opt, cache=cache, progress=False)
         real = rep.inner["real"]
         same = figure == "real"  # what training deployed (with the verifier if kept)
         verified = bool(rep.inner.get("verifier_kept"))

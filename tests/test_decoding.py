@@ -20,7 +20,6 @@ from drivers.joints import adapt
 from edge_app.commands.run import load_default_model
 from edge_app.config import Config, ConfigError
 from edge_app.errors import ModelFormatError, UsageError
-from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch, HnswSearch
@@ -38,12 +37,7 @@ from edge_app.runtime.build import make_spotter
 from edge_app.spotting import ProposalSpotter, SpottingError, VotingSpotter
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
-from edge_app.spotting.stream_training import (
-    Relabeller,
-    StreamTraining,
-    from_joints,
-    train_stream_model,
-)
+from edge_app.spotting.stream_training import from_joints
 from edge_app.spotting.synthetic_streams import (
     ChainedStream,
     ChainOptions,
@@ -54,9 +48,9 @@ from edge_app.spotting.synthetic_streams import (
 from edge_app.spotting.verifier import (
     N_FEATURES,
     THRESHOLDS,
+    choose_verifier,
     fit_verifier,
     hits,
-    nested_f1,
     segment_features,
 )
 
@@ -220,8 +214,10 @@ def test_verifier_features_hits_and_nested_f1() -> None:
         x = rng.normal(size=(10, N_FEATURES))
         x[:, 0] = np.where(y, 0.8, 0.1) + rng.normal(0, 0.02, 10)  # the margin separates
         rows.append((str(g), True, x, y, 6))
-    f1, th, _, _ = nested_f1(rows)
-    assert f1 == pytest.approx(2 * 1.0 * (15 / 18) / (1.0 + 15 / 18)) and th in THRESHOLDS
+    nested = choose_verifier(rows, 2, sets=["+ context"])
+    assert nested.score.f1 == pytest.approx(2 * 1.0 * (15 / 18) / (1.0 + 15 / 18))
+    assert nested.score.precision == 1.0 and nested.choice.threshold in THRESHOLDS
+    assert nested.by_features == {"+ context": nested.score.f1}
 
 
 def test_decoder_verifier_features_from_running_sums_equal_the_direct_ones() -> None:
@@ -436,39 +432,6 @@ def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
     explicit = replace(cfg, recognition=replace(cfg.recognition, spotter="decoding"))
     with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run"):
         make_spotter(explicit, old_back, "old.npz")
-
-
-def test_relabelling_gives_each_decoded_segment_the_classifier_label_of_its_frames(
-        kard: Imported) -> None:
-    """The relabel lever: each decoded segment of the chained stream gets the label and
-    confidence the segment classifier gives the stream's frames of exactly that span (asked
-    once per span); training refuses the lever for a model that would be deployed."""
-    _, ds = kard
-    model, cs = _kard_stream_model(kard)
-    stream = from_joints("10", cs.joints, ds.fps, cs.segments)
-    costs = model.costs(frame_descriptors(cs.joints, stream.times_ns / 1e9, "canonical15",
-                                          model.features))
-    dets = decode(stream.times_ns, stream.seqs, costs, model.classes, model.decoder)
-    assert dets
-    segs, labels = [], []
-    for s in ds.sequences:
-        if s.label in {"walk", "drink", "sit_down"} and s.subject != "10":
-            segs.append(adapt(ds.joints(s.id), ds.joint_set, "canonical15"))
-            labels.append(s.label)
-    nb = NBNNClassifier(joint_set="canonical15", n_components=16).fit(segs, labels,
-                                                                       fps=ds.fps)
-    rel = Relabeller({"10": nb})
-    out = [rel(stream, d) for d in dets]
-    for d, r in zip(dets, out, strict=True):
-        lab, conf = nb.predict_with_confidence([cs.joints[d.seq_start:d.seq_end + 1]])
-        assert (r.label, r.confidence) == (str(lab[0]), pytest.approx(float(conf[0])))
-        assert (r.seq_start, r.seq_end, r.t_emit_ns) == (d.seq_start, d.seq_end, d.t_emit_ns)
-    assert [rel(stream, d) for d in dets] == out and rel.calls == len(dets)
-    samples = [Sample(f"x{i}", lab, "1", "1", j, fps=ds.fps) for i, (j, lab) in
-               enumerate(zip(segs[:4], labels[:4], strict=True))]
-    with pytest.raises(UsageError, match="validation lever"):
-        train_stream_model(samples, [stream], "canonical15",
-                           StreamTraining(relabel=True), classifier=lambda ss: nb)
 
 
 def test_evaluate_stream_on_a_utkinect_subset_writes_its_json(

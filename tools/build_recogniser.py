@@ -85,8 +85,8 @@ MSR_BACKGROUND = ("a03", "a04", "a05", "a06", "a07", "a08", "a09", "a12", "a14",
 # pools capped (random subsets of 3000 frames per class: ~45k rows, a search under 1 ms on one
 # core, where all ~300k frames of the synthetic streams would take several) and the settings
 # tuned on the real recordings plus 60 of the synthetic streams
-STREAM = replace(CHOSEN, class_rows=3000, background_rows=3000, compress="random",
-                 tune_synthetic_max=60)
+STREAM = replace(CHOSEN, pools=replace(CHOSEN.pools, class_rows=3000, background_rows=3000,
+                                       compress="random"), tune_synthetic=60)
 
 
 def main() -> int:
@@ -124,8 +124,7 @@ def main() -> int:
     from_recs = {s.id for s in train if s.id.startswith("UTKinect-Action3D/")}
     stream_model, stream_report = (None, None) if args.no_stream else train_stream_model(
         train, streams, "canonical15", STREAM,
-        isolated=[s for s in train if s.id not in from_recs], distractors=distractors,
-        progress=lambda m: print(f"  {m}", file=sys.stderr))
+        isolated=[s for s in train if s.id not in from_recs], distractors=distractors)
     stream_s = time.perf_counter() - t_stream
     variant, selection = args.variant, None
     if variant == AUTO:

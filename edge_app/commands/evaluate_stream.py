@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -13,9 +12,8 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from drivers.skeleton_dataset import Segment, SkeletonDataset, load
+from edge_app import progress
 from edge_app.errors import UsageError
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, splits
@@ -102,9 +100,8 @@ def run(args: argparse.Namespace) -> int:
     folds = splits(samples, args.protocol, args.train_subjects)
     subject_of = {s.id: s.subject for s in ds.sequences}
     tested = _test_subjects(args.test_subjects)
-    bar = tqdm(total=sum(1 for r in recs if tested is None or _n(subject_of[r]) in tested),
-               disable=args.no_progress or not sys.stderr.isatty(), unit="recording",
-               desc="evaluate-stream")
+    bar = progress.bar(sum(1 for r in recs if tested is None or _n(subject_of[r]) in tested),
+                       "evaluate-stream", "recording", not args.no_progress)
     if args.stride is None:
         args.stride = 0.25 if args.spotter == "proposals" else 0.5
     opts: dict[str, Any] = {"variant": args.variant, "iou": args.iou, "spotter": args.spotter}
@@ -176,7 +173,7 @@ def _decoding(args: argparse.Namespace, streams: dict[str, LabelledStream],
         CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
     model, report = train_stream_model(tr, [streams[r] for r in train_recs], joint_set,
                                        training, cache=cache,
-                                       progress=lambda m: bar.set_postfix_str(m))
+                                       progress=not args.no_progress)
     opts.update({"wait_s": lag, "synthetic_per_subject": training.synthetic_per_subject})
     opts.setdefault("decoder_by_fold", []).append(report.params)
     opts.setdefault("inner_by_fold", []).append(report.inner)

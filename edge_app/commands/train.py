@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                    search=args.search)
     if len(subjects) >= 2 and args.spotter in ("auto", "decoding"):
         model, f1 = _train_decoding(make, samples, recs, joint_set,
-                                    _continuous_ids(args.datasets), quiet)
+                                    _continuous_ids(args.datasets), args.no_progress)
         spotter = f"decoding (stream model trained on {len(recs)} continuous recordings of " \
                   f"{len(subjects)} subjects; inner F1@0.5 {f1:.3f})"
     elif len(subjects) >= 2 and args.spotter == "proposals":
@@ -145,14 +145,11 @@ def _fit(model: NBNNClassifier, samples: list[Sample], fps: list[float], quiet: 
     cache: dict[str, npt.NDArray[np.float32]] = {}
     for s in tqdm(samples, disable=quiet, unit="segment", desc="describing"):
         describe_all([s], model, cache)  # names the sequence that cannot be described
-    descs = describe_all(samples, model, cache)
-    labels = [s.label for s in samples]
-    lengths = [s.joints.shape[0] for s in samples]
-    objects = [s.object for s in samples]
-    if model.mirror:  # as fit() does: the left/right mirror images too
-        descs += describe_all(samples, model, cache, mirrored=True)
-        labels, lengths, objects, fps = labels * 2, lengths * 2, objects * 2, fps * 2
-    return model.fit_descriptors(descs, labels, lengths=lengths, objects=objects, fps=fps)
+    return model.fit_descriptors(
+        describe_all(samples, model, cache), [s.label for s in samples],
+        lengths=[s.joints.shape[0] for s in samples], objects=[s.object for s in samples],
+        fps=fps, mirrored=describe_all(samples, model, cache, mirrored=True)
+        if model.mirror else None)
 
 
 def _train_proposals(make: Any, samples: list[Sample], recs: list[Recording], quiet: bool
@@ -168,18 +165,14 @@ def _train_proposals(make: Any, samples: list[Sample], recs: list[Recording], qu
 
 
 def _train_decoding(make: Any, samples: list[Sample], recs: list[Recording], joint_set: str,
-                    continuous: set[str], quiet: bool) -> tuple[NBNNClassifier, float]:
+                    continuous: set[str], no_progress: bool
+                    ) -> tuple[NBNNClassifier, float]:
     """The decoding spotter's stream model (settings validated inside the training subjects,
     ``stream_training.CHOSEN``), fitted into the model with its background class."""
     streams = [from_recording(r, joint_set, name=f"recording of {r.subject}") for r in recs]
     isolated = [s for s in samples if s.id.rpartition(":")[0] not in continuous]
-    with tqdm(total=None, disable=quiet, unit="step", desc="stream model") as bar:
-        def step(msg: str) -> None:
-            bar.set_postfix_str(msg)
-            bar.update(1)
-
-        stream_model, report = train_stream_model(samples, streams, joint_set, CHOSEN,
-                                                  isolated=isolated, progress=step)
+    stream_model, report = train_stream_model(samples, streams, joint_set, CHOSEN,
+                                              isolated=isolated, progress=not no_progress)
     model = fit_model(make, samples, recs, lambda s: float(s.fps or 0.0), None, stream_model)
     return model, float(report.inner.get("real", {}).get("f1", float("nan")))
 

@@ -358,16 +358,12 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
         vcache = caches.setdefault(name, {} if choose else cache)
         model = factory()
         descs = describe_all(samples, model, vcache, progress=progress)
-        train_descs = [descs[i] for i in train]
-        rows = list(train)
-        if getattr(model, "mirror", False):
-            train_descs += describe_all([samples[i] for i in train], model, vcache, True,
-                                        progress=progress)
-            rows += rows
         model.fit_descriptors(
-            train_descs, [samples[i].label for i in rows],
-            lengths=[samples[i].joints.shape[0] for i in rows],
-            objects=[samples[i].object for i in rows] if annotated else None)
+            [descs[i] for i in train], [samples[i].label for i in train],
+            lengths=[samples[i].joints.shape[0] for i in train],
+            objects=[samples[i].object for i in train] if annotated else None,
+            mirrored=describe_all([samples[i] for i in train], model, vcache, True,
+                                  progress=progress) if getattr(model, "mirror", False) else None)
         fold_info.append({"test_subjects": sorted({samples[i].subject for i in test}),
                           "chosen_variant": name, **info})
         known = set(model.classes_.tolist())

@@ -23,9 +23,9 @@ from edge_app.recognition.geometry import mirror
 from edge_app.recognition.scorer import ProposalScorer
 from edge_app.recognition.search import ClassSearch, make_search
 from edge_app.recognition.stream_model import StreamModel
+from edge_app.recognition.transform import NORMALISATIONS, BlockPCA
 
 FloatArray = npt.NDArray[np.float32]
-NORMALISATIONS = ("block", "zscore", "minmax", "none")
 Rates = float | Sequence[float]
 
 
@@ -102,16 +102,13 @@ class NBNNClassifier:
             raise UsageError(f"{len(segments)} segments but {len(labels)} labels")
         if len(segments) == 0:
             raise UsageError("no training segments")
-        if self.mirror:
-            segments = [*segments, *(mirror(s, self.joint_set) for s in segments)]
-            labels, objects = [*labels, *labels], None if objects is None else [*objects, *objects]
-            if fps is not None and not isinstance(fps, int | float):
-                fps = [*fps, *fps]
         descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
+        flipped = ([self._describe(mirror(s, self.joint_set), cfg, i)
+                    for i, s in enumerate(segments)] if self.mirror else None)
         return self.fit_descriptors(descs, labels,
                                     lengths=[np.asarray(s).shape[0] for s in segments],
-                                    objects=objects, fps=fps, proposal_scorer=proposal_scorer,
-                                    stream_model=stream_model)
+                                    objects=objects, fps=fps, mirrored=flipped,
+                                    proposal_scorer=proposal_scorer, stream_model=stream_model)
 
     def describe(self, segment: npt.ArrayLike) -> FloatArray:
         """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
@@ -122,13 +119,19 @@ class NBNNClassifier:
                         lengths: Sequence[int] | None = None,
                         objects: Sequence[str | None] | None = None, *,
                         fps: Rates | None = None,
+                        mirrored: Sequence[FloatArray] | None = None,
                         proposal_scorer: ProposalScorer | None = None,
                         stream_model: StreamModel | None = None) -> NBNNClassifier:
         """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
-        so evaluations compute them once per variant); the rest as :meth:`fit`."""
+        so evaluations compute them once per variant); ``mirrored``: those of the segments'
+        mirror images (``geometry.mirror``), in the same order, which a ``mirror`` model needs
+        and also trains on; the rest as :meth:`fit`."""
         cfg = self._validate()
         if len(descs) != len(labels) or not descs:
             raise UsageError(f"{len(descs)} descriptor sets for {len(labels)} labels")
+        if self.mirror:
+            descs, labels, lengths, objects, fps = self._with_mirrored(
+                descs, labels, lengths, objects, fps, mirrored)
         classes = sorted(set(labels))
         if len(classes) < 2:
             raise UsageError(f"training data has {len(classes)} class(es) {classes}; NBNN needs "
@@ -138,10 +141,9 @@ class NBNNClassifier:
                             zip(descs, labels, strict=True)])
         self.features_ = cfg
         self.classes_ = np.array(classes)
-        self.scale_, self.shift_ = self._fit_normalisation(x, cfg)
-        z = (x - self.shift_) * self.scale_
-        self.projection_, self.offset_ = self._fit_pca(z)
-        proj = (x @ self.projection_ - self.offset_).astype(np.float32)
+        transformer = self._transformer(cfg).fit(x)
+        self.projection_, self.offset_ = transformer.projection_, transformer.offset_
+        proj = transformer.transform(x)
         order: list[npt.NDArray[np.intp]] = []
         starts: list[int] = []
         counts: list[int] = []
@@ -176,6 +178,23 @@ class NBNNClassifier:
         self._index: ClassSearch | None = None
         return self
 
+    def _with_mirrored(self, descs: Sequence[FloatArray], labels: Sequence[str],
+                       lengths: Sequence[int] | None, objects: Sequence[str | None] | None,
+                       fps: Rates | None, mirrored: Sequence[FloatArray] | None
+                       ) -> tuple[list[FloatArray], list[str], list[int], list[str | None] | None,
+                                  Rates | None]:
+        """The training set with the mirror images after the originals (same labels, lengths,
+        objects and rates)."""
+        if mirrored is None or len(mirrored) != len(descs):
+            raise UsageError(f"mirror=True needs the descriptors of the {len(descs)} segments' "
+                             f"mirror images (mirrored=); got "
+                             f"{'none' if mirrored is None else len(mirrored)}")
+        lens = list(lengths) if lengths is not None else [len(d) for d in descs]
+        if fps is not None and not isinstance(fps, int | float):
+            fps = [*fps, *fps]
+        return ([*descs, *mirrored], [*labels, *labels], lens * 2,
+                None if objects is None else [*objects, *objects], fps)
+
     @staticmethod
     def _durations(lens: npt.NDArray[np.float64], labels: npt.NDArray[Any], classes: list[str],
                    fps: Rates | None) -> dict[str, float]:
@@ -201,47 +220,12 @@ class NBNNClassifier:
         except SegmentError as exc:
             raise SegmentError(f"segment {i}: {exc}") from None
 
-    def _fit_normalisation(self, x: FloatArray, cfg: FeatureConfig
-                           ) -> tuple[FloatArray, FloatArray]:
-        d = x.shape[1]
-        if self.normalisation == "none":
-            return np.ones(d, np.float32), np.zeros(d, np.float32)
-        if self.normalisation == "minmax":
-            lo, hi = x.min(axis=0), x.max(axis=0)
-            return (1.0 / np.maximum(hi - lo, 1e-6)).astype(np.float32), lo.astype(np.float32)
-        mean = x.mean(axis=0)
-        var = x.var(axis=0)
-        if self.normalisation == "zscore":
-            return (1.0 / np.sqrt(np.maximum(var, 1e-12))).astype(np.float32), mean
-        scale = np.empty(d, np.float32)
-        lo = 0
-        n_joints = len(joint_names(self.joint_set))
-        for name, size in zip(cfg.channels, block_sizes(cfg, n_joints), strict=True):
-            total = float(var[lo:lo + size].sum())
-            weight = cfg.weights.get(name, 1.0)
-            scale[lo:lo + size] = weight / np.sqrt(max(total, 1e-12))
-            lo += size
-        return scale, mean.astype(np.float32)
-
-    def _fit_pca(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Projection (D, k) and offset (k,) with y = x @ P - offset (normalisation folded in)."""
-        d = z.shape[1]
-        if self.n_components == 0 or self.n_components >= d:
-            comps = np.eye(d, dtype=np.float32)
-            mean = np.zeros(d, np.float32)
-        else:
-            from sklearn.decomposition import PCA
-
-            k = min(self.n_components, z.shape[0])
-            # Randomized SVD with 3 power iterations: the spectrum of these descriptors decays
-            # fast, so this matches the full SVD's subspace at a fraction of the time.
-            pca = (PCA(n_components=k, svd_solver="randomized", iterated_power=3, random_state=0)
-                   if d > 500 else PCA(n_components=k, svd_solver="full")).fit(z)
-            comps = pca.components_.astype(np.float32)
-            mean = pca.mean_.astype(np.float32)
-        projection = (self.scale_[:, None] * comps.T).astype(np.float32)
-        offset = ((self.shift_ * self.scale_ + mean) @ comps.T).astype(np.float32)
-        return projection, offset
+    def _transformer(self, cfg: FeatureConfig) -> BlockPCA:
+        """The block normalisation + PCA of this model's descriptors (unfitted)."""
+        sizes = block_sizes(cfg, len(joint_names(self.joint_set)))
+        blocks = [(size, cfg.weights.get(name, 1.0))
+                  for name, size in zip(cfg.channels, sizes, strict=True)]
+        return BlockPCA(blocks, self.normalisation, self.n_components)
 
     # -- prediction -------------------------------------------------------------------------
     def _check_fitted(self) -> None:

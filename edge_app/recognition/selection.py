@@ -15,7 +15,8 @@ checked against ``describe`` on the data). Block normalisation and PCA of x then
 the projection x ↦ PCA is a (K, k) matrix. Nothing of size D is formed per fold, the prepared
 skeletons are computed once per frame option (and once mirrored), and each fold's cost is its
 NBNN search. The result is the model ``NBNNClassifier`` would fit (exact PCA instead of the
-randomized one, which matches it on these spectra; ``tests/test_selection.py`` compares them).
+randomized one, which matches it on these spectra; ``tests/test_selection.py`` compares them);
+the block scales are ``transform.block_scale``, the rule of the classifier's ``BlockPCA``.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.geometry import mirror
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch
+from edge_app.recognition.transform import block_scale
 from edge_app.recognition.variants import CLASSIFIER, make_classifier, parse_variant
 
 F64 = npt.NDArray[np.float64]
@@ -201,8 +203,8 @@ def _projection(lroot: F64, n: float, grams: Sequence[tuple[float, F64]], d: int
     cov = lroot @ lroot.T
     g = np.zeros_like(cov)
     for weight, gb in grams:
-        total = float(np.sum(gb * cov))
-        g += (weight * weight / max(total, 1e-12)) * gb
+        scale = block_scale(float(np.sum(gb * cov)), weight)  # as BlockPCA scales block b
+        g += (scale * scale) * gb
     if n_components == 0 or n_components >= d:  # no PCA: distances of the normalised x
         ev, vec = np.linalg.eigh((g + g.T) * 0.5)
         return vec * np.sqrt(np.clip(ev, 0.0, None))

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from drivers.joints import joint_names
 from edge_app.errors import ModelFormatError, UsageError
 from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.search import SEARCHES, ClassSearch, make_search
+from edge_app.recognition.transform import BlockPCA
 
 BACKGROUND = "_background"
 FloatArray = npt.NDArray[np.float32]
@@ -114,11 +116,10 @@ class SegmentVerifier:
 class DecoderParams:
     """The decoder's settings: ``tau`` (seconds of evidence per unit of score: larger, less
     eager), ``duration_weight`` (λ of the duration log-prior), ``bias`` (score added to every
-    action segment; per-class additions in ``class_bias``), ``rate_bias`` (score added per
+    action segment), ``rate_bias`` (score added per
     second of action: a per-frame threshold, which does not favour long segments over short
     ones as ``bias`` does), ``lag_s`` (seconds after a
-    segment's end before it is final), ``durations`` per action, ``shift_s`` (per action, the
-    start and end offsets added to a final segment: the boundary regression), ``max_delay_s``
+    segment's end before it is final), ``durations`` per action, ``max_delay_s``
     (a segment final later than this after its end is not reported; None: always reported),
     ``refractory_s`` (a segment of the action last reported, starting less than this after
     that one's end, is taken as its continuation: fixed, not reported again; 0: off),
@@ -130,9 +131,7 @@ class DecoderParams:
     tau: float = 0.5
     duration_weight: float = 2.0
     bias: float = 0.0
-    class_bias: dict[str, float] = field(default_factory=dict)
     lag_s: float = 0.4
-    shift_s: dict[str, tuple[float, float]] = field(default_factory=dict)
     max_delay_s: float | None = None
     rate_bias: float = 0.0
     refractory_s: float = 0.0
@@ -151,21 +150,22 @@ class DecoderParams:
 
     def to_json(self) -> dict[str, Any]:
         return {"tau": self.tau, "duration_weight": self.duration_weight, "bias": self.bias,
-                "class_bias": self.class_bias, "lag_s": self.lag_s,
+                "lag_s": self.lag_s,
                 "durations": {k: [d.mu, d.sd, d.lo_s, d.hi_s]
                               for k, d in self.durations.items()},
-                "shift_s": {k: list(v) for k, v in self.shift_s.items()},
                 "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
                 "refractory_s": self.refractory_s, "min_confidence": self.min_confidence,
                 "verifier": None if self.verifier is None else self.verifier.to_json()}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> DecoderParams:
+        retired = [k for k in ("class_bias", "shift_s") if d.get(k)]  # levers no longer run
+        if retired:
+            raise UsageError(f"the decoder settings use {retired}, which the decoder no longer "
+                             "applies; rebuild the model with 'edge-app train'")
         return cls({str(k): Duration(*(float(x) for x in v)) for k, v in d["durations"].items()},
                    float(d["tau"]), float(d["duration_weight"]), float(d["bias"]),
-                   {str(k): float(v) for k, v in d.get("class_bias", {}).items()},
                    float(d["lag_s"]),
-                   {str(k): (float(v[0]), float(v[1])) for k, v in d.get("shift_s", {}).items()},
                    None if d.get("max_delay_s") is None else float(d["max_delay_s"]),
                    float(d.get("rate_bias", 0.0)), float(d.get("refractory_s", 0.0)),
                    float(d.get("min_confidence", 0.0)),
@@ -274,14 +274,11 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
               seed: int = 0, compress: str = "kmeans") -> StreamModel:
     """A stream model from frame descriptors (T_i, D) and per-frame labels (T_i,) (an action,
     or :data:`BACKGROUND`; other "_" labels are dropped): block normalisation (each block to
-    unit total variance, the pose block then weighted), PCA to ``n_components``, pools per
+    unit total variance, the pose block then weighted) and PCA to ``n_components``
+    (``transform.BlockPCA``), pools per
     class; ``background_rows``/``class_rows`` (0 = all) compress the background / each action
     pool to that many rows: k-means centres (``compress="kmeans"``) or a random subset
     (``"random"``, much cheaper to fit)."""
-    from sklearn.decomposition import PCA
-
-    from drivers.joints import joint_names
-
     x = np.concatenate(descs).astype(np.float32)
     y = np.concatenate(labels).astype(str)
     keep = np.all(np.isfinite(x), axis=1) & ((y == BACKGROUND) | ~np.char.startswith(y, "_"))
@@ -290,27 +287,14 @@ def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],
     if BACKGROUND not in classes or len(classes) < 3:
         raise UsageError(f"frame pools need two or more actions and background frames; got "
                          f"{list(classes)}")
-    mean = x.mean(axis=0)
-    var = x.var(axis=0)
-    scale = np.empty(x.shape[1], np.float32)
-    lo = 0
     sizes = features.block_sizes(len(joint_names(joint_set)))
-    if sum(sizes) != x.shape[1]:
-        raise UsageError(f"descriptors have {x.shape[1]} dimensions, the features "
-                         f"{sum(sizes)}")
-    for name, size in zip(features.blocks, sizes, strict=True):
-        w = features.pose_weight if name == "pose" else 1.0
-        scale[lo:lo + size] = w / np.sqrt(max(float(var[lo:lo + size].sum()), 1e-12))
-        lo += size
-    z = (x - mean) * scale
-    k = min(n_components, z.shape[1], z.shape[0])
-    step = max(1, z.shape[0] // 30000)  # the spectrum is estimated on at most ~30k frames
-    pca = PCA(n_components=k, svd_solver="randomized", iterated_power=3,
-              random_state=seed).fit(z[::step])
-    comps = pca.components_.astype(np.float32)
-    projection = (scale[:, None] * comps.T).astype(np.float32)
-    offset = ((mean * scale + pca.mean_) @ comps.T).astype(np.float32)
-    proj = (x @ projection - offset).astype(np.float32)
+    blocks = [(size, features.pose_weight if name == "pose" else 1.0)
+              for name, size in zip(features.blocks, sizes, strict=True)]
+    # the spectrum is estimated on at most ~30k frames
+    transformer = BlockPCA(blocks, "block", n_components, randomized_above=0,
+                           max_fit_rows=30000, random_state=seed).fit(x)
+    projection, offset = transformer.projection_, transformer.offset_
+    proj = transformer.transform(x)
     pools, starts = [], []
     n = 0
     for c in classes:

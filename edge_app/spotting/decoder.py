@@ -3,7 +3,7 @@
 The stream is cut into background frames and action segments. A segment of action c over
 frames j..i scores
 
-    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias)  +  λ · ln p_c(duration)  +  bias + bias_c
+    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias)  +  λ · ln p_c(duration)  +  bias
 
 (w_k: the frame's duration in seconds, so a score does not depend on the frame rate; d: the
 frame's nearest-neighbour cost per class; p_c: the action's log-normal duration model, zero
@@ -123,8 +123,7 @@ class OnlineDecoder:
         self._lo = np.array([d.lo_s for d in dur])[:, None]
         self._hi = np.array([d.hi_s for d in dur])[:, None]
         self._hi_s = max(d.hi_s for d in dur)
-        self._bias = np.array([params.bias + params.class_bias.get(c, 0.0)
-                               for c in self.actions])
+        self._bias = np.full(len(self.actions), params.bias)
         na = len(self.actions)
         self._t = _Rows(3)  # t_ns, seq, w (s)
         self._cum = _Rows(na)  # running sum of evidence up to (not including) each frame
@@ -142,7 +141,6 @@ class OnlineDecoder:
         self._anchor = 0  # no segment may start before this frame (absolute)
         self._count = 0  # frames pushed
         self._last_t_ns: int | None = None
-        self._history: collections.deque[tuple[int, int]] = collections.deque()  # t_ns, seq
 
     # -- the dynamic programme ----------------------------------------------------------------
     def push(self, t_ns: int, seq: int, costs: npt.ArrayLike) -> list[SpottedAction]:
@@ -153,9 +151,6 @@ class OnlineDecoder:
         if self._last_t_ns is not None and t_ns <= self._last_t_ns:
             raise SpottingError(f"frame times must increase: {t_ns} after {self._last_t_ns}")
         self._last_t_ns = t_ns
-        self._history.append((t_ns, seq))
-        while self._history and t_ns - self._history[0][0] > int((self._hi_s + 10) * 1e9):
-            self._history.popleft()
         ca = c[self._act]
         ok = np.isfinite(ca) & np.isfinite(c[self._bg])
         r = np.where(ok, w * ((c[self._bg] - np.where(ok, ca, 0.0)) / self.params.tau
@@ -340,13 +335,6 @@ class OnlineDecoder:
         t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
         s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
         x = self._verifier_features(s.k, conf, tot, t0, t1)
-        shift = self.params.shift_s.get(label)
-        if shift is not None:
-            (t0, s0), (t1, s1) = self._snap(t0 + int(shift[0] * 1e9)), \
-                self._snap(min(t1 + int(shift[1] * 1e9), now_ns))
-            if t1 <= t0:
-                t0, t1 = int(t[s.j - base, 0]), int(t[s.i - base, 0])
-                s0, s1 = int(t[s.j - base, 1]), int(t[s.i - base, 1])
         return SpottedAction(label, t0, t1, conf, s0, s1, t_emit_ns=now_ns), x
 
     def _verifier_features(self, k: int, conf: float, tot: npt.NDArray[np.float64],
@@ -369,11 +357,6 @@ class OnlineDecoder:
         onehot[k] = 1.0
         return np.concatenate([[conf, rel, z, abs(z), np.log(d), won, np.log(0.1 + gap), same],
                                onehot])
-
-    def _snap(self, t_ns: int) -> tuple[int, int]:
-        """The kept frame nearest to ``t_ns``: (t_ns, seq)."""
-        best = min(self._history, key=lambda h: abs(h[0] - t_ns))
-        return best
 
 
 def decode(times_ns: Sequence[int] | npt.NDArray[np.int64],

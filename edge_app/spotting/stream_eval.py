@@ -20,6 +20,7 @@ from drivers.skeleton_dataset import Segment, SkeletonDataset
 from drivers.types import Frame
 from edge_app.errors import UsageError
 from edge_app.spotting.interface import SpottedAction, Spotter
+from edge_app.spotting.prf import prf
 
 
 @dataclass
@@ -112,16 +113,10 @@ def score(results: Sequence[tuple[list[SpottedAction], list[Segment]]], fps: flo
                     counts[d[i][0]][0] += 1
         return tp, n_det, n_gt, lat
 
-    def f1(tp: int, n_det: int, n_gt: int) -> tuple[float, float, float]:
-        p = tp / n_det if n_det else 0.0
-        r = tp / n_gt if n_gt else 0.0
-        return p, r, (2 * p * r / (p + r) if p + r else 0.0)
-
     tp, n_det, n_gt, lat = at(theta, per_class=True)
-    p, r, f = f1(tp, n_det, n_gt)
-    per = {f"{th:.1f}": round(f1(*at(th)[:3])[2], 4) for th in (0.1, 0.3, 0.5, 0.7)}
-    classes = {k: dict(zip(("precision", "recall", "f1"),
-                           (round(v, 4) for v in f1(*c)), strict=True))
+    p, r, f = prf(tp, n_det, n_gt)
+    per = {f"{th:.1f}": round(prf(*at(th)[:3]).f1, 4) for th in (0.1, 0.3, 0.5, 0.7)}
+    classes = {k: {name: round(v, 4) for name, v in prf(*c)._asdict().items()}
                | {"n_detections": c[1], "n_ground_truth": c[2]}
                for k, c in sorted(counts.items())}
     return StreamScore(p, r, f, float(np.mean(lat)) if lat else float("nan"), n_det, n_gt, per,

@@ -6,23 +6,27 @@ background) and, when asked, from synthetic streams chained from each subject's 
 segments (``synthetic_streams``). Per-frame descriptors are computed once per stream and reused
 by every fold and setting (the projection differs by fold: one matrix product).
 
-The subjects are split into ``n_folds`` groups; for each group, pools from the other groups
-score the group's streams, and the decoder's settings (``tau``, ``duration_weight``, ``bias``;
-optionally per-class biases and per-class boundary shifts) are chosen by coordinate ascent on
-the pooled F1@0.5 over those held-out streams. The final pools come from every subject.
+Three stages: the pools (``PoolOptions``: which streams' frames, projected and compressed,
+become each class's nearest-neighbour pool), the validation folds (the subjects split into
+``n_folds`` groups; each group's streams scored by pools of the other groups) and the tuner
+(``tuner.tune``, one objective per use): the decoder's settings by coordinate ascent on the
+pooled F1@0.5 of the held-out streams; the verifier's feature set and threshold on its nested
+F1; the decoder's eagerness again on that nested F1. The final pools come from every subject.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
-from typing import Any, ClassVar, Protocol
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from edge_app import progress as prog
 from edge_app.errors import UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
@@ -37,16 +41,18 @@ from edge_app.recognition.stream_model import (
 )
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.stream_eval import match
 from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
 from edge_app.spotting.training import Recording
+from edge_app.spotting.tuner import Grid, max_evaluations, tune
 from edge_app.spotting.verifier import (
-    FEATURE_SETS,
-    NestedScore,
+    NestedVerifier,
+    Row,
+    choose_verifier,
     columns,
     fit_verifier,
     hits,
-    nested_f1,
 )
 
 OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
@@ -106,24 +112,10 @@ def from_joints(subject: str, joints: FloatArray, fps: float,
 
 
 @dataclass(frozen=True)
-class StreamTraining:
-    """What to train and how: frame features, PCA size, pool compression (at most
-    ``background_rows`` / ``class_rows`` rows for the background / each action, 0 = all
-    frames, as k-means centres or a random subset: ``compress``), search backend, synthetic
-    passes over each subject's segments (0 = none; :func:`synthesise`) and whether their frames
-    join the pools, what the settings are validated on (real recordings, plus synthetic streams with
-    ``tune_synthetic``), the lag, the latest a segment may be reported (``max_delay_s``),
-    whether per-class biases and boundary shifts are fitted, whether the actions' duration
-    model scores a segment (``duration_model``; off: weight 0, only its bounds kept), whether the
-    decoder's refractory gap is tuned (``refractory``; off: 0), whether its minimum confidence
-    is (``min_confidence``; off: 0), whether each decoded segment takes
-    the label of the segment classifier (``relabel``: validated with classifiers fitted without
-    the held-out group; a measurement lever only — the decoder does not relabel at run time,
-    so a model trained with it is refused), whether a decoded-segment verifier is fitted
-    (``verifier``: ``edge_app.spotting.verifier``, validated nested over the groups and kept
-    only if that beats the decoder without it on the real held-out recordings; with
-    ``verifier_tune`` the decoder's eagerness is tuned again on the verifier's nested F1), the
-    number of subject groups."""
+class PoolOptions:
+    """The frame pools: frame features, PCA size, compression (at most ``background_rows`` /
+    ``class_rows`` rows for the background / each action, 0 = all frames, as k-means centres or
+    a random subset: ``compress``) and the search backend."""
 
     features: FrameFeatureConfig = field(default_factory=FrameFeatureConfig)
     n_components: int = 64
@@ -131,23 +123,44 @@ class StreamTraining:
     class_rows: int = 0
     compress: str = "kmeans"
     search: str = "exact"
+
+    def to_json(self) -> dict[str, Any]:
+        return {"features": self.features.to_json(), "n_components": self.n_components,
+                "background_rows": self.background_rows, "class_rows": self.class_rows,
+                "compress": self.compress, "search": self.search}
+
+
+@dataclass(frozen=True)
+class StreamTraining:
+    """What to train and how: the pools; synthetic passes over each subject's segments (0 =
+    none; :func:`synthesise`), whether their frames join the pools, and how many synthetic
+    streams the tuning sees besides the real recordings (``tune_synthetic``: None all, 0 none,
+    n at most n, a seeded subset); the lag and the latest a segment may be reported
+    (``max_delay_s``); decoder settings held at a value instead of tuned (``held``, e.g.
+    ``(("duration_weight", 0.0),)``: no duration model); whether a decoded-segment verifier is
+    fitted (``edge_app.spotting.verifier``: kept only if its nested F1 beats the decoder's own
+    on the real held-out recordings), with the decoder's eagerness tuned again for it
+    (``verifier_tune``); the number of subject groups."""
+
+    pools: PoolOptions = field(default_factory=PoolOptions)
     synthetic_per_subject: int = 0
     synthetic_pools: bool = True
-    tune_synthetic: bool = True
-    tune_synthetic_max: int = 0  # at most this many synthetic streams to tune on (0: all)
+    tune_synthetic: int | None = None
     chain: ChainOptions = field(default_factory=ChainOptions)
     lag_s: float = 0.4
     max_delay_s: float | None = None
-    class_bias: bool = False
-    boundary: bool = False
-    duration_model: bool = True
-    refractory: bool = True
-    min_confidence: bool = True
-    relabel: bool = False
+    held: tuple[tuple[str, float], ...] = ()
     verifier: bool = False
     verifier_tune: bool = False
     n_folds: int = 5
     seed: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"pools": self.pools.to_json(), "synthetic_per_subject": self.synthetic_per_subject,
+                "synthetic_pools": self.synthetic_pools, "tune_synthetic": self.tune_synthetic,
+                "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
+                "verifier": self.verifier, "verifier_tune": self.verifier_tune,
+                "n_folds": self.n_folds}
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
@@ -157,8 +170,19 @@ class StreamTraining:
 # (tests/test_decoding.py). The verifier, with the decoder's eagerness tuned again for it, is
 # fitted and kept only where it wins inside the training subjects (its nested F1 against the
 # decoder's own).
-CHOSEN = StreamTraining(synthetic_per_subject=2, max_delay_s=0.5, search="hnsw", verifier=True,
-                        verifier_tune=True)
+CHOSEN = StreamTraining(PoolOptions(search="hnsw"), synthetic_per_subject=2, max_delay_s=0.5,
+                        verifier=True, verifier_tune=True)
+
+# the decoder's settings the tuner searches, and the values of each
+GRID: dict[str, tuple[float, ...]] = {
+    "tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8),
+    "duration_weight": (0.5, 1.0, 2.0, 4.0),
+    "bias": (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
+    "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5),
+    "refractory_s": (0.0, 1.0, 2.0, 4.0),
+    "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
+# tuned again on the verifier's nested F1 (a decoder that finds more, for the verifier to sort)
+EAGERNESS = ("bias", "rate_bias", "min_confidence")
 
 
 @dataclass
@@ -172,6 +196,13 @@ class TrainingReport:
 
     def to_json(self) -> dict[str, Any]:
         return {"params": self.params, "inner": self.inner, "seconds": self.seconds}
+
+    @contextmanager
+    def timed(self, name: str) -> Iterator[None]:
+        """Record the wall seconds of a stage under ``name``."""
+        t0 = time.perf_counter()
+        yield
+        self.seconds[name] = time.perf_counter() - t0
 
 
 def deployed_f1(report: TrainingReport) -> float:
@@ -257,49 +288,15 @@ def background_pieces(stream: LabelledStream, fps: float, min_frames: int = 4) -
 
 
 Validation = list[tuple[LabelledStream, FloatArray]]  # a held-out stream and its costs
-
-
-class SegmentClassifier(Protocol):
-    """What relabelling needs of a segment classifier (``NBNNClassifier``)."""
-
-    def predict_with_confidence(self, segments: Sequence[npt.ArrayLike]
-                                ) -> tuple[npt.NDArray[np.str_], npt.NDArray[np.float32]]:
-        ...
-
-
-Relabel = Callable[[LabelledStream, SpottedAction], SpottedAction]
-
-
-class Relabeller:
-    """A decoded segment relabelled by the segment classifier of its stream's subject (one
-    fitted without that subject's group), cached per stream and span."""
-
-    def __init__(self, by_subject: dict[str, SegmentClassifier]) -> None:
-        self.by_subject = by_subject
-        self._cache: dict[tuple[int, int, int], tuple[str, float]] = {}
-        self.calls = 0
-
-    def __call__(self, s: LabelledStream, d: SpottedAction) -> SpottedAction:
-        key = (id(s.joints), d.seq_start, d.seq_end)
-        hit = self._cache.get(key)
-        if hit is None:
-            m = (s.seqs >= d.seq_start) & (s.seqs <= d.seq_end)
-            if int(m.sum()) < 2:
-                return d
-            self.calls += 1
-            labels, conf = self.by_subject[s.subject].predict_with_confidence([s.joints[m]])
-            hit = (str(labels[0]), float(conf[0]))
-            self._cache[key] = hit
-        return replace(d, label=hit[0], confidence=hit[1])
+Results = list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]
 
 
 def score_actions(results: Sequence[tuple[Sequence[SpottedAction], Sequence[tuple[str, int, int]]]],
-                  theta: float = 0.5) -> tuple[float, float, float]:
-    """Pooled (F1, precision, recall) at IoU θ."""
+                  theta: float = 0.5) -> PRF:
+    """Pooled precision, recall and F1 at IoU θ."""
     counts = per_class_counts(results, theta).values()
     tp, n_det, n_gt = (sum(c[k] for c in counts) for k in range(3))
-    p, r = tp / max(n_det, 1), tp / max(n_gt, 1)
-    return (2 * p * r / (p + r) if p + r else 0.0), p, r
+    return prf(tp, n_det, n_gt)
 
 
 def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
@@ -319,179 +316,155 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
 
 
 def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
-                relabel: Relabel | None = None,
-                features: list[npt.NDArray[np.float64]] | None = None
-                ) -> list[tuple[list[SpottedAction], list[tuple[str, int, int]]]]:
+                features: list[npt.NDArray[np.float64]] | None = None) -> Results:
     """Each held-out stream decoded: (detections, truth) per stream; features: if given, each
     stream's detections' verifier features (n, F) are appended to it."""
-    out = []
+    out: Results = []
+    width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
     for s, c in val:
         x: list[npt.NDArray[np.float64]] | None = [] if features is not None else None
         dets = decode(s.times_ns, s.seqs, c, classes, params, features=x)
         if features is not None and x is not None:
-            width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
             features.append(np.stack(x) if x else np.zeros((0, width)))
-        if relabel is not None:
-            dets = [relabel(s, d) for d in dets]
         out.append((dets, s.segments))
     return out
 
 
-class _Tuner:
-    """Coordinate ascent of the decoder's settings on the held-out streams' pooled F1."""
+# -- the pools and the validation folds ------------------------------------------------------
+@dataclass(frozen=True)
+class PoolSource:
+    """Every stream whose frames may be pooled, and how pools are fitted from a subset of
+    subjects (descriptors from ``cache``)."""
 
-    GRID: ClassVar[dict[str, tuple[float, ...]]] = {"tau": (0.25, 0.35, 0.5, 0.7, 1.0, 1.4,
-                                                            2.0, 2.8),
-                                          "duration_weight": (0.5, 1.0, 2.0, 4.0),
-                                          "bias": (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5,
-                                                   1.0),
-                                          "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25,
-                                                        0.5),
-                                          "refractory_s": (0.0, 1.0, 2.0, 4.0),
-                                          "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
+    streams: list[LabelledStream]
+    vocabulary: frozenset[str]
+    joint_set: str
+    options: PoolOptions
+    decoder: DecoderParams
+    cache: DescriptorCache
+    seed: int = 0
 
-    def __init__(self, val: Validation, classes: Sequence[str],
-                 tune_durations: bool = True, refractory: bool = True,
-                 relabel: Relabel | None = None, min_confidence: bool = True) -> None:
-        self.val = val
-        self.classes = classes
-        self.relabel = relabel
-        self.evaluations = 0
-        self.grid = {k: v for k, v in self.GRID.items()
-                     if (tune_durations or k != "duration_weight")
-                     and (refractory or k != "refractory_s")
-                     and (min_confidence or k != "min_confidence")}
-
-    def f1(self, params: DecoderParams) -> float:
-        self.evaluations += 1
-        return score_actions(run_decoder(self.val, self.classes, params, self.relabel))[0]
-
-    def fit(self, params: DecoderParams, rounds: int = 2) -> tuple[DecoderParams, float]:
-        best, best_f = params, self.f1(params)
-        for _ in range(rounds):
-            changed = False
-            for name, values in self.grid.items():
-                for v in values:
-                    if v == getattr(best, name):
-                        continue
-                    trial = _with(best, name, v)
-                    f = self.f1(trial)
-                    if f > best_f + 1e-9:
-                        best, best_f, changed = trial, f, True
-            if not changed:
-                break
-        return best, best_f
-
-    def fit_class_bias(self, params: DecoderParams, base_f: float
-                       ) -> tuple[DecoderParams, float]:
-        best, best_f = params, base_f
-        for label in params.durations:
-            for step in (-1.0, -0.5, 0.5, 1.0):
-                cb = dict(best.class_bias)
-                cb[label] = cb.get(label, 0.0) + step
-                trial = replace(best, class_bias=cb)
-                f = self.f1(trial)
-                if f > best_f + 1e-9:
-                    best, best_f = trial, f
-        return best, best_f
+    def fit(self, subjects: set[str]) -> StreamModel:
+        """Pools of the streams of ``subjects``."""
+        o = self.options
+        streams = [s for s in self.streams if s.subject in subjects]
+        descs = [self.cache.get(s, o.features, self.joint_set) for s in streams]
+        labels = [s.frame_labels(set(self.vocabulary)) for s in streams]
+        m = fit_pools(descs, labels, o.features, self.joint_set, self.decoder, o.n_components,
+                      o.background_rows, o.class_rows, self.seed, o.compress)
+        return m.with_search(o.search) if o.search != "exact" else m
 
 
-def _nested_class_bias(val: Validation, classes: Sequence[str], params: DecoderParams,
-                       groups: Sequence[Sequence[str]]) -> float:
-    """F1 of per-class biases fitted on the other subject groups' streams, each group's real
-    recordings decoded with the biases fitted without them (pooled): what the biases give on
-    recordings they were not fitted on."""
-    results = []
-    for g in groups:
-        rest = [v for v in val if v[0].subject not in g]
-        own = [v for v in val if v[0].subject in g and not v[0].synthetic]
-        if not own or not rest:
-            continue
-        t = _Tuner(rest, classes)
-        fitted, _ = t.fit_class_bias(params, t.f1(params))
-        results += run_decoder(own, classes, fitted)
-    return score_actions(results)[0]
+@dataclass(frozen=True)
+class Folds:
+    """The subject groups, and each held-out stream (real recordings, synthetic streams) with
+    its costs under pools of the other groups."""
+
+    groups: list[list[str]]
+    real: Validation
+    synthetic: Validation
 
 
-class _VerifierTuner(_Tuner):
-    """Coordinate ascent of the decoder's eagerness (``bias``, ``rate_bias``,
-    ``min_confidence``) on the verifier's nested F1: a decoder that finds more, for the
-    verifier to sort."""
-
-    EAGERNESS = ("bias", "rate_bias", "min_confidence")
-
-    def __init__(self, val: Validation, classes: Sequence[str],
-                 groups: Sequence[Sequence[str]], relabel: Relabel | None) -> None:
-        super().__init__(val, classes, relabel=relabel)
-        self.groups = groups
-        self.grid = {k: v for k, v in self.grid.items() if k in self.EAGERNESS}
-
-    def f1(self, params: DecoderParams) -> float:
-        self.evaluations += 1
-        by_set, best, _ = _verifier(self.val, self.classes, params, self.groups, self.relabel,
-                                    fit=False)
-        return by_set[best].f1
+def subject_groups(subjects: Sequence[str], n_folds: int) -> list[list[str]]:
+    """The subjects (sorted) dealt into ``n_folds`` groups (fewer if there are fewer)."""
+    ordered = sorted(subjects)
+    return [ordered[i::n_folds] for i in range(min(n_folds, len(ordered)))]
 
 
-def _verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
-              groups: Sequence[Sequence[str]], relabel: Relabel | None, fit: bool = True
-              ) -> tuple[dict[str, NestedScore], str, SegmentVerifier | None]:
-    """The decoded-segment verifier: the nested F1 over the real held-out streams of each of
-    :data:`FEATURE_SETS` (each group's detections judged by one fitted on the other groups'
-    real and synthetic detections, at the threshold best for it), the best set, and the
-    verifier of that set fitted on every group's detections. The features are the decoder's
-    own (what it computes at run time)."""
+def validation_folds(source: PoolSource, recordings: Sequence[LabelledStream],
+                     synthetic: Sequence[LabelledStream], groups: list[list[str]],
+                     show: bool = True) -> Folds:
+    """Each group's recordings and synthetic streams scored by pools of the other groups
+    (none with fewer than two groups); every fold must pool every class."""
+    real: Validation = []
+    syn: Validation = []
+    if len(groups) < 2:
+        return Folds(groups, real, syn)
+    every = {s for g in groups for s in g}
+    classes = list(pools_classes(set(source.vocabulary)))
+    o = source.options
+    with prog.bar(len(groups), "stream training: inner folds", "fold", show) as b:
+        for g in groups:
+            b.set_postfix_str(f"held out {','.join(g)}")
+            m = source.fit(every - set(g))
+            if list(m.classes) != classes:
+                raise UsageError(f"the inner fold without subjects {g} lacks frames of some "
+                                 f"actions: {list(m.classes)} vs {classes}")
+            for into, streams in ((real, recordings), (syn, synthetic)):
+                into += [(s, m.costs(source.cache.get(s, o.features, source.joint_set)))
+                         for s in streams if s.subject in g]
+            b.update(1)
+    return Folds(groups, real, syn)
+
+
+def tuning_set(folds: Folds, opt: StreamTraining) -> Validation:
+    """What the decoder is tuned on: the real held-out recordings and the synthetic streams
+    ``tune_synthetic`` asks for (all of them when there are no real ones)."""
+    syn = folds.synthetic
+    n = opt.tune_synthetic
+    if folds.real and n == 0:
+        syn = []
+    elif n and len(syn) > n:
+        pick = np.random.default_rng(opt.seed).choice(len(syn), n, replace=False)
+        syn = [syn[int(i)] for i in sorted(pick)]
+    return folds.real + syn
+
+
+# -- the tuner's uses --------------------------------------------------------------------------
+def tune_decoder(val: Validation, classes: Sequence[str], start: DecoderParams, grid: Grid,
+                 show: bool = True, rounds: int = 2) -> tuple[DecoderParams, float, int]:
+    """The decoder's settings of ``grid`` with the best pooled F1@0.5 over ``val``: (settings,
+    F1, evaluations)."""
+    with prog.bar(max_evaluations(grid, rounds), "stream training: tuning the decoder",
+                  "setting", show) as b:
+        got = tune(start, grid, lambda p: score_actions(run_decoder(val, classes, p)).f1,
+                   rounds=rounds, on_evaluation=lambda: b.update(1))
+    return got.settings, got.score, got.evaluations
+
+
+def nested_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
+                    groups: Sequence[Sequence[str]]) -> tuple[NestedVerifier, list[Row]]:
+    """The verifier's feature set and threshold chosen on its nested F1 over the real held-out
+    streams (each group's detections judged by one fitted on the other groups' real and
+    synthetic detections), and the rows it was chosen on. The features are the decoder's own
+    (what it computes at run time)."""
     group_of = {subject: k for k, g in enumerate(groups) for subject in g}
     feats: list[npt.NDArray[np.float64]] = []
-    res = run_decoder(val, classes, replace(params, verifier=None), relabel, feats)
-    rows = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth), len(truth))
-            for (s, _), (dets, truth), x in zip(val, res, feats, strict=True)]
+    res = run_decoder(val, classes, replace(params, verifier=None), feats)
+    rows: list[Row] = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
+                        len(truth)) for (s, _), (dets, truth), x in zip(val, res, feats,
+                                                                        strict=True)]
+    n_actions = len([c for c in classes if c != BACKGROUND])
+    return choose_verifier(rows, n_actions), rows
+
+
+def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
+                          classes: Sequence[str]) -> SegmentVerifier | None:
+    """The chosen verifier fitted on every group's detections."""
     actions = [c for c in classes if c != BACKGROUND]
-    scores = {name: nested_f1(rows, columns(name, len(actions))) for name in FEATURE_SETS}
-    best = max(scores, key=lambda k: scores[k].f1)  # the first (smallest) set on a tie
-    return scores, best, (fit_verifier(rows, scores[best].threshold, actions,
-                                       columns(best, len(actions))) if fit else None)
+    return fit_verifier(rows, nested.choice.threshold, actions,
+                        columns(nested.choice.features, len(actions)))
 
 
-def _with(p: DecoderParams, name: str, value: float) -> DecoderParams:
-    if name == "tau":
-        return replace(p, tau=value)
-    if name == "duration_weight":
-        return replace(p, duration_weight=value)
-    if name == "rate_bias":
-        return replace(p, rate_bias=value)
-    if name == "refractory_s":
-        return replace(p, refractory_s=value)
-    if name == "min_confidence":
-        return replace(p, min_confidence=value)
-    return replace(p, bias=value)
+def retune_for_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
+                        groups: Sequence[Sequence[str]], grid: Grid, show: bool = True
+                        ) -> tuple[DecoderParams, int]:
+    """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, one round (a
+    second changed nothing on the everyday build, 19 against 36 evaluations, and costs
+    evaluate-stream ~13 s): (settings, evaluations)."""
+    with prog.bar(max_evaluations(grid, 1), "stream training: eagerness for the verifier",
+                  "setting", show) as b:
+        got = tune(params, grid,
+                   lambda p: nested_verifier(val, classes, p, groups)[0].score.f1, rounds=1,
+                   on_evaluation=lambda: b.update(1))
+    return got.settings, got.evaluations
 
 
-def boundary_shifts(results: Sequence[tuple[Sequence[SpottedAction],
-                                            Sequence[tuple[str, int, int]]]],
-                    times: Sequence[dict[int, int]]) -> dict[str, tuple[float, float]]:
-    """Per action, the median start and end offset (s) from decoded to true boundaries over
-    the detections of the right label that overlap their action (IoU ≥ 0.1)."""
-    off: dict[str, list[tuple[float, float]]] = {}
-    for (dets, truth), t_of in zip(results, times, strict=True):
-        d = [(x.label, x.seq_start, x.seq_end, x.confidence) for x in dets]
-        for i, j in match(d, list(truth), 0.1):
-            label, a, b = truth[j]
-            x = dets[i]
-            if a in t_of and b in t_of:
-                off.setdefault(label, []).append(((t_of[a] - x.t_start_ns) / 1e9,
-                                                  (t_of[b] - x.t_end_ns) / 1e9))
-    return {k: (float(np.median([o[0] for o in v])), float(np.median([o[1] for o in v])))
-            for k, v in off.items() if len(v) >= 3}
-
-
+# -- training --------------------------------------------------------------------------------
 def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
                        joint_set: str, options: StreamTraining | None = None, *,
                        isolated: Sequence[Sample] = (), distractors: Sequence[Piece] = (),
-                       cache: DescriptorCache | None = None,
-                       progress: Callable[[str], None] | None = None,
-                       classifier: Callable[[Sequence[Sample]], SegmentClassifier] | None = None,
-                       measure_only: bool = False
+                       cache: DescriptorCache | None = None, progress: bool = True
                        ) -> tuple[StreamModel, TrainingReport]:
     """A stream model with validated decoder settings.
 
@@ -499,172 +472,122 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     segments synthetic streams are chained from); recordings: continuous recordings of the
     training subjects with truth (pools and validation); isolated: samples whose frames are in
     no recording (pooled as they are, or through synthetic streams); distractors: background
-    movement for the pools' synthetic joins; classifier: fits a segment classifier on samples
-    (needed by ``relabel``: one per subject group, fitted without it); measure_only: the
-    model is for measuring inner figures, never deployed (``relabel`` needs it).
+    movement for the pools' synthetic joins; progress: show each stage on stderr
+    (``edge_app.progress``).
     """
     opt = options or StreamTraining()
-    opt.features.validate()
-    if opt.relabel and not measure_only:
-        raise UsageError("relabel is a validation lever (benchmarks/everyday_stream.py): the "
-                         "decoding spotter does not relabel at run time; train without it")
-    cache = cache or DescriptorCache()
-    report = TrainingReport()
+    opt.pools.features.validate()
     vocabulary = {s.label for s in samples}
     if len(vocabulary) < 2:
         raise UsageError(f"stream training needs two or more actions; got {sorted(vocabulary)}")
-    t0 = time.perf_counter()
+    unknown = sorted(set(dict(opt.held)) - set(GRID))
+    if unknown:
+        raise UsageError(f"held settings {unknown}: not decoder settings the tuner knows; "
+                         f"allowed: {', '.join(GRID)}")
+    report = TrainingReport()
+    with report.timed("synthesise"):
+        synth, pooled = _streams(samples, recordings, opt, joint_set, isolated, distractors,
+                                 progress)
+    held: dict[str, Any] = dict(opt.held)
+    start = replace(DecoderParams(durations_of(samples, vocabulary), lag_s=opt.lag_s,
+                                  max_delay_s=opt.max_delay_s), **held)
+    source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start,
+                        cache or DescriptorCache(), opt.seed)
+    subjects = {s.subject for s in samples} | {r.subject for r in recordings}
+    with report.timed("inner_folds"):
+        folds = validation_folds(source, recordings, synth,
+                                 subject_groups(sorted(subjects), opt.n_folds), progress)
+    with report.timed("tuning"):
+        params = _tune(folds, list(pools_classes(vocabulary)), start, opt, report, progress)
+    report.params = params.to_json()
+    prog.stage("stream training: final pools", progress)
+    with report.timed("final"):
+        final = source.fit(subjects).with_decoder(params)
+    info = {"n_frames": int(final.train.shape[0]), "inner": report.inner,
+            "options": opt.to_json()}
+    return replace_info(final, info), report
+
+
+def _streams(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
+             opt: StreamTraining, joint_set: str, isolated: Sequence[Sample],
+             distractors: Sequence[Piece], show: bool
+             ) -> tuple[list[LabelledStream], list[LabelledStream]]:
+    """The synthetic validation streams (joins from the subject's own recordings only), and
+    every stream the pools may take frames from."""
     bg_of: dict[str, list[Piece]] = {}
     for r in recordings:
         fps = 1e9 / float(np.median(np.diff(r.times_ns)))
         bg_of.setdefault(r.subject, []).extend(background_pieces(r, fps))
-    chain_opts = opt.chain
     synth: list[LabelledStream] = []
+    pooled = list(recordings)
     if opt.synthetic_per_subject:
-        # validation streams: joins from the subject's own recordings only
-        synth = synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set, chain_opts,
+        prog.stage(f"stream training: {opt.synthetic_per_subject} synthetic passes over "
+                   f"{len(samples)} segments", show)
+        synth = synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set, opt.chain,
                            opt.seed)
-    pool_synth: list[LabelledStream] = []
     if opt.synthetic_per_subject and opt.synthetic_pools:
-        pool_synth = (synth if not distractors else
-                      synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set,
-                                 chain_opts, opt.seed + 1, distractors))
-    report.seconds["synthesise"] = time.perf_counter() - t0
-    durations = durations_of(samples, vocabulary)
-    start = DecoderParams(durations, lag_s=opt.lag_s, max_delay_s=opt.max_delay_s)
-    if not opt.duration_model:
-        start = replace(start, duration_weight=0.0)
-    isolated_streams = [from_joints(s.subject, s.joints, float(s.fps or 30.0),
-                                    [(s.label, 0, s.joints.shape[0] - 1)], name=s.id)
-                        for s in isolated]
+        pooled += (synth if not distractors else
+                   synthesise(samples, bg_of, opt.synthetic_per_subject, joint_set, opt.chain,
+                              opt.seed + 1, distractors))
+    else:
+        pooled += [from_joints(s.subject, s.joints, float(s.fps or 30.0),
+                               [(s.label, 0, s.joints.shape[0] - 1)], name=s.id)
+                   for s in isolated]
+    return synth, pooled
 
-    def pools(subjects: set[str]) -> StreamModel:
-        streams = [r for r in recordings if r.subject in subjects]
-        streams += [s for s in pool_synth if s.subject in subjects]
-        if not opt.synthetic_pools or not opt.synthetic_per_subject:
-            streams += [s for s in isolated_streams if s.subject in subjects]
-        descs = [cache.get(s, opt.features, joint_set) for s in streams]
-        labels = [s.frame_labels(vocabulary) for s in streams]
-        m = fit_pools(descs, labels, opt.features, joint_set, start, opt.n_components,
-                      opt.background_rows, opt.class_rows, opt.seed, opt.compress)
-        return m.with_search(opt.search) if opt.search != "exact" else m
 
-    subjects = sorted({s.subject for s in samples} | {r.subject for r in recordings})
-    groups = [subjects[i::opt.n_folds] for i in range(min(opt.n_folds, len(subjects)))]
-    val_real: Validation = []
-    val_syn: Validation = []
-    fold_classes: list[str] = []
-    t1 = time.perf_counter()
-    for g in groups:
-        if len(groups) < 2:
-            break
-        if progress:
-            progress(f"inner fold: subjects {','.join(g)}")
-        m = pools(set(subjects) - set(g))
-        fold_classes = list(m.classes)
-        for r in recordings:
-            if r.subject in g:
-                val_real.append((r, m.costs(cache.get(r, opt.features, joint_set))))
-        for s in synth:
-            if s.subject in g:
-                val_syn.append((s, m.costs(cache.get(s, opt.features, joint_set))))
-    report.seconds["inner_folds"] = time.perf_counter() - t1
-    relabel: Relabeller | None = None
-    if opt.relabel:
-        if classifier is None:
-            raise UsageError("relabel needs a segment classifier to fit per subject group")
-        t_r = time.perf_counter()
-        by_subject: dict[str, SegmentClassifier] = {}
-        for g in groups:
-            if progress:
-                progress(f"segment classifier without subjects {','.join(g)}")
-            clf = classifier([s for s in samples if s.subject not in g])
-            by_subject.update({subject: clf for subject in g})
-        relabel = Relabeller(by_subject)
-        report.seconds["relabel_fit"] = time.perf_counter() - t_r
-    classes = list(pools_classes(vocabulary))
-    if fold_classes and fold_classes != classes:
-        raise UsageError(f"an inner fold lacks frames of some actions: {fold_classes} vs "
-                         f"{classes}")
-    params = start
-    t2 = time.perf_counter()
-    if val_real or val_syn:
-        syn = val_syn if opt.tune_synthetic or not val_real else []
-        if opt.tune_synthetic_max and len(syn) > opt.tune_synthetic_max:
-            pick = np.random.default_rng(opt.seed).choice(len(syn), opt.tune_synthetic_max,
-                                                          replace=False)
-            syn = [syn[int(i)] for i in sorted(pick)]
-        val = val_real + syn
-        tuner = _Tuner(val, classes, tune_durations=opt.duration_model,
-                       refractory=opt.refractory, relabel=relabel,
-                       min_confidence=opt.min_confidence)
-        params, f_tuned = tuner.fit(start)
-        report.inner["f1_tuned"] = f_tuned
-        if opt.class_bias:
-            report.inner["f1_class_bias_nested"] = _nested_class_bias(val, classes, params,
-                                                                      groups)
-            params, f_cb = tuner.fit_class_bias(params, f_tuned)
-            report.inner["f1_class_bias"] = f_cb
-        if opt.boundary:
-            res = run_decoder(val, classes, params, relabel)
-            shifts = boundary_shifts(res, [dict(zip(s.seqs.tolist(), s.times_ns.tolist(),
-                                                    strict=True)) for s, _ in val])
-            shifted = replace(params, shift_s=shifts)
-            f_b = tuner.f1(shifted)
-            report.inner["f1_boundary"] = f_b
-            if val_real:
-                report.inner["real_boundary"] = score_actions(
-                    run_decoder(val_real, classes, shifted, relabel))[0]
-            if f_b > tuner.f1(params):
-                params = shifted
-        for name, v in (("real", val_real), ("synthetic", val_syn)):
-            if v:
-                res = run_decoder(v, classes, params, relabel)
-                f, pr, rc = score_actions(res)
-                report.inner[name] = {"f1": round(f, 4), "precision": round(pr, 4),
-                                      "recall": round(rc, 4), "streams": len(v),
-                                      "actions": sum(len(s.segments) for s, _ in v),
-                                      "per_class": per_class_counts(res)}
-        if opt.verifier and val_real and len(groups) >= 2:
-            vparams = params
-            if opt.verifier_tune:
-                vt = _VerifierTuner(val, classes, groups, relabel)
-                # one round: a second changed nothing on the everyday build (19 against 36
-                # evaluations, the same settings) and costs evaluate-stream ~13 s
-                vparams, _ = vt.fit(params, rounds=1)
-                report.inner["verifier_evaluations"] = vt.evaluations
-            by_set, best, verifier = _verifier(val, classes, vparams, groups, relabel)
-            vs = by_set[best]
-            kept = verifier is not None and vs.f1 > report.inner["real"]["f1"] + 1e-9
-            report.inner.update(f1_verifier_nested=round(vs.f1, 4),
-                                verifier_precision=round(vs.precision, 4),
-                                verifier_recall=round(vs.recall, 4),
-                                verifier_threshold=vs.threshold, verifier_features=best,
-                                verifier_by_features={k: round(x.f1, 4)
-                                                      for k, x in by_set.items()},
-                                verifier_kept=kept)
-            if kept:
-                if vparams != params:
-                    report.inner["verifier_retuned"] = {k: getattr(vparams, k)
-                                                        for k in _VerifierTuner.EAGERNESS}
-                params = replace(vparams, verifier=verifier)
-                report.inner["real_verified"] = round(score_actions(
-                    run_decoder(val_real, classes, params, relabel))[0], 4)
-        if relabel is not None and val_real:
-            report.inner["real_decoder_labels"] = round(
-                score_actions(run_decoder(val_real, classes, params))[0], 4)
-            report.inner["relabelled_segments"] = relabel.calls
-        report.inner["evaluations"] = tuner.evaluations
-    report.seconds["tuning"] = time.perf_counter() - t2
-    report.params = params.to_json()
-    if progress:
-        progress("final pools")
-    t3 = time.perf_counter()
-    final = pools(set(subjects)).with_decoder(params)
-    report.seconds["final"] = time.perf_counter() - t3
-    info = {"n_frames": int(final.train.shape[0]), "inner": report.inner,
-            "options": _options_json(opt)}
-    return replace_info(final, info), report
+def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTraining,
+          report: TrainingReport, show: bool) -> DecoderParams:
+    """The decoder's settings tuned on the held-out streams, then the verifier where it wins
+    (the inner figures into ``report``); ``start`` without held-out streams."""
+    val = tuning_set(folds, opt)
+    if not val:
+        return start
+    grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)}
+    params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
+        val, classes, start, grid, show)
+    for name, v in (("real", folds.real), ("synthetic", folds.synthetic)):
+        if v:
+            res = run_decoder(v, classes, params)
+            sc = score_actions(res)
+            report.inner[name] = {"f1": round(sc.f1, 4), "precision": round(sc.precision, 4),
+                                  "recall": round(sc.recall, 4), "streams": len(v),
+                                  "actions": sum(len(s.segments) for s, _ in v),
+                                  "per_class": per_class_counts(res)}
+    if opt.verifier and folds.real and len(folds.groups) >= 2:
+        params = _with_verifier(val, classes, params, folds, opt, report, show)
+    return params
+
+
+def _with_verifier(val: Validation, classes: list[str], params: DecoderParams, folds: Folds,
+                   opt: StreamTraining, report: TrainingReport, show: bool) -> DecoderParams:
+    """The decoder with the verifier if its nested F1 beats the decoder's own on the real
+    held-out recordings, else as it was."""
+    vparams = params
+    if opt.verifier_tune:
+        eager = {k: GRID[k] for k in EAGERNESS if k not in dict(opt.held)}
+        vparams, report.inner["verifier_evaluations"] = retune_for_verifier(
+            val, classes, params, folds.groups, eager, show)
+    prog.stage("stream training: the verifier", show)
+    nested, rows = nested_verifier(val, classes, vparams, folds.groups)
+    verifier = fit_deployed_verifier(rows, nested, classes)
+    kept = verifier is not None and nested.score.f1 > report.inner["real"]["f1"] + 1e-9
+    report.inner.update(f1_verifier_nested=round(nested.score.f1, 4),
+                        verifier_precision=round(nested.score.precision, 4),
+                        verifier_recall=round(nested.score.recall, 4),
+                        verifier_threshold=nested.choice.threshold,
+                        verifier_features=nested.choice.features,
+                        verifier_by_features={k: round(x, 4)
+                                              for k, x in nested.by_features.items()},
+                        verifier_kept=kept)
+    if not kept:
+        return params
+    if vparams != params:
+        report.inner["verifier_retuned"] = {k: getattr(vparams, k) for k in EAGERNESS}
+    params = replace(vparams, verifier=verifier)
+    report.inner["real_verified"] = round(score_actions(
+        run_decoder(folds.real, classes, params)).f1, 4)
+    return params
 
 
 def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
@@ -674,17 +597,3 @@ def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
 def replace_info(m: StreamModel, info: dict[str, Any]) -> StreamModel:
     return StreamModel(m.features, m.joint_set, m.classes, m.projection, m.offset, m.train,
                        m.class_starts, m.decoder, m.search, dict(m.search_options), info)
-
-
-def _options_json(o: StreamTraining) -> dict[str, Any]:
-    return {"features": o.features.to_json(), "n_components": o.n_components,
-            "background_rows": o.background_rows, "class_rows": o.class_rows,
-            "compress": o.compress,
-            "search": o.search, "synthetic_per_subject": o.synthetic_per_subject,
-            "synthetic_pools": o.synthetic_pools, "tune_synthetic": o.tune_synthetic,
-            "tune_synthetic_max": o.tune_synthetic_max,
-            "lag_s": o.lag_s, "max_delay_s": o.max_delay_s, "class_bias": o.class_bias,
-            "boundary": o.boundary, "duration_model": o.duration_model,
-            "refractory": o.refractory, "min_confidence": o.min_confidence,
-            "relabel": o.relabel, "verifier": o.verifier, "verifier_tune": o.verifier_tune,
-            "n_folds": o.n_folds}

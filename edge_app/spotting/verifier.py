@@ -1,8 +1,9 @@
-"""A verifier of decoded segments (a lever of ``stream_training``, run by the decoder as
+"""A verifier of decoded segments (fitted by ``stream_training``, run by the decoder as
 ``DecoderParams.verifier``): a logistic model of whether a final segment is a whole true action
 (IoU ≥ 0.5 with one of its label), from what the decoder knew about it. Validated nested: fitted
 on the detections of the other subject groups and scored on each group's own recordings, with
-one threshold for all; the deployed one is fitted on every group's detections.
+one threshold for all (the feature set and threshold chosen by the tuner on that nested F1);
+the deployed one is fitted on every group's detections.
 
 Features of a segment of action c over frames j..i (costs d per frame and class,
 ``verifier_feature_names``): its confidence (relative margin of the mean costs), the mean of
@@ -15,8 +16,8 @@ costs directly (the reference). :data:`FEATURE_SETS` are the subsets training ch
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -29,7 +30,9 @@ from edge_app.recognition.stream_model import (
     verifier_feature_names,
 )
 from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.stream_eval import match
+from edge_app.spotting.tuner import tune
 
 N_FEATURES = len(VERIFIER_FEATURES)  # before the per-action indicators
 THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6)
@@ -99,8 +102,8 @@ def fit_logistic(xs: npt.NDArray[np.float64], ys: npt.NDArray[np.bool_], thresho
 def fit_verifier(rows: Sequence[Row], threshold: float, actions: Sequence[str],
                  cols: Sequence[int]) -> SegmentVerifier | None:
     """The deployed verifier: fitted on every stream's detections (rows as in
-    :func:`nested_f1`, features of :func:`verifier_feature_names` of ``actions``) in columns
-    ``cols``."""
+    :func:`nested_probabilities`, features of :func:`verifier_feature_names` of ``actions``)
+    in columns ``cols``."""
     xs = [x[:, cols] for _, _, x, _, _ in rows if x.shape[0]]
     ys = [y for _, _, x, y, _ in rows if x.shape[0]]
     if not xs:
@@ -110,23 +113,30 @@ def fit_verifier(rows: Sequence[Row], threshold: float, actions: Sequence[str],
                         [names[c] for c in cols])
 
 
-class NestedScore(NamedTuple):
-    """Pooled F1@0.5 (and its precision and recall) over the real streams at the threshold."""
+@dataclass(frozen=True)
+class VerifierChoice:
+    """What the verifier's validation chooses: a :data:`FEATURE_SETS` entry and the threshold."""
 
-    f1: float
+    features: str
     threshold: float
-    precision: float = 0.0
-    recall: float = 0.0
 
 
-def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> NestedScore:
-    """Pooled F1@0.5 over the real streams when each group's detections are kept only if the
-    logistic model fitted on the other groups' detections gives them a probability ≥ the
-    threshold (the best of :data:`THRESHOLDS`, chosen on these nested scores), and that
-    threshold. rows: per stream (group, real, features (n, F), hits (n,), true actions);
-    cols: the feature columns used (default all)."""
-    if cols is not None:
-        rows = [(g, real, x[:, list(cols)], y, n) for g, real, x, y, n in rows]
+@dataclass(frozen=True)
+class NestedVerifier:
+    """The chosen feature set and threshold, their nested PRF over the real streams, and the
+    nested F1 of each feature set at its best threshold."""
+
+    choice: VerifierChoice
+    score: PRF
+    by_features: dict[str, float]
+
+
+def nested_probabilities(rows: Sequence[Row], cols: Sequence[int]
+                         ) -> list[npt.NDArray[np.float64]]:
+    """Per stream, each detection's probability by the logistic model fitted on the other
+    groups' detections in columns ``cols`` (1 where there is nothing to fit). rows: per stream
+    (group, real, features (n, F), hits (n,), true actions)."""
+    rows = [(g, real, x[:, list(cols)], y, n) for g, real, x, y, n in rows]
     groups = sorted({g for g, *_ in rows})
     fitted: dict[str, SegmentVerifier | None] = {}
     probs: list[npt.NDArray[np.float64]] = []
@@ -140,18 +150,41 @@ def nested_f1(rows: Sequence[Row], cols: Sequence[int] | None = None) -> NestedS
         v = fitted[g]
         probs.append(np.ones(x.shape[0]) if v is None or x.shape[0] == 0
                      else np.array([v.probability(r) for r in x]))
-    best = NestedScore(0.0, THRESHOLDS[0])
-    for th in THRESHOLDS:
-        tp = n_det = n_gt = 0
-        for (_, real, _x, y, n), p in zip(rows, probs, strict=True):
-            if not real:
-                continue
-            keep = p >= th
+    return probs
+
+
+def nested_score(rows: Sequence[Row], probs: Sequence[npt.NDArray[np.float64]],
+                 threshold: float) -> PRF:
+    """Pooled PRF@0.5 over the real streams when a detection is kept only if its nested
+    probability is ≥ ``threshold``."""
+    tp = n_det = n_gt = 0
+    for (_, real, _x, y, n), p in zip(rows, probs, strict=True):
+        if real:
+            keep = p >= threshold
             tp += int(np.sum(y & keep))
             n_det += int(np.sum(keep))
             n_gt += n
-        pr, rc = tp / max(n_det, 1), tp / max(n_gt, 1)
-        f = 2 * pr * rc / (pr + rc) if pr + rc else 0.0
-        if f > best.f1:
-            best = NestedScore(f, th, pr, rc)
-    return best
+    return prf(tp, n_det, n_gt)
+
+
+def choose_verifier(rows: Sequence[Row], n_actions: int,
+                    sets: Sequence[str] = tuple(FEATURE_SETS),
+                    on_evaluation: Callable[[], None] | None = None) -> NestedVerifier:
+    """The feature set and threshold (of ``sets`` × :data:`THRESHOLDS`) with the best nested
+    F1 over the real streams, by the tuner (every point; ties go to the smaller set and the
+    lower threshold)."""
+    probs: dict[str, list[npt.NDArray[np.float64]]] = {}
+    scores: dict[VerifierChoice, PRF] = {}
+
+    def objective(c: VerifierChoice) -> float:
+        if c.features not in probs:
+            probs[c.features] = nested_probabilities(rows, columns(c.features, n_actions))
+        scores[c] = nested_score(rows, probs[c.features], c.threshold)
+        return scores[c].f1
+
+    best = tune(VerifierChoice(sets[0], THRESHOLDS[0]),
+                {"features": tuple(sets), "threshold": THRESHOLDS}, objective,
+                exhaustive=True, on_evaluation=on_evaluation)
+    by_features = {name: max(v.f1 for c, v in scores.items() if c.features == name)
+                   for name in sets}
+    return NestedVerifier(best.settings, scores[best.settings], by_features)
