@@ -158,7 +158,7 @@ def test_block_pca_hand_made() -> None:
 def test_mirroring_happens_inside_fit(kard: Imported) -> None:
     """A /mirror model fitted on segments equals the same model fitted on their descriptors
     and their mirror images' descriptors; the mirror images are required."""
-    segs = _kard_segments(kard, {"walk", "drink", "sit_down"})[:30]
+    segs = _kard_segments(kard, {"walk", "drink", "sit_down"})[::6]
     joints, labels = [j for *_, j in segs], [lab for _, lab, _ in segs]
     a = make_classifier("eigenjoints/mirror", "canonical15").fit(joints, labels, fps=30.0)
     b = make_classifier("eigenjoints/mirror", "canonical15")
@@ -191,7 +191,8 @@ def test_stream_training_shows_every_stage(kard: Imported,
                for i, (sub, lab, j) in enumerate(segs)]
     recs = []
     for sub in ("1", "2", "3"):
-        pieces = [Piece(j, ds.fps, lab) for s, lab, j in segs if s == sub][:6]
+        pieces = [Piece(j, ds.fps, lab) for want in ("walk", "drink", "sit_down")
+                  for s, lab, j in [x for x in segs if x[:2] == (sub, want)][:2]]
         cs = chain(pieces, [], "canonical15", np.random.default_rng(int(sub)),
                    ChainOptions(n_actions=len(pieces), fps=ds.fps, joins=("still",)))
         recs.append(from_joints(sub, cs.joints, ds.fps, cs.segments, name=f"rec{sub}"))

@@ -323,6 +323,22 @@ def cue_objects(samples: Sequence[Sample], cue: str, seed: int = 0) -> list[str 
     return out
 
 
+def _predict(model: Any, test: Sequence[Sample], descs: Sequence[npt.NDArray[np.float32]],
+             object_cue: str, seed: int, progress: Progress | None) -> list[str]:
+    """The predicted labels of the test samples, told the objects of ``object_cue``."""
+    objects = cue_objects(test, object_cue, seed=seed)
+    if progress:
+        progress(len(test), 0)
+    parts = []
+    for k in range(0, len(test), 32):  # rows are independent: chunks for progress
+        parts.append(model.scores_from_descriptors(
+            descs[k:k + 32], None if objects is None else objects[k:k + 32]))
+        if progress:
+            progress(0, len(descs[k:k + 32]))
+    scores = np.concatenate(parts)
+    return [str(x) for x in model.classes_[np.argmin(scores, axis=1)]]
+
+
 def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
                  make_model: Callable[[], Any] | None, classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
@@ -372,18 +388,8 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
             warnings.warn(f"test labels {unseen} have no training sample in this split; "
                           "their samples count as misclassified", stacklevel=2)
         if test:
-            objects = cue_objects([samples[i] for i in test], object_cue, seed=len(pred))
-            if progress:
-                progress(len(test), 0)
-            parts = []
-            for k in range(0, len(test), 32):  # rows are independent: chunks for progress
-                chunk = test[k:k + 32]
-                parts.append(model.scores_from_descriptors(
-                    [descs[i] for i in chunk], None if objects is None else objects[k:k + 32]))
-                if progress:
-                    progress(0, len(chunk))
-            scores = np.concatenate(parts)
-            pred.extend(str(x) for x in model.classes_[np.argmin(scores, axis=1)])
+            pred.extend(_predict(model, [samples[i] for i in test], [descs[i] for i in test],
+                                 object_cue, len(pred), progress))
             true.extend(samples[i].label for i in test)
             ids.extend(samples[i].id for i in test)
         n_train += len(train)

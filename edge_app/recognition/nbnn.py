@@ -122,10 +122,8 @@ class NBNNClassifier:
                         mirrored: Sequence[FloatArray] | None = None,
                         proposal_scorer: ProposalScorer | None = None,
                         stream_model: StreamModel | None = None) -> NBNNClassifier:
-        """Fit from precomputed ``describe()`` outputs (descriptors do not depend on the split,
-        so evaluations compute them once per variant); ``mirrored``: those of the segments'
-        mirror images (``geometry.mirror``), in the same order, which a ``mirror`` model needs
-        and also trains on; the rest as :meth:`fit`."""
+        """:meth:`fit` from precomputed ``describe()`` outputs (once per variant, not per
+        split); ``mirrored``: those of the mirror images, which a ``mirror`` model trains on."""
         cfg = self._validate()
         if len(descs) != len(labels) or not descs:
             raise UsageError(f"{len(descs)} descriptor sets for {len(labels)} labels")
