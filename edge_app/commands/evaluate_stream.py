@@ -142,7 +142,7 @@ def _decoding(args: argparse.Namespace, streams: dict[str, LabelledStream],
         CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
     model, report = train_stream_model(tr, [streams[r] for r in train_recs], joint_set,
                                        training, cache=cache,
-                                       progress=lambda m: bar.set_postfix_str(m))
+                                       progress=not args.no_progress)
     opts.update({"wait_s": lag, "synthetic_per_subject": training.synthetic_per_subject})
     opts.setdefault("decoder_by_fold", []).append(report.params)
     opts.setdefault("inner_by_fold", []).append(report.inner)

@@ -82,8 +82,8 @@ class DecodingSpotter:
 # a model of segments only (no continuous recordings): its pools and tuning set capped as the
 # shipped build's (random subsets of 3000 frames per class, 60 synthetic streams to tune on),
 # which keeps its training in minutes (benchmarks/segments_only_streams.py)
-SEGMENTS_ONLY: dict[str, Any] = {"class_rows": 3000, "background_rows": 3000,
-                                 "compress": "random", "tune_synthetic_max": 60}
+SEGMENTS_ONLY: dict[str, Any] = {"pools": {"class_rows": 3000, "background_rows": 3000,
+                                           "compress": "random"}, "tune_synthetic": 60}
 
 
 def train_decoding(samples: Sequence[Sample], recordings: Sequence[Recording], joint_set: str,
@@ -102,6 +102,7 @@ def train_decoding(samples: Sequence[Sample], recordings: Sequence[Recording], j
 
     from edge_app.spotting.stream_training import (
         CHOSEN,
+        PoolOptions,
         StreamTraining,
         deployed_f1,
         from_recording,
@@ -115,16 +116,21 @@ def train_decoding(samples: Sequence[Sample], recordings: Sequence[Recording], j
                             f"{sorted(subjects)}: add recordings or train on segments only")
     given = {**({} if recordings else SEGMENTS_ONLY), **(settings or {})}
     known = {f.name for f in fields(StreamTraining)}
-    unknown = sorted(set(given) - known)
+    pool_known = {f.name for f in fields(PoolOptions)}
+    unknown = sorted(set(given) - known) + sorted(
+        f"pools.{k}" for k in dict(given.get("pools", {})) if k not in pool_known)
     if unknown:
         raise SpottingError(f"decoding spotter settings {unknown} unknown; allowed: "
-                            f"{', '.join(sorted(known))}")
-    options = replace(CHOSEN, **given)
+                            f"{', '.join(sorted(known))} (pools: {', '.join(sorted(pool_known))})")
+    pools = replace(CHOSEN.pools, **dict(given.get("pools", {})))
+    options = replace(CHOSEN, **{**given, "pools": pools})
     streams = [from_recording(r, joint_set, name=f"recording of {r.subject}")
                for r in recordings]
+    if progress is not None:
+        progress("stream training")
     model, report = train_stream_model(samples, streams, joint_set, options,
                                        isolated=isolated, distractors=distractors,
-                                       progress=progress)
+                                       progress=progress is not None)
     f1 = deployed_f1(report) if streams else float(report.inner["synthetic"]["f1"])
     return model, {"trained_on": "recordings" if streams else "synthetic streams",
                    "n_recordings": len(streams), "settings": given,

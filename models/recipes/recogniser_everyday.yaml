@@ -39,5 +39,5 @@ spotter:
   # on top of the validated settings (stream_training.CHOSEN): pools capped to random subsets
   # of 3000 frames per class (~45k rows, a search under 1 ms on one core) and the decoder
   # tuned on the real recordings plus 60 of the synthetic streams
-  settings: {class_rows: 3000, background_rows: 3000, compress: random,
-             tune_synthetic_max: 60}
+  settings: {pools: {class_rows: 3000, background_rows: 3000, compress: random},
+             tune_synthetic: 60}
