@@ -15,13 +15,14 @@ from drivers.errors import (
     UnknownBackend,
     UnrecordableFrame,
 )
-from drivers.registry import create_source, register, schemes
+from drivers.registry import Capabilities, capabilities, create_source, register, schemes
 from drivers.source import BaseSource, FrameSource
 from drivers.types import Frame, Intrinsics, Skeleton
 
 __all__ = [
     "BackendUnavailable",
     "BaseSource",
+    "Capabilities",
     "CaptureFormatError",
     "DeviceDisconnected",
     "DeviceNotFound",
@@ -38,6 +39,7 @@ __all__ = [
     "TruncatedCaptureWarning",
     "UnknownBackend",
     "UnrecordableFrame",
+    "capabilities",
     "create_source",
     "register",
     "schemes",

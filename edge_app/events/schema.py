@@ -2,8 +2,9 @@
 
 One JSON object per event. Fields (None where not applicable):
 
-- ``schema``: ``"edge-app.event/1"``; ``id``: unique string (``<run id>-<counter>``), so a consumer
-  can drop the duplicates that QoS 1 may deliver;
+- ``schema``: ``"edge-app.event/1"``; ``id``: unique string (``<run>-<pid>-<n>``), so a consumer
+  can drop the duplicates that QoS 1 may deliver; the runtime numbers a run's events ``n`` = 1, 2,
+  3… in the order it emits them (:meth:`Event.for_run`), so a gap means a lost event;
 - ``type``: one of :data:`EVENT_TYPES`;
 - ``t_wall``: ISO 8601 UTC wall time of emission; ``t_mono_ns``: host monotonic time of emission;
 - ``t_start_ns`` / ``t_end_ns``: stream (device) time span the event covers;
@@ -65,6 +66,10 @@ class Event:
         now = dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
         return cls(type=type, id=f"{cls._run}-{os.getpid()}-{next(cls._counter)}", t_wall=now,
                    t_mono_ns=time.monotonic_ns(), **fields)
+
+    def for_run(self, id: str, source: str, device_id: str) -> Event:
+        """This event as the runtime emits it: the run's id, source and device."""
+        return dataclasses.replace(self, id=id, source=source, device_id=device_id)
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

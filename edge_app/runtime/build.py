@@ -9,11 +9,12 @@ from pathlib import Path
 from typing import Any
 
 from calibration.schema import Calibration
-from drivers import create_source
+from drivers import capabilities, create_source
 from drivers.errors import DriverError
 from drivers.source import FrameSource
 from drivers.types import Frame
 from edge_app.config import Config, ConfigError, old_thread_keys, thread_budget
+from edge_app.contact import HeldObjects
 from edge_app.data import sample_capture
 from edge_app.errors import EdgeAppError
 from edge_app.events.jsonl import ConsoleSink, JsonlSink
@@ -49,6 +50,9 @@ class Overrides:
     max_frames: int | None = None
     model: str | None = None
     console: bool | None = None
+    # a file-backed source played like a live camera (latest-wins queue, detection on its own
+    # thread): what benchmarks/runtime.py measures of a camera with --realtime
+    as_live: bool = False
 
 
 @dataclass
@@ -85,44 +89,45 @@ def model_version(name: str) -> str:
         return name
 
 
-def _is_oni(uri: str) -> bool:
-    """An OpenNI2 recording (``openni2:FILE.oni[?...]``): played like a replay, not supervised."""
-    return uri.startswith("openni2:") and uri.partition("?")[0].lower().endswith(".oni")
-
-
 def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0,
             depth_registered: str = "auto") -> FrameSource:
-    options: dict[str, object] = {}
-    if uri.startswith("replay:"):
-        options = {"realtime": realtime, "loop": loop, "speed": speed}
-    elif uri.startswith("dataset:"):
-        options = {"realtime": realtime}
-    elif _is_oni(uri):
-        options = {"realtime": realtime, "depth_registered": depth_registered}
-    else:  # a live camera: survive stalls and unplugs (drivers/supervisor.py)
-        from drivers.supervised import SupervisedSource
+    """The source of ``uri`` with the options its backend declares it takes; a live camera is
+    supervised (it survives stalls and unplugs: drivers/supervisor.py)."""
+    caps = capabilities(uri)
+    given: dict[str, object] = {"realtime": realtime, "loop": loop, "speed": speed,
+                                "depth_registered": depth_registered}
+    options = {k: v for k, v in given.items() if k in caps.options}
+    if caps.file_backed:
+        return create_source(uri, **options)
+    from drivers.supervised import SupervisedSource
 
-        def report(h: Any) -> None:
-            log.warning("sensor %s: %s%s", h.serial or uri, h.state,
-                        f" ({h.error})" if h.error else "")
+    def report(h: Any) -> None:
+        log.warning("sensor %s: %s%s", h.serial or uri, h.state,
+                    f" ({h.error})" if h.error else "")
 
-        opts = ({"depth_registered": depth_registered} if uri.startswith("openni2:") else {})
-        return SupervisedSource(uri, on_health=report, options=opts)
-    return create_source(uri, **options)
+    return SupervisedSource(uri, on_health=report, options=options)
 
 
 def _optional_stages(cfg: Config, notes: list[str], calibration: Calibration | None = None,
-                     lossless: bool = False) -> list[Stage]:
+                     lockstep: bool = False) -> list[Stage]:
     """Tracking, detection, contact (edge_app.pose, .detection, .contact) are built here, so a
     model that fails is reported before any frame: 'on' refuses to start, 'auto' leaves the stage
-    out with a health note. Contact uses the detections and the calibration zones."""
+    out with a health note. Contact uses the detections and the calibration zones; detection and
+    contact share one held-object service. ``lockstep``: detection on the frames of a
+    file-backed source, in the loop."""
+    from edge_app.contact import ContactDetector, HeldObjects
+
+    c = cfg.contact
+    held = (HeldObjects(ContactDetector(enter_m=c.distance_m, exit_m=c.distance_m * 1.5,
+                                        min_duration_s=c.min_duration_s))
+            if c.enabled != "off" else None)
     stages: list[Stage] = []
     for name, toggle in (("tracking", cfg.tracking.enabled), ("detection", cfg.detection.enabled),
-                         ("contact", cfg.contact.enabled)):
+                         ("contact", c.enabled)):
         if toggle == "off":
             continue
         try:
-            stages.append(_make_stage(name, cfg, calibration, lossless))
+            stages.append(_make_stage(name, cfg, calibration, lockstep, held))
             continue
         except EdgeAppError as exc:
             note = f"{name}: not available ({exc})"
@@ -134,8 +139,9 @@ def _optional_stages(cfg: Config, notes: list[str], calibration: Calibration | N
 
 
 def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
-                lossless: bool = False) -> Stage:
-    from edge_app.runtime.perception import ContactStage, DetectionStage, TrackingStage
+                lockstep: bool = False, held: HeldObjects | None = None) -> Stage:
+    from edge_app.runtime.detection import DetectionStage
+    from edge_app.runtime.perception import ContactStage, TrackingStage
 
     if name == "tracking":
         from edge_app.pose import PoseEstimator2D, SkeletonTracker, StillOptions
@@ -156,21 +162,19 @@ def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
                              if d.regions == "hands" else d.min_score,
                              threads=thread_budget(cfg.threads).detector).load()
         return DetectionStage(det, model_version(model), d.rate_hz, regions=d.regions,
-                              synchronous=lossless,
+                              lockstep=lockstep, held=held,
                               full_min_score=d.min_score, hand_min_score=d.hand_min_score,
                               crop_detector=det.at_size(d.hand_input_px),
                               idle_rate_hz=d.idle_rate_hz, near_m=d.near_m)
-    if name == "contact":
-        from edge_app.contact import ContactDetector, zone_observations
+    if name == "contact" and held is not None:
+        from edge_app.contact import zone_observations
 
-        c = cfg.contact
         zones = zone_observations(calibration) if calibration is not None else []
         tags = ({t.marker_id: (t.name, t.size_m) for t in calibration.tagged_objects}
                 if calibration is not None else {})
-        return ContactStage(ContactDetector(enter_m=c.distance_m, exit_m=c.distance_m * 1.5,
-                                            min_duration_s=c.min_duration_s), zones, tags,
+        return ContactStage(held.contact, zones, tags,
                             calibration.aruco_dictionary if calibration is not None
-                            else "DICT_4X4_50")
+                            else "DICT_4X4_50", held=held)
     raise AssertionError(f"no stage {name!r}")
 
 
@@ -183,11 +187,12 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     notes.extend(f"config: {k} (older key, still read)" for k in old_thread_keys(cfg))
     cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
     zones = cal.zones if cal is not None else ()
-    # replay as fast as possible: lose nothing, and run detection in step with the stream
-    # (in real time it runs beside the loop at rate_hz on the frames it can take)
-    lossless = not realtime and (uri.startswith("replay:") or uri.startswith("dataset:")
-                                 or _is_oni(uri))
-    stages = _optional_stages(cfg, notes, cal, lossless)
+    # a file-backed source, at any pace: lose no frame and run detection in step with its
+    # frames, so a replay gives the same events every time (a camera's frames are taken as they
+    # come, detection beside the loop at rate_hz on the frames it can take)
+    caps = capabilities(uri)
+    lossless = caps.lossless and not ov.as_live
+    stages = _optional_stages(cfg, notes, cal, lockstep=caps.file_backed and not ov.as_live)
     model_name = ov.model or cfg.models.recogniser
     model = load_model(model_name)
     check_loadable(replace(cfg, models=replace(cfg.models, recogniser=model_name)), model)

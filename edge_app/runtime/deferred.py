@@ -2,7 +2,10 @@
 monitor) on a thread of their own, so that a slow window search never makes tracking miss a
 camera frame. Frames reach it in order and none is skipped (its inbox blocks when full: the
 processing thread then waits, and the capture queue drops, as it would without this thread).
-Events go back to the processing thread, which alone talks to the sinks."""
+Each frame's events (those of the processing thread's stages, then its own) go back to the
+processing thread together, in frame order, which alone talks to the sinks: a run's events come
+out in the same order whatever the two threads' timing. A stage that raises anything but an
+:class:`EdgeAppError` (a bug) ends the thread; the loop then ends the run with exit 1."""
 
 from __future__ import annotations
 
@@ -23,8 +26,8 @@ log = logging.getLogger(__name__)
 
 @dataclasses.dataclass
 class Done:
-    """One frame's results: the events its deferred stages added, (stage, ms) timings and
-    (stage, error) for stage errors to count."""
+    """One frame's results: all its events (the processing thread's stages', then the
+    deferred ones'), (stage, ms) timings and (stage, error) for stage errors to count."""
 
     seq: int
     capture_ns: int  # host monotonic time the frame was captured
@@ -43,7 +46,7 @@ class DeferredStages(threading.Thread):
                  wake: Callable[[], None] | None = None) -> None:
         super().__init__(name="recognition", daemon=True)
         self.stages = list(stages)
-        self.inbox: queue.Queue[tuple[FrameContext, int] | None] = queue.Queue(maxsize)
+        self.inbox: queue.Queue[FrameContext | None] = queue.Queue(maxsize)
         self._done: collections.deque[Done] = collections.deque()
         self._wake = wake or (lambda: None)
         self.stop_event = threading.Event()  # set: give up the backlog (a thread that hangs)
@@ -56,36 +59,26 @@ class DeferredStages(threading.Thread):
         hold megabytes per frame), the skeletons, objects and events so far."""
         frame = dataclasses.replace(ctx.frame, color_bgr=None, depth_mm=None,
                                     skeletons=ctx.skeletons)
-        return FrameContext(frame=frame, capture_ns=ctx.capture_ns, skeletons=ctx.skeletons,
-                            objects=ctx.objects,
-                            events=list(ctx.events))
+        return dataclasses.replace(ctx, frame=frame)
 
-    def submit(self, ctx: FrameContext, stop: threading.Event | None = None) -> None:
-        """Queue one frame (waits while the inbox is full). A thread that died re-raises its
-        error here, as the stage would have raised in the loop."""
-        item = (self.slim(ctx), len(ctx.events))
-        while True:
-            self._check()
+    def submit(self, ctx: FrameContext, stop: threading.Event | None = None) -> bool:
+        """Queue one frame (waits while the inbox is full); False when the thread is no longer
+        running (``error`` says why) or ``stop`` was set while waiting."""
+        item = self.slim(ctx)
+        while self.error is None and self.is_alive():
             try:
                 self.inbox.put(item, timeout=0.25)
-                break
+                self.backlog_max = max(self.backlog_max, self.inbox.qsize())
+                return True
             except queue.Full:
                 if stop is not None and stop.is_set():
-                    return
-        self.backlog_max = max(self.backlog_max, self.inbox.qsize())
-
-    def _check(self) -> None:
-        if self.error is not None:
-            raise self.error
-        if not self.is_alive():
-            raise RuntimeError("the recognition thread is not running")
+                    return False
+        return False
 
     def results(self) -> list[Done]:
         out = []
         while self._done:
             out.append(self._done.popleft())
-        if self.error is not None and not out:
-            raise self.error
         return out
 
     def run(self) -> None:
@@ -94,23 +87,23 @@ class DeferredStages(threading.Thread):
                 item = self.inbox.get()
                 if item is None:
                     break
-                self._done.append(self._process(*item))
+                self._done.append(self._process(item))
                 self._wake()
-        except BaseException as exc:  # not a per-frame stage error: the loop re-raises it
+        except BaseException as exc:  # not a per-frame stage error: the loop ends the run
             self.error = exc
-            log.error("recognition thread failed: %r", exc)
+            log.exception("recognition thread failed")
             self._wake()
 
-    def _process(self, ctx: FrameContext, n_before: int) -> Done:
+    def _process(self, ctx: FrameContext) -> Done:
         timings, errors = [], []
         for stage in self.stages:
             t = time.perf_counter()
             try:
-                stage.process(ctx)
+                ctx = ctx.added(stage.process(ctx))
             except EdgeAppError as exc:
                 errors.append((stage.name, exc))
             timings.append((stage.name, (time.perf_counter() - t) * 1e3))
-        return Done(ctx.frame.seq, ctx.capture_ns, ctx.events[n_before:], timings, errors)
+        return Done(ctx.frame.seq, ctx.capture_ns, list(ctx.events), timings, errors)
 
     def close(self, timeout_s: float | None) -> bool:
         """Process the backlog, then stop; False when it did not finish within ``timeout_s``

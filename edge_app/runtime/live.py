@@ -21,7 +21,7 @@ from drivers.joints import CANONICAL, JOINT_SETS, adapt
 from edge_app.config import LiveConfig
 from edge_app.errors import EdgeAppError
 from edge_app.events.schema import Event
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import NOTHING, Added, FrameContext
 
 log = logging.getLogger(__name__)
 FRAME_ID = "camera"
@@ -80,9 +80,9 @@ class LiveView:
         self._publish_zones()
 
     # -- stage --------------------------------------------------------------------------------
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         if self.server is None:
-            return
+            return NOTHING
         from foxglove.messages import SceneUpdate
 
         t = ctx.frame.t_ns
@@ -94,6 +94,7 @@ class LiveView:
         if "color" in self._ch and ctx.frame.color_bgr is not None:
             self._log_image(ctx)
         self.published += 1
+        return NOTHING
 
     def _skeleton_entity(self, track: int, joint_set: str, joints: np.ndarray, t_ns: int) -> Any:
         from foxglove.messages import (

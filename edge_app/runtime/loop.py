@@ -3,18 +3,26 @@ live and paced sources, so capture is never blocked; lossless back-pressure for 
 replay); the calling thread processes frames through the stages in order, sends events to every
 sink, emits heartbeats and pings the systemd watchdog (so a stuck loop is restarted). Stages
 marked ``deferred`` (recognition, the monitor) run in order on their own thread
-(:mod:`edge_app.runtime.deferred`); their events come back to the calling thread."""
+(:mod:`edge_app.runtime.deferred`); each frame's events reach the sinks together, in frame order.
+
+The loop stamps every event with the run's id (``RUN-PID-N``, N = 1, 2, 3… in emission order),
+source and device. An exception of any other type than :class:`EdgeAppError` in a stage or a
+thread of the loop (capture, recognition, a stage's worker that gave up its restarts) is counted
+in ``thread_errors``, named in the health notes, and ends the run with exit status 1."""
 
 from __future__ import annotations
 
 import bisect
 import collections
 import contextlib
+import itertools
 import json
 import logging
+import os
 import signal
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
@@ -26,6 +34,7 @@ from edge_app.errors import EdgeAppError
 from edge_app.events.schema import Event, Sink
 from edge_app.notify import Notifier
 from edge_app.runtime.deferred import DeferredStages, Done
+from edge_app.runtime.errors import WorkerFailed
 from edge_app.runtime.queue import LatestQueue
 from edge_app.runtime.stages import FrameContext, Stage
 from edge_app.runtime.stats import RunStats, Series, rounded
@@ -70,7 +79,7 @@ class _Capture(threading.Thread):
                 self.queue.put((frame, time.monotonic_ns()), block=self.lossless,
                                stop=self.stop_event)
                 self.frames += 1
-        except Exception as exc:  # the source died: reported as health, the loop winds down
+        except BaseException as exc:  # the source died: reported as health, the loop winds down
             self.error = exc
             log.error("source %s failed: %s", getattr(self.source, "uri", "?"), exc)
         finally:
@@ -114,6 +123,11 @@ class Runtime:
         self.stop_event = threading.Event()
         self.sink_errors: collections.Counter[str] = collections.Counter()
         self.stage_errors: collections.Counter[str] = collections.Counter()
+        # exceptions that ended a thread or a stage of the loop (not a bad frame), by name
+        self.thread_errors: collections.Counter[str] = collections.Counter()
+        self.failed = False  # one of them ends the run with exit 1
+        self._run_id = f"{uuid.uuid4().hex[:8]}-{os.getpid()}"
+        self._event_n = itertools.count(1)
         self._captured: collections.deque[tuple[int, int]] = collections.deque(maxlen=4096)
         self._last_seq: int | None = None
         self._last_frame: Frame | None = None
@@ -124,6 +138,10 @@ class Runtime:
 
     # -- events -------------------------------------------------------------------------------
     def _emit(self, ev: Event) -> None:
+        f = self._last_frame
+        ev = ev.for_run(f"{self._run_id}-{next(self._event_n)}",
+                        f.source_kind if f is not None else self.source.kind,
+                        f.device_id if f is not None else "")
         self.stats.events[ev.type] += 1
         if ev.type == "action" and ev.t_end_ns is not None:
             cap = self._capture_time(ev.t_end_ns)
@@ -152,12 +170,10 @@ class Runtime:
             "seq_gaps": self.stats.seq_gaps, "stages": {s.name: s.info() for s in self.stages},
             "sinks": [s.health() for s in self.sinks], "sink_errors": dict(self.sink_errors),
             "recognition_backlog": self.deferred.inbox.qsize() if self.deferred else 0,
-            "stage_errors": dict(self.stage_errors),
+            "stage_errors": dict(self.stage_errors), "thread_errors": dict(self.thread_errors),
             "notes": self.health_notes,
         }
-        f = self._last_frame
-        return Event.new("heartbeat", source=f.source_kind if f else "live",
-                         device_id=f.device_id if f else "", data=data)
+        return Event.new("heartbeat", data=data)  # source and device: stamped by _emit
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self, *, final: bool = False) -> int:
@@ -212,7 +228,7 @@ class Runtime:
         last_frame = time.monotonic()
         status = 0
         try:
-            while not self.stop_event.is_set():
+            while not self.stop_event.is_set() and not self.failed:
                 self.notifier.watchdog()
                 item = queue.get(timeout=0.25)
                 if item is None and queue.closed and len(queue) == 0:
@@ -247,18 +263,33 @@ class Runtime:
         for stage in self.inline:  # the deferred ones get the frame from submit() below
             t, c = time.perf_counter(), time.thread_time()
             try:
-                stage.process(ctx)
+                ctx = ctx.added(stage.process(ctx))
+            except WorkerFailed as exc:
+                self._fail(stage.name, exc)
             except EdgeAppError as exc:  # a bad frame for one stage: counted, reported, go on
                 self._stage_error(stage.name, frame.seq, exc)
+            except Exception as exc:  # a bug: the run ends with exit 1
+                log.exception("stage %s failed on frame %d", stage.name, frame.seq)
+                self._fail(stage.name, exc)
             self.stage_cpu_ms[stage.name].add((time.thread_time() - c) * 1e3)
             self.stats.stage(stage.name, (time.perf_counter() - t) * 1e3)
         self.stats.frame(frame.t_ns, len(ctx.skeletons))
-        self._emit_all(ctx.events, capture_ns)
-        if self.deferred is not None:
-            self.deferred.submit(ctx, self.stop_event)
+        if self.deferred is None:
+            self._emit_all(ctx.events, capture_ns)
+        elif not self.deferred.submit(ctx, self.stop_event) and not self.stop_event.is_set():
+            self._fail("recognition", self.deferred.error)
         self.stats.loop_ms.add((time.perf_counter() - t_loop) * 1e3)
         if not self.notifier.ready_sent:
             self.notifier.ready(f"processing {getattr(self.source, 'uri', '')}")
+
+    def _fail(self, name: str, exc: BaseException | None) -> None:
+        """A stage or thread of the loop ended for good: counted, named, the run ends (exit 1)."""
+        self.thread_errors[name] += 1
+        if not self.failed:
+            why = f"{type(exc).__name__}: {exc}" if exc is not None else "stopped"
+            log.error("%s failed (%s): the run ends with exit 1", name, why)
+            self.health_notes.append(f"{name} failed: {why}")
+        self.failed = True
 
     def _stage_error(self, name: str, seq: int, exc: EdgeAppError) -> None:
         self.stage_errors[name] += 1
@@ -266,7 +297,7 @@ class Runtime:
             log.error("stage %s failed on frame %d: %s", name, seq, exc)
             self.health_notes.append(f"{name}: {exc}")
 
-    def _emit_all(self, events: list[Event], capture_ns: int) -> None:
+    def _emit_all(self, events: Sequence[Event], capture_ns: int) -> None:
         now = time.monotonic_ns()
         for ev in events:
             self.stats.loop_latency_s.add((now - capture_ns) / 1e9)
@@ -278,6 +309,8 @@ class Runtime:
             return
         for done in self.deferred.results():
             self._apply(done)
+        if self.deferred.error is not None and not self.failed:
+            self._fail("recognition", self.deferred.error)
 
     def _apply(self, done: Done) -> None:
         for name, ms in done.timings_ms:
@@ -303,24 +336,22 @@ class Runtime:
         if self.deferred is not None:  # the backlog becomes events before the sinks close
             # a lossless replay that reached its end owes every frame its result; a stop
             # request (SIGTERM: systemd waits TimeoutStopSec) gets drain_timeout_s
-            ended = self.lossless and not self.stop_event.is_set()
+            ended = self.lossless and not self.stop_event.is_set() and not self.failed
             finished = self.deferred.close(None if ended else self.drain_timeout_s)
-            if self.deferred.error is not None:  # (logged when it happened): exit 1, so that
-                status = 1                         # systemd restarts the service
-                self.health_notes.append(f"recognition: {self.deferred.error!r}")
-            elif not finished:
+            if not finished and self.deferred.error is None:
                 log.error("recognition thread did not finish its backlog within %.1f s",
                           self.drain_timeout_s)
                 status = 1
-            with contextlib.suppress(BaseException):  # a crash was raised and logged already
-                self._drain()
-        for stage in self.stages:  # pending detections become events before sinks close
-            for ev in stage.finish(None):
-                self._emit(ev)
+            self._drain()
+        self._finish_stages()
         sensor = "stopped"
         if cap is not None and cap.error is not None:  # exit 1 so systemd restarts us
             sensor = f"failed: {cap.error}"
             self.health_notes.append(f"source: {cap.error}")
+            self.thread_errors["capture"] += 1
+            status = 1
+        if self.failed:  # exit 1 so systemd restarts us
+            sensor = f"failed: {', '.join(self.thread_errors)}"
             status = 1
         self._emit(self.heartbeat(sensor))
         for sink in self.sinks:
@@ -334,6 +365,18 @@ class Runtime:
         self.notifier.close()
         return status
 
+    def _finish_stages(self) -> None:
+        """Every stage's pending results become events (in stage order) before sinks close."""
+        for stage in self.stages:
+            try:
+                events = stage.finish(None)
+            except Exception as exc:  # one stage's bug must not lose the others' events
+                log.exception("stage %s failed to finish", stage.name)
+                self._fail(stage.name, exc)
+                continue
+            for ev in events:
+                self._emit(ev)
+
     def stage_cpu(self) -> dict[str, dict[str, float | None]]:
         """Per inline stage: mean and p95 CPU ms of the processing thread per frame."""
         return {k: {"mean_ms": rounded(v.mean()), "p95_ms": rounded(v.quantile(0.95))}
@@ -343,6 +386,8 @@ class Runtime:
         summary = self.stats.summary()
         summary["stage_cpu"] = self.stage_cpu()
         summary["health_notes"] = self.health_notes
+        summary["stage_errors"] = dict(self.stage_errors)
+        summary["thread_errors"] = dict(self.thread_errors)
         summary["stage_info"] = {s.name: s.info() for s in self.stages}
         # how far the recognition thread fell behind at worst (frames; 64 = the processing
         # thread had to wait for it)

@@ -1,5 +1,6 @@
-"""Processing stages. Each stage sees the frame context in order and may add skeletons,
-detections or events to it; the loop times every stage."""
+"""Processing stages. Each stage reads the frame context it is given (frozen) and returns what it
+adds (:class:`Added`: skeletons, objects, events); the loop makes the next stage's context from
+it and times every stage. No stage edits what another made."""
 
 from __future__ import annotations
 
@@ -14,31 +15,53 @@ from edge_app.spotting import ContactSpotter, SpottedAction, Spotter
 from edge_app.spotting.arbitration import Arbiter
 
 
-@dataclass
+@dataclass(frozen=True)
+class Added:
+    """What one stage adds to a frame: ``skeletons`` (a tracker; None: unchanged), ``objects``
+    (the detector's latest result; None: unchanged), ``events`` (in order)."""
+
+    events: tuple[Event, ...] = ()
+    skeletons: tuple[Skeleton, ...] | None = None
+    objects: tuple[Detection2D, ...] | None = None
+
+
+NOTHING = Added()
+
+
+@dataclass(frozen=True)
 class FrameContext:
     """What flows between stages for one frame. ``capture_ns``: host monotonic time the capture
-    thread received the frame (latency is measured from it)."""
+    thread received the frame (latency is measured from it). ``events``: those the stages
+    before this one added for this frame."""
 
     frame: Frame
     capture_ns: int
     skeletons: tuple[Skeleton, ...] = ()
-    objects: tuple[Detection2D, ...] = ()  # the detection stage's latest result
-    events: list[Event] = field(default_factory=list)
+    objects: tuple[Detection2D, ...] = ()
+    events: tuple[Event, ...] = field(default=())
 
     def event(self, type: str, **fields: Any) -> Event:
-        ev = Event.new(type, source=self.frame.source_kind, device_id=self.frame.device_id,
-                       **fields)
-        self.events.append(ev)
-        return ev
+        """A new event of this frame (the stage returns it in its :class:`Added`)."""
+        return Event.new(type, source=self.frame.source_kind, device_id=self.frame.device_id,
+                         **fields)
+
+    def added(self, out: Added) -> FrameContext:
+        """The context the next stage sees: this one with ``out`` added."""
+        if out is NOTHING:
+            return self
+        return replace(self, skeletons=self.skeletons if out.skeletons is None else out.skeletons,
+                       objects=self.objects if out.objects is None else out.objects,
+                       events=self.events + out.events)
 
 
 class Stage(Protocol):
-    """One step of the loop. ``process`` runs per frame; ``finish`` once at the end (or on
-    SIGTERM) so pending results become events; ``info`` goes into heartbeats (model versions)."""
+    """One step of the loop. ``process`` runs per frame and returns what the stage adds;
+    ``finish`` once at the end (or on SIGTERM) so pending results become events; ``info`` goes
+    into heartbeats (model versions, counters)."""
 
     name: str
 
-    def process(self, ctx: FrameContext) -> None: ...
+    def process(self, ctx: FrameContext) -> Added: ...
 
     def finish(self, ctx: FrameContext | None) -> list[Event]: ...
 
@@ -60,6 +83,7 @@ class SegmentationStage:
         self.model_name = model_name
         self.contact_segmenter = contact_segmenter  # object actions from contact onsets
         self.arbiter = arbiter or Arbiter({})
+        self._track: int | None = None  # the person of the latest frame (for finish())
 
     def _event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None,
                obj: str | None = None, by_contact: bool = False) -> Event:
@@ -71,25 +95,23 @@ class SegmentationStage:
                                             else "window"})
         if obj is not None:
             fields["object"] = obj
-        if ctx is not None:
-            return ctx.event("action", **fields)
-        return Event.new("action", **fields)
+        return ctx.event("action", **fields) if ctx is not None else Event.new("action", **fields)
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         frame = ctx.frame
         if ctx.skeletons is not frame.skeletons:  # a tracker stage supplied them
             frame = replace(frame, skeletons=ctx.skeletons)
-        track = ctx.skeletons[0].track_id if ctx.skeletons else None
+        track = ctx.skeletons[0].track_id if ctx.skeletons else self._track
+        self._track = track
+        out: list[Event] = []
         cs = self.contact_segmenter
         if cs is not None:
-            for ev in list(ctx.events):
+            for ev in ctx.events:
                 if ev.type == "contact_start" and ev.object:
                     cs.contact_started(ev.object, ev.t_start_ns or frame.t_ns)
-            for d in cs.push(frame):
-                self._contact_event(d, ctx, track)
-        for d in self.spotter.push(frame):
-            if self._reported(d):
-                self._event(d, ctx, track)
+            out += [self._contact_event(d, ctx, track) for d in cs.push(frame)]
+        out += [self._event(d, ctx, track) for d in self.spotter.push(frame) if self._reported(d)]
+        return Added(tuple(out)) if out else NOTHING
 
     def _contact_event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None
                        ) -> Event:
@@ -104,8 +126,9 @@ class SegmentationStage:
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         out = []
         if self.contact_segmenter is not None:
-            out += [self._contact_event(d, ctx, None) for d in self.contact_segmenter.finish()]
-        return out + [self._event(d, ctx, None) for d in self.spotter.finish()
+            out += [self._contact_event(d, ctx, self._track)
+                    for d in self.contact_segmenter.finish()]
+        return out + [self._event(d, ctx, self._track) for d in self.spotter.finish()
                       if self._reported(d)]
 
     def info(self) -> dict[str, Any]:
@@ -123,12 +146,10 @@ class MonitorStage:
     def __init__(self, monitor: ActivityMonitor) -> None:
         self.monitor = monitor
 
-    def process(self, ctx: FrameContext) -> None:
-        for ev in list(ctx.events):
-            for alert in self.monitor.observe(ev):
-                ctx.event("alert", **alert)
-        for alert in self.monitor.tick():
-            ctx.event("alert", **alert)
+    def process(self, ctx: FrameContext) -> Added:
+        alerts = [a for ev in ctx.events for a in self.monitor.observe(ev)]
+        alerts += self.monitor.tick()
+        return Added(tuple(ctx.event("alert", **a) for a in alerts)) if alerts else NOTHING
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         self.monitor.save()

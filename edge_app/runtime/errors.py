@@ -1,0 +1,14 @@
+"""Errors of the runtime loop."""
+
+from __future__ import annotations
+
+from edge_app.errors import EdgeAppError
+
+
+class LoopError(EdgeAppError):
+    """Root of the runtime loop's own errors."""
+
+
+class WorkerFailed(LoopError, RuntimeError):
+    """A worker thread of the loop failed for good (it kept failing after its restarts): the run
+    ends with exit status 1, so that systemd restarts the service."""
