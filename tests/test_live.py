@@ -17,7 +17,7 @@ from edge_app.detection import Detection2D
 from edge_app.events.schema import Event
 from edge_app.runtime import Runtime
 from edge_app.runtime.live import LiveView
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import Added, FrameContext
 
 websockets = pytest.importorskip("websockets")
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -100,8 +100,9 @@ def test_live_view_inside_the_loop_serves_while_running() -> None:
     class Slow:
         name = "slow"
 
-        def process(self, ctx: FrameContext) -> None:
+        def process(self, ctx: FrameContext) -> Added:
             time.sleep(0.005)
+            return Added()
 
         def finish(self, ctx: FrameContext | None) -> list[Event]:
             return []

@@ -16,7 +16,7 @@ from edge_app.events.schema import Event
 from edge_app.monitor import ActivityMonitor
 from edge_app.monitor.state import StateError
 from edge_app.runtime import Runtime
-from edge_app.runtime.stages import FrameContext, MonitorStage
+from edge_app.runtime.stages import Added, FrameContext, MonitorStage
 
 
 class Clock:
@@ -128,9 +128,10 @@ class Contacts:
 
     name = "contacts"
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         if ctx.frame.seq == 2:
-            ctx.event("contact_start", object="refrigerator")
+            return Added((ctx.event("contact_start", object="refrigerator"),))
+        return Added()
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         return []
@@ -149,8 +150,9 @@ def test_monitor_alerts_become_events_in_the_loop(tmp_path: Path) -> None:
         name = "clock"
         deferred = True  # on the recognition thread, in step with the monitor that reads it
 
-        def process(self, ctx: FrameContext) -> None:
+        def process(self, ctx: FrameContext) -> Added:
             clock.t += 0.005
+            return Added()
 
         def finish(self, ctx: FrameContext | None) -> list[Event]:
             return []

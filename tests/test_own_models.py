@@ -19,6 +19,7 @@ from edge_app.data import sample_capture
 from edge_app.events.jsonl import JsonlSink
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.runtime import FrameContext, Runtime
+from edge_app.runtime.stages import Added
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -134,9 +135,10 @@ class _Crash:
     name = "recognition"
     deferred = True
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         if ctx.frame.seq == 5:
             raise ValueError("matmul: size 465 is different from 770")
+        return Added()
 
     def finish(self, ctx: FrameContext | None) -> list[object]:
         return []
@@ -150,8 +152,5 @@ def test_a_crashed_recognition_thread_is_a_non_zero_exit(tmp_path: Path) -> None
     (the last frames), the run does not end with status 0: systemd must restart it."""
     rt = Runtime(ListSource(make_frames(6, skeletons=1)), [_Crash()],  # type: ignore[list-item]
                  [JsonlSink(str(tmp_path / "ev.jsonl"))], lossless=True)
-    try:
-        status = rt.run()
-    except ValueError:
-        status = 1
-    assert status == 1
+    assert rt.run() == 1
+    assert rt.thread_errors == {"recognition": 1}

@@ -18,7 +18,7 @@ from drivers.types import Frame
 from edge_app.events.jsonl import JsonlSink
 from edge_app.events.schema import Event
 from edge_app.runtime import LatestQueue, Runtime
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import Added, FrameContext
 
 
 def test_latest_queue_drops_oldest_and_never_blocks_the_producer() -> None:
@@ -78,13 +78,14 @@ class Recorder:
         self.emit_every = emit_every
         self.seen: list[int] = []
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         self.seen.append(ctx.frame.seq)
         if self.delay_s:
             time.sleep(self.delay_s)
         if self.emit_every and ctx.frame.seq % self.emit_every == 0:
-            ctx.event("object_seen", object="cup", seq_start=ctx.frame.seq,
-                      seq_end=ctx.frame.seq)
+            return Added((ctx.event("object_seen", object="cup", seq_start=ctx.frame.seq,
+                                    seq_end=ctx.frame.seq),))
+        return Added()
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         return [Event.new("action", label="finished")]
@@ -181,6 +182,7 @@ def test_a_source_that_dies_is_reported_as_health_and_events_are_kept(tmp_path: 
     last = lines[-1]
     assert last["type"] == "heartbeat"
     assert "USB device disconnected" in last["data"]["sensor"]
+    assert last["data"]["thread_errors"] == {"capture": 1}
 
 
 def test_stop_from_another_thread_ends_the_loop_quickly() -> None:
@@ -234,12 +236,13 @@ def test_a_silent_source_still_gets_heartbeats_saying_so(tmp_path: Path) -> None
 class Flaky(Recorder):
     """Fails on frame 3 with the app's own error type (a bad frame, not a bug)."""
 
-    def process(self, ctx: FrameContext) -> None:
-        super().process(ctx)
+    def process(self, ctx: FrameContext) -> Added:
+        out = super().process(ctx)
         if ctx.frame.seq == 3:
             from edge_app.errors import SegmentError
 
             raise SegmentError("frame 3 has no usable joints")
+        return out
 
 
 class BrokenSink:

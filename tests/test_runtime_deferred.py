@@ -20,7 +20,7 @@ from edge_app.events.jsonl import JsonlSink
 from edge_app.events.schema import Event
 from edge_app.runtime import Runtime
 from edge_app.runtime.deferred import DeferredStages
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import Added, FrameContext
 
 
 class Deferred(Recorder):
@@ -39,7 +39,7 @@ class Deferred(Recorder):
         self.had_images = False
         self.seen_types: list[str] = []
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         super().process(ctx)
         self.threads.add(threading.current_thread().name)
         self.had_images |= ctx.frame.color_bgr is not None or ctx.frame.depth_mm is not None
@@ -50,8 +50,9 @@ class Deferred(Recorder):
         if seq == self.crash_on:
             raise ZeroDivisionError("a bug in a deferred stage")
         if self.emit_every_action and seq % self.emit_every_action == 0:
-            ctx.event("action", label="wave", seq_start=seq, seq_end=seq,
-                      t_start_ns=ctx.frame.t_ns, t_end_ns=ctx.frame.t_ns)
+            return Added((ctx.event("action", label="wave", seq_start=seq, seq_end=seq,
+                                    t_start_ns=ctx.frame.t_ns, t_end_ns=ctx.frame.t_ns),))
+        return Added()
 
 
 def _events(path: Path) -> list[dict[str, Any]]:
@@ -105,10 +106,14 @@ def test_a_deferred_stage_error_is_counted_and_a_bug_stops_the_loop_keeping_even
     rt = Runtime(ListSource(make_frames(200, skeletons=1)),
                  [Deferred("recognition", emit_every=1, crash_on=10)],
                  [JsonlSink(str(events2))], lossless=True)
-    with pytest.raises(ZeroDivisionError):
-        rt.run()
-    waves = [e for e in _events(events2) if e.get("label") == "wave"]
+    assert rt.run() == 1  # systemd restarts the service
+    evs2 = _events(events2)
+    waves = [e for e in evs2 if e.get("label") == "wave"]
     assert [e["seq_start"] for e in waves] == list(range(10))  # made before the bug: kept
+    last = evs2[-1]["data"]
+    assert last["thread_errors"] == {"recognition": 1}
+    assert "recognition failed: ZeroDivisionError: a bug in a deferred stage" in last["notes"]
+    assert last["sensor"] == "failed: recognition"
 
 
 def test_a_slow_recogniser_no_longer_makes_a_paced_camera_drop_frames() -> None:
@@ -117,9 +122,9 @@ def test_a_slow_recogniser_no_longer_makes_a_paced_camera_drop_frames() -> None:
     camera's frames are all processed and recognition catches up from its backlog."""
 
     class Spiky(Deferred):
-        def process(self, ctx: FrameContext) -> None:
-            super().process(ctx)
+        def process(self, ctx: FrameContext) -> Added:
             time.sleep(0.15 if ctx.frame.seq % 15 == 0 else 0.0)
+            return super().process(ctx)
 
     results = {}
     for deferred in (False, True):
@@ -135,8 +140,9 @@ def test_a_slow_recogniser_no_longer_makes_a_paced_camera_drop_frames() -> None:
 
 def test_close_gives_up_on_a_hung_stage_and_says_so() -> None:
     class Hung(Deferred):
-        def process(self, ctx: FrameContext) -> None:
+        def process(self, ctx: FrameContext) -> Added:
             time.sleep(5.0)
+            return Added()
 
     d = DeferredStages([Hung("recognition")])
     d.start()
@@ -154,13 +160,14 @@ def test_results_keep_frame_order_and_events_are_not_repeated() -> None:
     d.start()
     frames = make_frames(30, skeletons=1)
     for f in frames:
-        ctx = FrameContext(frame=f, capture_ns=1)
-        ctx.events.append(Event.new("contact_start", object="cup"))  # an inline stage's
+        ctx = FrameContext(frame=f, capture_ns=1,  # an inline stage's event
+                           events=(Event.new("contact_start", object="cup"),))
         d.submit(ctx)
     assert d.close(5.0)
     done = d.results()
     assert [x.seq for x in done] == list(range(30))
-    assert all([e.type for e in x.events] == ["action"] for x in done)  # not the inline one
+    # each frame's events together: the inline stage's, then the deferred stage's, once each
+    assert all([e.type for e in x.events] == ["contact_start", "action"] for x in done)
 
 
 def test_a_hung_recogniser_stops_the_watchdog_pings(tmp_path: Path) -> None:
@@ -174,8 +181,9 @@ def test_a_hung_recogniser_stops_the_watchdog_pings(tmp_path: Path) -> None:
     release = threading.Event()
 
     class Hung(Deferred):
-        def process(self, ctx: FrameContext) -> None:
+        def process(self, ctx: FrameContext) -> Added:
             release.wait(30.0)
+            return Added()
 
     path = tmp_path / "notify.sock"
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)

@@ -143,11 +143,13 @@ def test_aruco_tagged_pill_box_gives_a_contact_in_the_loop(tmp_path: Path) -> No
 def test_a_detection_taken_as_the_held_object_is_no_object_seen() -> None:
     """The detector's results, scripted: cup, cup, then "bowl" at the hand while the cup is
     held, then a real bowl on the table. The held cup's phantom bowl gives no object_seen (the
-    contact stage renames it) and does not hide the real bowl that comes after it."""
+    held-object service that detection and contact share names it the cup) and does not hide
+    the real bowl that comes after it. Each stage returns what it adds; the context is frozen."""
     from drivers.types import Skeleton
     from edge_app.contact import ContactDetector
     from edge_app.detection.detector import Detection2D
-    from edge_app.runtime.perception import ContactStage, DetectionStage
+    from edge_app.runtime.detection import DetectionStage
+    from edge_app.runtime.perception import ContactStage
     from edge_app.runtime.stages import FrameContext
 
     class Scripted:
@@ -165,52 +167,62 @@ def test_a_detection_taken_as_the_held_object_is_no_object_seen() -> None:
     phantom = ("bowl", (300.0, 220.0, 340.0, 260.0))
     table = ("bowl", (20.0, 400.0, 80.0, 450.0))  # far from the hand
     script = [[at_hand]] * 4 + [[phantom]] * 3 + [[at_hand]] * 2 + [[table]] * 2
-    det = DetectionStage(Scripted(script), "scripted", rate_hz=1000.0, synchronous=True)
     contact = ContactStage(ContactDetector(min_duration_s=0.05))
+    det = DetectionStage(Scripted(script), "scripted", rate_hz=1000.0, lockstep=True,
+                         held=contact.held)
     frames = _frames(np.zeros((480, 640, 3), np.uint8), len(script))
     joints = np.full((15, 3), np.nan, np.float32)
     joints[5] = joints[8] = (0.0, 0.0, 2.0)  # canonical15 wrists: on the object's centre
-    seen, starts = [], []
+    seen, starts, held_as = [], [], []
     for f in frames:
         ctx = FrameContext(frame=f, capture_ns=0, skeletons=(
             Skeleton(0, "canonical15", joints, np.ones(15, np.float32)),))
-        det.process(ctx)
-        contact.process(ctx)
-        seen += [(f.seq, e.object) for e in ctx.events if e.type == "object_seen"]
-        starts += [e.object for e in ctx.events if e.type == "contact_start"]
+        ctx = ctx.added(det.process(ctx))
+        after = ctx.added(contact.process(ctx))
+        assert after.objects is ctx.objects  # contact adds events, never edits the objects
+        seen += [(f.seq, e.object) for e in after.events if e.type == "object_seen"]
+        starts += [e.object for e in after.events if e.type == "contact_start"]
+        held_as += [d.held_as for d in ctx.objects]
     assert seen == [(0, "cup"), (9, "bowl")]
     assert starts and set(starts) == {"cup"}
     assert contact.info()["held_renamed"] == 3
+    assert held_as == [None] * 4 + ["cup"] * 3 + [None] * 4
 
 
 def test_hand_crops_go_to_the_crop_detector_and_the_idle_rate_holds_away_from_objects() -> None:
     """Scripted detectors and a still person, 30 fps, 2 s: while the cup the crop detector
-    finds is 1 m from the wrists the detector runs at idle_rate_hz (2 Hz); once a wrist is at
-    the cup, at rate_hz (10 Hz). Hand crops never reach the full-frame detector."""
+    finds is 0.27 m from the wrists (near_m 0.1) the detector runs at idle_rate_hz (2 Hz); once
+    it is at the wrist, at rate_hz (10 Hz). Where the cup is comes from the held-object
+    service (its box lifted with the frame's depth). Hand crops never reach the full-frame
+    detector."""
     from drivers.types import Skeleton
+    from edge_app.contact import ContactDetector, HeldObjects
     from edge_app.detection.detector import Detection2D
-    from edge_app.runtime.perception import DetectionStage
+    from edge_app.runtime.detection import DetectionStage
     from edge_app.runtime.stages import FrameContext
 
     class Scripted:
-        def __init__(self, where_m: tuple[float, float, float]) -> None:
-            self.where_m = where_m
+        def __init__(self, box: tuple[float, float, float, float]) -> None:
+            self.box = box
             self.calls = 0
 
         def detect(self, img: np.ndarray) -> list[Detection2D]:
             self.calls += 1
-            return [Detection2D("cup", 0.5, (10.0, 10.0, 40.0, 40.0), position_m=self.where_m)]
+            return [Detection2D("cup", 0.5, self.box)]
 
-    full, crops = Scripted((0.0, 0.0, 2.0)), Scripted((1.0, 0.0, 2.0))
-    det = DetectionStage(full, "scripted", rate_hz=10.0, regions="hands", synchronous=True,
-                         crop_detector=crops, idle_rate_hz=2.0, near_m=0.3)
+    # the crop around the wrists (image centre, 2 m) is 130 px from (254, 174): a box at its
+    # corner is centred on pixel (269, 189), 0.19 m left of and above the wrists
+    full, crops = Scripted((5.0, 5.0, 25.0, 25.0)), Scripted((5.0, 5.0, 25.0, 25.0))
+    det = DetectionStage(full, "scripted", rate_hz=10.0, regions="hands", lockstep=True,
+                         crop_detector=crops, idle_rate_hz=2.0, near_m=0.1,
+                         held=HeldObjects(ContactDetector()))
     frames = _frames(np.zeros((480, 640, 3), np.uint8), 120)
     joints = np.full((15, 3), np.nan, np.float32)
     joints[:] = (0.0, 0.0, 2.0)  # canonical15: everything at the image centre, 2 m away
     slots = []
     for f in frames:
-        if f.seq == 60:  # the cup is now where the wrists are
-            crops.where_m = (0.05, 0.0, 2.0)
+        if f.seq == 60:  # the cup is now where the wrists are (the crop's centre)
+            crops.box = (55.0, 55.0, 75.0, 75.0)
         ctx = FrameContext(frame=f, capture_ns=0, skeletons=(
             Skeleton(0, "canonical15", joints, np.ones(15, np.float32)),))
         before = crops.calls
@@ -220,6 +232,7 @@ def test_hand_crops_go_to_the_crop_detector_and_the_idle_rate_holds_away_from_ob
     assert full.calls == 0
     first, second = [s for s in slots if s < 60], [s for s in slots if s >= 60]
     assert first == [0, 15, 30, 45]  # 2 Hz (a slot every 15 frames)
-    # the slot at 60 still sees the old result (far); from then on near: every 3 frames
+    # the slot at 60 is an idle one (the cup was far); it finds the cup at the wrist, so from
+    # then on near: every 3 frames
     assert second == list(range(60, 120, 3))
     assert det.info()["idle_slots"] == 4

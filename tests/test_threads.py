@@ -18,7 +18,7 @@ from edge_app.config import ConfigError, ThreadsConfig, from_dict, thread_budget
 from edge_app.data import sample_capture
 from edge_app.onnx_models import make_session
 from edge_app.runtime.build import Overrides, build
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import Added, FrameContext
 
 
 def test_defaults_are_one_thread_per_pool() -> None:
@@ -90,9 +90,10 @@ class Probe:
     def __init__(self) -> None:
         self.seen: list[tuple[set[int], int]] = []
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         blas = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
         self.seen.append((blas, cv2.getNumThreads()))
+        return Added()
 
     def finish(self, ctx: FrameContext | None) -> list[Any]:
         return []
