@@ -269,7 +269,8 @@ def test_a_failing_stage_or_sink_degrades_and_is_reported(tmp_path: Path) -> Non
                  [BrokenSink(), JsonlSink(str(events))], lossless=True)
     assert rt.run() == 0
     evs = [json.loads(x) for x in events.read_text().splitlines()]
-    assert sum(e["type"] == "object_seen" for e in evs) == 10  # made before the failure: kept
+    # every frame's event but frame 3's: a stage that fails on a frame adds nothing to it
+    assert [e["seq_start"] for e in evs if e["type"] == "object_seen"] == [0, 1, 2, *range(4, 10)]
     last = evs[-1]["data"]
     assert last["stage_errors"] == {"flaky": 1} and last["sink_errors"]["broken"] == len(evs) - 1
     assert "flaky: frame 3 has no usable joints" in last["notes"]

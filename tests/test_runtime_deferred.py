@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
 from helpers import ListSource, make_frames
 from test_runtime import PacedSource, Recorder
 

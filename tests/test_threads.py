@@ -110,10 +110,10 @@ def test_configured_numbers_reach_onnx_runtime_openblas_and_opencv() -> None:
     b = build(cfg, Overrides(uri=f"replay:{sample_capture()}", max_frames=3, console=False))
     stages: dict[str, Any] = {s.name: s for s in b.runtime.stages}
     tracker: Any = stages["tracking"].tracker
-    detector: Any = stages["detection"].detector
+    detector: Any = stages["detection"].worker.detector
     assert tracker.estimator._session.get_session_options().intra_op_num_threads == 3
     assert detector._session.get_session_options().intra_op_num_threads == 2
-    crop: Any = stages["detection"].crop_detector
+    crop: Any = stages["detection"].worker.crop_detector
     assert crop._session is detector._session and crop.input_size_ == 256
     probe = Probe()
     b.runtime.stages.insert(0, probe)
