@@ -178,7 +178,10 @@ def run_loop(uri: str, realtime: bool, extra: dict[str, Any] | None = None,
                      **extra})
     labels = census()
     before = thread_ids()
-    b = build(cfg, Overrides(uri=uri, realtime=realtime, console=False))
+    # --realtime as a camera: latest-wins queue, detection on its thread (a replay is lockstep)
+    live: dict[str, Any] = ({"as_live": True} if realtime
+                            and "as_live" in Overrides.__dataclass_fields__ else {})
+    b = build(cfg, Overrides(uri=uri, realtime=realtime, console=False, **live))
     labels.update({t: "ONNX Runtime pools" for t in thread_ids() - before})
     if opencv_untouched:  # what the app did before the thread budget: OpenCV's own default
         b.runtime.opencv_threads = None

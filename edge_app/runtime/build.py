@@ -178,33 +178,9 @@ def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
     raise AssertionError(f"no stage {name!r}")
 
 
-def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built:
-    uri = source_uri(ov.uri or cfg.source.uri)
-    realtime = cfg.source.realtime if ov.realtime is None else ov.realtime
-    loop = cfg.source.loop if ov.loop is None else ov.loop
-    notes: list[str] = []
-    budget = thread_budget(cfg.threads)
-    notes.extend(f"config: {k} (older key, still read)" for k in old_thread_keys(cfg))
-    cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
-    zones = cal.zones if cal is not None else ()
-    # a file-backed source, at any pace: lose no frame and run detection in step with its
-    # frames, so a replay gives the same events every time (a camera's frames are taken as they
-    # come, detection beside the loop at rate_hz on the frames it can take)
-    caps = capabilities(uri)
-    lossless = caps.lossless and not ov.as_live
-    stages = _optional_stages(cfg, notes, cal, lockstep=caps.file_backed and not ov.as_live)
-    model_name = ov.model or cfg.models.recogniser
-    model = load_model(model_name)
-    check_loadable(replace(cfg, models=replace(cfg.models, recogniser=model_name)), model)
-    spotter = make_spotter(cfg, model, model_name)
-    stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
-                                    contact_segmenter=ContactSegmenter(model),
-                                    arbiter=Arbiter(model.object_actions_)))
-    if cfg.monitor is not None and cfg.monitor.rules:
-        from edge_app.monitor import ActivityMonitor
-
-        stages.append(MonitorStage(ActivityMonitor(cfg.monitor.rules,
-                                                   cfg.monitor.state_file).load()))
+def _sinks(cfg: Config, ov: Overrides) -> tuple[list[Sink], ConsoleSink | None]:
+    """The event sinks (console, JSONL, MQTT; the live view is added by build), and the
+    console's."""
     sinks: list[Sink] = []
     console: ConsoleSink | None = None
     events_path = ov.events or (cfg.events.jsonl.path if cfg.events.jsonl else None)
@@ -220,6 +196,36 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
         from edge_app.events.mqtt import MqttSink
 
         sinks.append(MqttSink(cfg.events.mqtt))
+    return sinks, console
+
+
+def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built:
+    uri = source_uri(ov.uri or cfg.source.uri)
+    realtime = cfg.source.realtime if ov.realtime is None else ov.realtime
+    loop = cfg.source.loop if ov.loop is None else ov.loop
+    notes: list[str] = []
+    budget = thread_budget(cfg.threads)
+    notes.extend(f"config: {k} (older key, still read)" for k in old_thread_keys(cfg))
+    cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
+    zones = cal.zones if cal is not None else ()
+    # a file-backed source at any pace: no frame lost, detection in step with its frames (the
+    # same events every run); a camera's frames are taken as they come, detection beside them
+    caps = capabilities(uri)
+    lossless = caps.lossless and not ov.as_live
+    stages = _optional_stages(cfg, notes, cal, lockstep=caps.file_backed and not ov.as_live)
+    model_name = ov.model or cfg.models.recogniser
+    model = load_model(model_name)
+    check_loadable(replace(cfg, models=replace(cfg.models, recogniser=model_name)), model)
+    spotter = make_spotter(cfg, model, model_name)
+    stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
+                                    contact_segmenter=ContactSegmenter(model),
+                                    arbiter=Arbiter(model.object_actions_)))
+    if cfg.monitor is not None and cfg.monitor.rules:
+        from edge_app.monitor import ActivityMonitor
+
+        stages.append(MonitorStage(ActivityMonitor(cfg.monitor.rules,
+                                                   cfg.monitor.state_file).load()))
+    sinks, console = _sinks(cfg, ov)
     if ov.live or cfg.live.enabled:
         from edge_app.runtime.live import LiveView
 
