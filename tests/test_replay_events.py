@@ -1,6 +1,6 @@
 """Both shipped samples, replayed through the whole app as ``edge-app --replay`` builds it, as fast
-as possible and at the recorded pace, twice each: the same events (labels, objects, frames,
-confidences, tracks, ids) every time, the host's clock fields aside; and every field of every
+as possible and paced (``--realtime``), twice each: the same events (labels, objects, frames,
+confidences, tracks, in the same order) every time, what the host's clock decides aside; and every field of every
 event as the README's event table says."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from drivers.replay import CaptureReader
-from edge_app.config import Config
+from edge_app.config import from_dict
 from edge_app.data import sample_capture
 from edge_app.runtime.build import Overrides, build
 
@@ -22,26 +22,26 @@ HOST_FIELDS = ("t_wall", "t_mono_ns")  # when this host emitted it
 SAMPLES = ("sample.mcap", "sample_utkinect.mcap")
 
 
+# paced at the recorded speed, but the 126 s UTKinect stream at 8x (16 s a run)
+SPEED = {"sample.mcap": 1.0, "sample_utkinect.mcap": 8.0}
+
+
 def _replay(name: str, realtime: bool, tmp_path: Path) -> list[dict[str, Any]]:
     out = tmp_path / f"{name}-{realtime}-{len(list(tmp_path.iterdir()))}.jsonl"
-    b = build(Config(), Overrides(uri=f"replay:{sample_capture(name)}", realtime=realtime,
-                                  events=str(out), console=False))
+    cfg = from_dict({"source": {"speed": SPEED[name]}})
+    b = build(cfg, Overrides(uri=f"replay:{sample_capture(name)}", realtime=realtime,
+                             events=str(out), console=False))
     assert b.runtime.lossless  # a file-backed source: every frame, in either pace
     assert b.runtime.run() == 0
     return [json.loads(x) for x in out.read_text().splitlines()]
 
 
 def _comparable(evs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The events without the host's clock fields, ids as their number in the run (the run
-    prefix is new per run), heartbeats as their type (their figures are the host's)."""
-    out = []
-    for e in evs:
-        e = {k: v for k, v in e.items() if k not in HOST_FIELDS}
-        e["id"] = int(e["id"].rsplit("-", 1)[1])
-        if e["type"] == "heartbeat":
-            e = {"type": "heartbeat", "id": e["id"]}
-        out.append(e)
-    return out
+    """The events in order without what the host decides: heartbeats (sent every
+    ``events.heartbeat_s`` of wall time, so a paced run has more of them, which also moves the
+    later ids on), the emission clock fields and ids (checked for gaps on their own)."""
+    return [{k: v for k, v in e.items() if k not in (*HOST_FIELDS, "id")}
+            for e in evs if e["type"] != "heartbeat"]
 
 
 @pytest.fixture(scope="module")
