@@ -1,7 +1,7 @@
 """Both shipped samples, replayed through the whole app as ``edge-app --replay`` builds it, as fast
 as possible and paced (``--realtime``), twice each: the same events (labels, objects, frames,
-confidences, tracks, in the same order) every time, what the host's clock decides aside; and every field of every
-event as the README's event table says."""
+confidences, tracks, in the same order) every time, what the host's clock decides aside; and
+every field of every event as the README's event table says."""
 
 from __future__ import annotations
 
