@@ -18,7 +18,7 @@ from edge_app.config import ConfigError, ThreadsConfig, from_dict, thread_budget
 from edge_app.data import sample_capture
 from edge_app.onnx_models import make_session
 from edge_app.runtime.build import Overrides, build
-from edge_app.runtime.stages import FrameContext
+from edge_app.runtime.stages import Added, FrameContext
 
 
 def test_defaults_are_one_thread_per_pool() -> None:
@@ -90,9 +90,10 @@ class Probe:
     def __init__(self) -> None:
         self.seen: list[tuple[set[int], int]] = []
 
-    def process(self, ctx: FrameContext) -> None:
+    def process(self, ctx: FrameContext) -> Added:
         blas = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
         self.seen.append((blas, cv2.getNumThreads()))
+        return Added()
 
     def finish(self, ctx: FrameContext | None) -> list[Any]:
         return []
@@ -109,10 +110,10 @@ def test_configured_numbers_reach_onnx_runtime_openblas_and_opencv() -> None:
     b = build(cfg, Overrides(uri=f"replay:{sample_capture()}", max_frames=3, console=False))
     stages: dict[str, Any] = {s.name: s for s in b.runtime.stages}
     tracker: Any = stages["tracking"].tracker
-    detector: Any = stages["detection"].detector
+    detector: Any = stages["detection"].worker.detector
     assert tracker.estimator._session.get_session_options().intra_op_num_threads == 3
     assert detector._session.get_session_options().intra_op_num_threads == 2
-    crop: Any = stages["detection"].crop_detector
+    crop: Any = stages["detection"].worker.crop_detector
     assert crop._session is detector._session and crop.input_size_ == 256
     probe = Probe()
     b.runtime.stages.insert(0, probe)
