@@ -126,11 +126,14 @@ def _paste(color: npt.NDArray[np.uint8], depth: npt.NDArray[np.uint16], obj: Hel
 
 def frames(joints_m: npt.NDArray[np.float32], joint_set: str, fps: float, held: Held | None,
            k: Intrinsics = KINECT_640, distance_m: float = 1.8, pre_s: float = 1.5,
-           post_s: float = 1.5, device_id: str = "synthetic") -> Iterator[Frame]:
-    """Frames of the sequence placed ``distance_m`` from the camera (its hip centre at the
-    first frame), with ``pre_s``/``post_s`` seconds of the first/last pose standing still."""
+           post_s: float = 1.5, device_id: str = "synthetic", anchor: int = 0,
+           min_joints_in_view: int = 0) -> Iterator[Frame]:
+    """Frames of the sequence placed ``distance_m`` from the camera (its hip centre at frame
+    ``anchor``), with ``pre_s``/``post_s`` seconds of the first/last pose standing still. A
+    frame carries the skeleton only when at least ``min_joints_in_view`` joints project into
+    the image (a tracker does not see a person outside it)."""
     j = np.asarray(joints_m, dtype=np.float32)
-    first = adapt(j[:1], joint_set, "canonical15")[0]
+    first = adapt(j[anchor:anchor + 1], joint_set, "canonical15")[0]
     hips = first[[9, 12]].mean(axis=0)
     # hip centre straight ahead at distance_m; the body's vertical middle at the image centre
     mid_y = (float(np.nanmin(first[:, 1])) + float(np.nanmax(first[:, 1]))) / 2
@@ -148,10 +151,22 @@ def frames(joints_m: npt.NDArray[np.float32], joint_set: str, fps: float, held: 
         if held is not None and held.start <= src <= end:
             _paste(color, depth, held, adapt(pose, joint_set, "canonical15")[hand], k)
         t_ns = round(i * 1e9 / fps)
+        seen = joints_in_view(pose, k) >= min_joints_in_view
         yield Frame(seq=i, t_ns=t_ns, t_host_ns=t_ns, depth_mm=depth, color_bgr=color,
                     depth_registered=True, intrinsics=k,
-                    skeletons=(Skeleton(0, joint_set, pose, conf),), device_id=device_id,
+                    skeletons=(Skeleton(0, joint_set, pose, conf),) if seen else (),
+                    device_id=device_id,
                     source_kind="replay", meta={"synthetic": "1"})
+
+
+def joints_in_view(pose_m: npt.NDArray[np.float32], k: Intrinsics) -> int:
+    """How many joints of one pose (J, 3), camera optical frame, project into the image."""
+    p = np.asarray(pose_m, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = k.fx * p[:, 0] / p[:, 2] + k.cx
+        v = k.fy * p[:, 1] / p[:, 2] + k.cy
+    inside = (p[:, 2] > 0.2) & (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    return int(np.count_nonzero(inside))
 
 
 def write_capture(out: str | os.PathLike[str], joints_m: npt.NDArray[np.float32],
