@@ -3,20 +3,29 @@
 Topics, in the order one frame writes them (``/frame`` last: a frame is complete on replay only
 once its ``/frame`` record was read)::
 
-    /camera/calibration  foxglove.CameraCalibration  on the first frame and when intrinsics change
+    /camera/calibration  foxglove.CameraCalibration  first frame, on a change, and at least once
+                                                     a second (any slice of a file has it)
     /camera/depth        foxglove.RawImage           "16UC1", little-endian uint16 (H, W) mm
     /camera/color        foxglove.CompressedImage    "png" (lossless, default) or "jpeg"
-    /skeletons           edge_app.Skeletons          float32 joints in metres, NaN: not tracked
+    /skeletons/joints    edge_app.Skeletons          float32 joints in metres, NaN: not tracked
+    /skeletons           foxglove.SceneUpdate        the same people drawn (drivers.capture_scene)
     /frame               edge_app.FrameIndex         seq, t_ns, t_host_ns, device, channels, meta
-    /detections, /events edge_app.Detections / edge_app.Event, free-form JSON objects
+    /detections, /events edge_app.Detections / edge_app.Event, JSON objects
 
-The first four are protobuf (``encoding="protobuf"``, the default) or JSON with base64 images
-(``encoding="json"``, what captures were before); see drivers.capture_codec. ``/frame``,
-``/detections`` and ``/events`` are JSON in both. The encoding is also recorded in the
-edge_app.capture metadata. Every message's log_time is the frame's t_ns (integer ns); t_ns and
-t_host_ns are also stored as integer fields so they round-trip exactly. Chunks are
-zstd-compressed and each is flushed to the OS as soon as it is written, so a killed recorder
-loses at most the open chunk.
+The calibration, image and joints channels are protobuf (``encoding="protobuf"``, the default)
+or JSON with base64 images (``encoding="json"``); see drivers.capture_codec. ``/skeletons`` is
+protobuf, ``/frame``, ``/detections`` and ``/events`` JSON in both. The encoding is also recorded
+in the edge_app.capture metadata.
+
+Times: every message's log time, publish time and Foxglove ``timestamp`` is wall-clock time
+(integer ns since 1970): for a live frame its host receive time (t_host_ns, monotonic, moved to
+the wall clock once at open()), for a frame of a source without a clock of its own (dataset,
+replay) the time the recording started (or ``start_wall_ns``) plus its stream time since the
+first frame. The stream (device) time stays in the payload: ``/frame``'s t_ns and t_host_ns,
+``/skeletons/joints``' t_ns, the SceneUpdate entities' ``stream_t_ns``; replay reads and paces by
+those. /detections and /events written with a stream time get the log time of the last frame's
+offset. Chunks are zstd-compressed and each is flushed to the OS as soon as it is written, so a
+killed recorder loses at most the open chunk.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ from __future__ import annotations
 import json
 import os
 import threading
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
@@ -35,6 +45,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from drivers.capture_codec import (
+    CALIBRATION_PERIOD_NS,
     CODED_TOPICS,
     DEFAULT_ENCODING,
     ENCODINGS,
@@ -46,6 +57,7 @@ from drivers.capture_codec import (
     TOPIC_DETECTIONS,
     TOPIC_EVENTS,
     TOPIC_FRAME,
+    TOPIC_JOINTS,
     TOPIC_SKELETONS,
     ChannelSpec,
     Encoding,
@@ -54,18 +66,22 @@ from drivers.capture_codec import (
     color_message,
     depth_message,
     dumps,
+    parse,
     serialize,
     skeletons_message,
+    skeletons_of,
     stamp,
 )
+from drivers.capture_scene import skeleton_scene
 from drivers.errors import InvalidOption, SourceStateError, UnrecordableFrame
 from drivers.source import FrameSource
 from drivers.types import Frame, Intrinsics
 
 __all__ = ["CODED_TOPICS", "DEFAULT_CHUNK_SIZE", "ENCODINGS", "FRAME_ID", "JSON_SCHEMAS",
            "METADATA_NAME", "PROFILE", "TOPIC_CALIBRATION", "TOPIC_COLOR", "TOPIC_DEPTH",
-           "TOPIC_DETECTIONS", "TOPIC_EVENTS", "TOPIC_FRAME", "TOPIC_SKELETONS", "CaptureWriter",
-           "ColorFormat", "EncodedMessage", "Encoding", "Recorder", "dumps", "record", "stamp"]
+           "TOPIC_DETECTIONS", "TOPIC_EVENTS", "TOPIC_FRAME", "TOPIC_JOINTS", "TOPIC_SKELETONS",
+           "CaptureWriter", "ColorFormat", "EncodedMessage", "Encoding", "Recorder", "dumps",
+           "record", "stamp"]
 
 PROFILE = "edge-app"
 METADATA_NAME = "edge_app.capture"
@@ -119,14 +135,17 @@ class CaptureWriter:
 
     chunk_size: bytes of uncompressed records per zstd chunk (what a crash can lose).
     color_format: "png" (lossless) or "jpeg" (``jpeg_quality`` 1–100). encoding: "protobuf"
-    (default) or "json" for the image, calibration and skeleton channels. fsync: also fsync each
-    chunk (survives power loss, costs latency on SD cards).
+    (default) or "json" for the image, calibration and joints channels. fsync: also fsync each
+    chunk (survives power loss, costs latency on SD cards). start_wall_ns: the wall-clock time
+    of the first frame of a source without a clock (default: when it is written).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  color_format: ColorFormat = "png", jpeg_quality: int = 90,
-                 encoding: Encoding = DEFAULT_ENCODING, fsync: bool = False) -> None:
+                 encoding: Encoding = DEFAULT_ENCODING, fsync: bool = False,
+                 start_wall_ns: int | None = None) -> None:
         self.path = Path(path)
+        self.start_wall_ns = start_wall_ns
         self.chunk_size = chunk_size
         self.color_format = color_format
         self.jpeg_quality = jpeg_quality
@@ -143,6 +162,12 @@ class CaptureWriter:
         self._last_intrinsics: Intrinsics | None = None
         self._t_range: tuple[int, int] | None = None
         self._device_ids: set[str] = set()
+        self._wall_minus_mono_ns = 0
+        self._log_minus_stream_ns: int | None = None  # of the last frame written
+        self._calibration: Any = None  # the last calibration written (protobuf form)
+        self._calibration_log_ns = 0
+        self._scene_shown = False  # the last /skeletons update had people in it
+        self._log_range: tuple[int, int] | None = None
         self._lock = threading.Lock()  # one frame's records stay together across threads
 
     def open(self) -> None:
@@ -157,6 +182,9 @@ class CaptureWriter:
             raise InvalidOption(f"chunk_size={self.chunk_size}; use a positive byte count")
         if not 1 <= self.jpeg_quality <= 100:
             raise InvalidOption(f"jpeg_quality={self.jpeg_quality}; use 1..100")
+        if self.start_wall_ns is not None:
+            _check_time(self.start_wall_ns, "start_wall_ns")
+        self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         try:
             stream = cast(IO[bytes], _FlushingStream(self._file, self.fsync))
@@ -187,11 +215,13 @@ class CaptureWriter:
         assert self._writer is not None and self._file is not None
         with self._lock, self._file:
             t0, t1 = self._t_range or (0, 0)
+            l0, l1 = self._log_range or (0, 0)
             for name, data in self._metadata:
                 self._writer.add_metadata(name, data)
             self._writer.add_metadata(METADATA_NAME, {
                 **self._capture_metadata,
                 "frames": str(self.frames_written), "t_start_ns": str(t0), "t_end_ns": str(t1),
+                "log_start_ns": str(l0), "log_end_ns": str(l1),
                 "device_ids": json.dumps(sorted(self._device_ids)), "encoding": self.encoding})
             self._writer.finish()
 
@@ -209,52 +239,106 @@ class CaptureWriter:
         """Append one frame; its parts first, then its ``/frame`` index record."""
         w = self._open_writer()
         t = _check_time(frame.t_ns, f"frame seq {frame.seq}")
+        log = _check_time(self._log_time(frame), f"frame seq {frame.seq} (log time)")
         messages: list[tuple[str, Any]] = []  # encoded first, so a bad part writes nothing
         k = frame.intrinsics
-        if k is not None and k != self._last_intrinsics:
-            messages.append((TOPIC_CALIBRATION, calibration_message(k, t)))
+        if k is not None and (k != self._last_intrinsics or self._calibration_due(log)):
+            messages.append((TOPIC_CALIBRATION, calibration_message(k, log)))
         if frame.depth_mm is not None:
-            messages.append((TOPIC_DEPTH, depth_message(self._checked_depth(frame), t)))
+            messages.append((TOPIC_DEPTH, depth_message(self._checked_depth(frame), log)))
         if frame.color_bgr is not None:
             messages.append((TOPIC_COLOR, color_message(self._compressed_color(frame),
-                                                        self.color_format, t)))
+                                                        self.color_format, log)))
         if frame.skeletons:
-            messages.append((TOPIC_SKELETONS, skeletons_message(frame.skeletons, t)))
-        parts = [(topic, serialize(topic, m, self.encoding)) for topic, m in messages]
-        parts.append((TOPIC_FRAME, dumps({
-            "timestamp": stamp(t), "seq": int(frame.seq), "t_ns": t,
+            messages.append((TOPIC_JOINTS, skeletons_message(frame.skeletons, t, log)))
+        parts = [EncodedMessage(topic, log, serialize(topic, m, self.encoding),
+                                frame.seq % 2**32) for topic, m in messages]
+        parts.append(EncodedMessage(TOPIC_FRAME, log, dumps({
+            "timestamp": stamp(log), "seq": int(frame.seq), "t_ns": t,
             "t_host_ns": int(frame.t_host_ns), "device_id": frame.device_id,
             "source_kind": frame.source_kind, "depth_registered": bool(frame.depth_registered),
             "channels": list(frame.channels), "intrinsics": frame.intrinsics is not None,
-            "meta": dict(frame.meta)})))
+            "meta": dict(frame.meta)}), frame.seq % 2**32))
         with self._lock:
-            for topic, data in parts:
-                self._add(w, topic, t, data, frame.seq % 2**32)
+            self._write_frame_records(w, parts, t, log, frame.device_id, frame.skeletons)
             if k is not None:
                 self._last_intrinsics = k
-            self._count_frame(t, frame.device_id)
 
     def write_encoded(self, messages: Sequence[EncodedMessage]) -> None:
         """Append records already encoded in this writer's encoding (``capture concat``), in
-        order and together; each ``/frame`` record among them counts as a frame."""
+        order and together: one frame's records ending in its ``/frame`` record, or records
+        of no frame. The ``/skeletons`` scene is made here from ``/skeletons/joints`` (pass
+        none), and the calibration is repeated when it is due."""
         w = self._open_writer()
-        frames = []
+        frame: tuple[int, int, str] | None = None  # stream time, log time, device
+        skeletons: tuple[Any, ...] = ()
         for m in messages:
             _check_time(m.t_ns, f"{m.topic} message")
             if m.topic not in JSON_SCHEMAS:
                 raise UnrecordableFrame(f"{m.topic}: not a capture topic; use write_foreign()")
-            if m.topic == TOPIC_FRAME:
-                try:
+            try:
+                if m.topic == TOPIC_FRAME:
                     index = json.loads(m.data)
-                    frames.append((_check_time(index["t_ns"], "frame"), str(index["device_id"])))
-                except (ValueError, KeyError, TypeError) as exc:
-                    raise UnrecordableFrame(f"{TOPIC_FRAME} record at t_ns={m.t_ns} is not a "
-                                            f"frame index ({exc!r})") from None
+                    frame = (_check_time(index["t_ns"], "frame"), m.t_ns,
+                             str(index["device_id"]))
+                elif m.topic == TOPIC_JOINTS:
+                    skeletons = skeletons_of(parse(m.topic, m.data, self.encoding))
+            except (ValueError, KeyError, TypeError) as exc:
+                raise UnrecordableFrame(f"{m.topic} record at t_ns={m.t_ns} is not what its "
+                                        f"channel holds ({exc!r})") from None
         with self._lock:
-            for m in messages:
-                self._add(w, m.topic, m.t_ns, m.data, m.sequence)
-            for t, device_id in frames:
-                self._count_frame(t, device_id)
+            if frame is None:
+                for m in messages:
+                    self._add(w, m.topic, m.t_ns, m.data, m.sequence)
+                return
+            self._write_frame_records(w, list(messages), *frame, skeletons)
+
+    def _write_frame_records(self, w: Writer, parts: list[EncodedMessage], t_ns: int,
+                             log_ns: int, device_id: str, skeletons: Sequence[Any]) -> None:
+        """One frame's records (its /frame record last), with the calibration repeated when it
+        is due and the /skeletons scene before the /frame record (under the lock)."""
+        seq = parts[-1].sequence
+        topics = {p.topic for p in parts}
+        if TOPIC_CALIBRATION in topics:
+            self._calibration_log_ns = log_ns
+        elif self._calibration is not None and self._calibration_due(log_ns):
+            parts.insert(0, EncodedMessage(TOPIC_CALIBRATION, log_ns,
+                                           self._restamped_calibration(log_ns), seq))
+        if skeletons or self._scene_shown:  # an empty update clears who left
+            scene = skeleton_scene(skeletons, log_ns, t_ns).encode()
+            parts.insert(len(parts) - 1, EncodedMessage(TOPIC_SKELETONS, log_ns, scene, seq))
+            self._scene_shown = bool(skeletons)
+        for p in parts:
+            if p.topic == TOPIC_CALIBRATION:
+                self._calibration = parse(p.topic, p.data, self.encoding)
+            self._add(w, p.topic, p.t_ns, p.data, p.sequence)
+        self._count_frame(t_ns, log_ns, device_id)
+
+    def _restamped_calibration(self, log_ns: int) -> bytes:
+        msg = type(self._calibration)()
+        msg.CopyFrom(self._calibration)
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(log_ns, 1_000_000_000)
+        return serialize(TOPIC_CALIBRATION, msg, self.encoding)
+
+    def _calibration_due(self, log_ns: int) -> bool:
+        return (self._calibration is None
+                or log_ns - self._calibration_log_ns >= CALIBRATION_PERIOD_NS)
+
+    def _log_time(self, frame: Frame) -> int:
+        """A frame's log time: wall clock (see the module doc)."""
+        if frame.source_kind == "live":
+            log = int(frame.t_host_ns) + self._wall_minus_mono_ns
+        else:
+            log = int(frame.t_ns) + self._log_offset(int(frame.t_ns))
+        self._log_minus_stream_ns = log - int(frame.t_ns)
+        return log
+
+    def _log_offset(self, t_ns: int) -> int:
+        """log − stream time: the last frame's, or that of a first frame at t_ns."""
+        if self._log_minus_stream_ns is None:
+            start = time.time_ns() if self.start_wall_ns is None else int(self.start_wall_ns)
+            self._log_minus_stream_ns = start - t_ns
+        return self._log_minus_stream_ns
 
     def write_foreign(self, topic: str, spec: ChannelSpec, t_ns: int, data: bytes,
                       sequence: int = 0) -> None:
@@ -271,22 +355,27 @@ class CaptureWriter:
                           sequence=sequence)
 
     def write_detections(self, t_ns: int, obj: Mapping[str, Any]) -> None:
-        """Append one ``/detections`` message (a JSON-able dict) at log time t_ns."""
+        """Append one ``/detections`` message (a JSON-able dict) of stream time t_ns (logged at
+        the wall-clock time the last frame's offset gives it)."""
         self._write_json(TOPIC_DETECTIONS, t_ns, obj)
 
     def write_event(self, t_ns: int, obj: Mapping[str, Any]) -> None:
-        """Append one ``/events`` message (a JSON-able dict) at log time t_ns."""
+        """Append one ``/events`` message (a JSON-able dict) of stream time t_ns (logged as
+        write_detections)."""
         self._write_json(TOPIC_EVENTS, t_ns, obj)
 
-    def _count_frame(self, t_ns: int, device_id: str) -> None:
+    def _count_frame(self, t_ns: int, log_ns: int, device_id: str) -> None:
         self.frames_written += 1
         self._device_ids.add(device_id)
         lo, hi = self._t_range or (t_ns, t_ns)
         self._t_range = (min(lo, t_ns), max(hi, t_ns))
+        lo, hi = self._log_range or (log_ns, log_ns)
+        self._log_range = (min(lo, log_ns), max(hi, log_ns))
 
     def _write_json(self, topic: str, t_ns: int, obj: Mapping[str, Any]) -> None:
         w = self._open_writer()
         t = _check_time(t_ns, f"{topic} message")
+        t = _check_time(t + self._log_offset(t), f"{topic} message (log time)")
         if not isinstance(obj, Mapping):
             raise UnrecordableFrame(f"{topic} message is a {type(obj).__name__}; pass a dict")
         try:

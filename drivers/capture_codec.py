@@ -2,14 +2,19 @@
 
 ``protobuf`` (new captures): ``/camera/depth``, ``/camera/color``, ``/camera/calibration`` are
 Foxglove's own protobuf messages (foxglove.RawImage, foxglove.CompressedImage,
-foxglove.CameraCalibration; the schemas are foxglove-sdk's), ``/skeletons`` is edge_app.Skeletons
-(below: packed float32 joints, NaN kept). The raw depth bytes are the message's ``data`` field,
-so decoding a frame is a protobuf parse and one copy.
+foxglove.CameraCalibration; the schemas are foxglove-sdk's), ``/skeletons/joints`` is
+edge_app.Skeletons (below: packed float32 joints, NaN kept). The raw depth bytes are the
+message's ``data`` field, so decoding a frame is a protobuf parse and one copy.
+
+``/skeletons`` is foxglove.SceneUpdate (drivers.capture_scene), protobuf in both encodings: what
+Foxglove's 3D panel draws, made from ``/skeletons/joints``. Captures written before it held
+edge_app.Skeletons under ``/skeletons``; :func:`role` tells the two apart by schema name.
 
 ``json`` (captures written before, and ``--encoding json``): the same fields as JSON with JSON
 schemas, images base64 in ``data``, Foxglove time ``{sec, nsec}``, non-finite floats as null.
 
-``/frame``, ``/detections`` and ``/events`` are JSON in both. In memory a message of an image or
+``/frame``, ``/detections`` and ``/events`` are JSON in both, with JSON schemas that have a title
+(the registered schema name, also used by the live view). In memory a message of an image or
 skeleton channel is the protobuf message of its schema, whatever its encoding in the file, so
 transcoding and retiming (``edge-app capture concat``) go through one set of fields.
 """
@@ -34,17 +39,25 @@ DEFAULT_ENCODING: Final[Encoding] = "protobuf"
 TOPIC_CALIBRATION = "/camera/calibration"
 TOPIC_DEPTH = "/camera/depth"
 TOPIC_COLOR = "/camera/color"
-TOPIC_SKELETONS = "/skeletons"
+TOPIC_SKELETONS = "/skeletons"  # foxglove.SceneUpdate (before: edge_app.Skeletons)
+TOPIC_JOINTS = "/skeletons/joints"  # edge_app.Skeletons: what replay reads
 TOPIC_FRAME = "/frame"
 TOPIC_DETECTIONS = "/detections"
 TOPIC_EVENTS = "/events"
 
 FRAME_ID = "camera_optical"  # REP 103 optical frame: x right, y down, z forward
 #: topics whose message encoding is the capture's encoding; the others are always JSON
-CODED_TOPICS: Final = (TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_COLOR, TOPIC_SKELETONS)
+CODED_TOPICS: Final = (TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_COLOR, TOPIC_JOINTS)
+SKELETONS_SCHEMA: Final = "edge_app.Skeletons"
+SCENE_SCHEMA: Final = "foxglove.SceneUpdate"
 _SCHEMA_NAMES: Final = {TOPIC_CALIBRATION: "foxglove.CameraCalibration",
                         TOPIC_DEPTH: "foxglove.RawImage", TOPIC_COLOR: "foxglove.CompressedImage",
-                        TOPIC_SKELETONS: "edge_app.Skeletons"}
+                        TOPIC_JOINTS: SKELETONS_SCHEMA}
+#: one second of log time between two /camera/calibration messages at most
+CALIBRATION_PERIOD_NS: Final = 1_000_000_000
+#: log times below this (2001-09-09) are stream times of a capture written before log times
+#: were wall-clock, not wall-clock times
+WALL_CLOCK_MIN_NS: Final = 1_000_000_000 * 1_000_000_000
 
 _TIME = {"type": "object", "title": "time", "properties": {
     "sec": {"type": "integer", "minimum": 0},
@@ -71,8 +84,8 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "timestamp": _TIME, "frame_id": {"type": "string"},
             "data": {"type": "string", "contentEncoding": "base64"},
             "format": {"type": "string"}}}),
-    TOPIC_SKELETONS: ("edge_app.Skeletons", {
-        "title": "edge_app.Skeletons", "type": "object", "properties": {
+    TOPIC_JOINTS: (SKELETONS_SCHEMA, {
+        "title": SKELETONS_SCHEMA, "type": "object", "properties": {
             "timestamp": _TIME, "t_ns": {"type": "integer"}, "frame_id": {"type": "string"},
             "skeletons": {"type": "array", "items": {"type": "object", "properties": {
                 "track_id": {"type": "integer"}, "joint_set": {"type": "string"},
@@ -87,8 +100,23 @@ JSON_SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             "channels": {"type": "array", "items": {"type": "string"}},
             "intrinsics": {"type": "boolean"},
             "meta": {"type": "object", "additionalProperties": {"type": "string"}}}}),
-    TOPIC_DETECTIONS: ("edge_app.Detections", {"title": "edge_app.Detections", "type": "object"}),
-    TOPIC_EVENTS: ("edge_app.Event", {"title": "edge_app.Event", "type": "object"}),
+    TOPIC_DETECTIONS: ("edge_app.Detections", {
+        "title": "edge_app.Detections", "type": "object", "properties": {
+            "t_ns": {"type": "integer"}, "seq": {"type": "integer"},
+            "objects": {"type": "array", "items": {"type": "object", "properties": {
+                "label": {"type": "string"}, "score": {"type": "number"},
+                "box": {**_NUMBERS, "minItems": 4, "maxItems": 4},
+                "position_m": {**_NUMBERS, "minItems": 3, "maxItems": 3},
+                "held_as": {"type": "string"}}}}}}),
+    TOPIC_EVENTS: ("edge_app.Event", {
+        "title": "edge_app.Event", "type": "object", "properties": {
+            "schema": {"type": "string"}, "id": {"type": "string"}, "type": {"type": "string"},
+            "t_wall": {"type": "string"}, "t_mono_ns": {"type": "integer"},
+            "source": {"type": "string"}, "device_id": {"type": "string"},
+            **{k: {"type": ["integer", "null"]} for k in (
+                "t_start_ns", "t_end_ns", "seq_start", "seq_end", "track_id")},
+            **{k: {"type": ["string", "null"]} for k in ("label", "object")},
+            "confidence": {"type": ["number", "null"]}, "data": {"type": "object"}}}),
 }
 
 
@@ -112,8 +140,27 @@ def stamp(t_ns: int) -> dict[str, int]:
     return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
 
 
+def role(topic: str, schema_name: str) -> str:
+    """What a channel of a capture holds, as the topic it has in today's layout: ``/skeletons``
+    of schema edge_app.Skeletons (captures written before the SceneUpdate) is TOPIC_JOINTS."""
+    if topic == TOPIC_SKELETONS and schema_name == SKELETONS_SCHEMA:
+        return TOPIC_JOINTS
+    return topic
+
+
+def json_schema_spec(topic: str) -> tuple[str, bytes]:
+    """(name, JSON schema bytes) of a JSON topic: what its channel registers, here and live."""
+    name, schema = JSON_SCHEMAS[topic]
+    return name, dumps(schema)
+
+
 def channel_spec(topic: str, encoding: Encoding) -> ChannelSpec:
     """The channel of ``topic`` in a capture of ``encoding``."""
+    if topic == TOPIC_SKELETONS:
+        from foxglove.messages import SceneUpdate
+
+        sdk = SceneUpdate.get_schema()
+        return ChannelSpec(sdk.name, sdk.encoding, bytes(sdk.data), "protobuf")
     if encoding == "protobuf" and topic in CODED_TOPICS:
         return ChannelSpec(_SCHEMA_NAMES[topic], "protobuf", _protos().schema_data[topic],
                            "protobuf")
@@ -152,7 +199,7 @@ class _Protos:
         skeletons = descriptor_pb2.FileDescriptorSet()
         skeletons.file.add().CopyFrom(timestamp_file)
         skeletons.file.add().CopyFrom(_skeletons_file(descriptor_pb2))
-        add(TOPIC_SKELETONS, skeletons)
+        add(TOPIC_JOINTS, skeletons)
         self.classes: dict[str, Any] = {
             topic: message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
             for topic, name in _SCHEMA_NAMES.items()}
@@ -238,10 +285,11 @@ def calibration_message(k: Intrinsics, t_ns: int) -> Any:
     return msg
 
 
-def skeletons_message(skeletons: tuple[Skeleton, ...], t_ns: int) -> Any:
-    """edge_app.Skeletons: joints float32 (exact), NaN for a joint not tracked."""
-    msg = new_message(TOPIC_SKELETONS)
-    _set_time(msg, t_ns)
+def skeletons_message(skeletons: tuple[Skeleton, ...], t_ns: int, log_ns: int) -> Any:
+    """edge_app.Skeletons: joints float32 (exact), NaN for a joint not tracked; t_ns the stream
+    time, the timestamp log_ns."""
+    msg = new_message(TOPIC_JOINTS)
+    _set_time(msg, log_ns)
     msg.t_ns, msg.frame_id = int(t_ns), FRAME_ID
     for s in skeletons:
         m = msg.skeletons.add()
@@ -389,7 +437,7 @@ def _null_for_nonfinite(values: list[float]) -> list[float | None]:
 
 
 def _skeletons_from_json(obj: dict[str, Any]) -> Any:
-    msg = new_message(TOPIC_SKELETONS)
+    msg = new_message(TOPIC_JOINTS)
     _time_from_json(msg, obj)
     msg.t_ns, msg.frame_id = int(obj["t_ns"]), str(obj.get("frame_id", ""))
     for s in obj["skeletons"]:
@@ -416,9 +464,9 @@ def _skeletons_to_json(msg: Any) -> dict[str, Any]:
 
 
 _FROM_JSON = {TOPIC_DEPTH: _depth_from_json, TOPIC_COLOR: _color_from_json,
-              TOPIC_CALIBRATION: _calibration_from_json, TOPIC_SKELETONS: _skeletons_from_json}
+              TOPIC_CALIBRATION: _calibration_from_json, TOPIC_JOINTS: _skeletons_from_json}
 _TO_JSON = {TOPIC_DEPTH: _depth_to_json, TOPIC_COLOR: _color_to_json,
-            TOPIC_CALIBRATION: _calibration_to_json, TOPIC_SKELETONS: _skeletons_to_json}
+            TOPIC_CALIBRATION: _calibration_to_json, TOPIC_JOINTS: _skeletons_to_json}
 
 
 # --- retiming (capture concat) ------------------------------------------------------------------
@@ -427,11 +475,13 @@ _TO_JSON = {TOPIC_DEPTH: _depth_to_json, TOPIC_COLOR: _color_to_json,
 class Shift:
     """What is added to one input's times and frame numbers when it is appended to another.
 
-    t_ns: device time (log times, t_ns, timestamp, t_start_ns/t_end_ns); host_ns: host monotonic
-    time (t_host_ns, t_mono_ns); seq: frame numbers (seq, seq_start/seq_end); suffix: appended to
+    t_ns: device (stream) time (t_ns, t_start_ns/t_end_ns); log_ns: log times and the Foxglove
+    ``timestamp`` of the messages (wall clock in today's captures); host_ns: host monotonic time
+    (t_host_ns, t_mono_ns); seq: frame numbers (seq, seq_start/seq_end); suffix: appended to
     event ids so that a repeated pass does not repeat an id ('' for the first pass)."""
 
     t_ns: int = 0
+    log_ns: int = 0
     host_ns: int = 0
     seq: int = 0
     suffix: str = ""
@@ -444,13 +494,13 @@ def retime_coded(topic: str, data: bytes, encoding: str, shift: Shift,
     if encoding == out_encoding == "json":  # no detour through protobuf (and base64)
         obj = json.loads(data)
         t = obj["timestamp"]
-        obj["timestamp"] = stamp(int(t["sec"]) * 1_000_000_000 + int(t["nsec"]) + shift.t_ns)
-        if topic == TOPIC_SKELETONS:
+        obj["timestamp"] = stamp(int(t["sec"]) * 1_000_000_000 + int(t["nsec"]) + shift.log_ns)
+        if topic == TOPIC_JOINTS:
             obj["t_ns"] = int(obj["t_ns"]) + shift.t_ns
         return dumps(obj)
     msg = parse(topic, data, encoding)
-    _set_time(msg, message_time(msg) + shift.t_ns)
-    if topic == TOPIC_SKELETONS:
+    _set_time(msg, message_time(msg) + shift.log_ns)
+    if topic == TOPIC_JOINTS:
         msg.t_ns = int(msg.t_ns) + shift.t_ns
     return serialize(topic, msg, out_encoding)
 
@@ -462,7 +512,8 @@ _SEQS: Final = ("seq", "seq_start", "seq_end")
 
 def retime_json(obj: dict[str, Any], shift: Shift) -> dict[str, Any]:
     """A /frame, /detections or /events object with its top-level times, frame numbers and
-    Foxglove ``timestamp`` shifted (integer fields only) and its ``id`` suffixed."""
+    Foxglove ``timestamp`` (by shift.log_ns) shifted (integer fields only) and its ``id``
+    suffixed."""
     out = dict(obj)
     for keys, delta in ((_DEVICE_TIMES, shift.t_ns), (_HOST_TIMES, shift.host_ns),
                         (_SEQS, shift.seq)):
@@ -472,7 +523,7 @@ def retime_json(obj: dict[str, Any], shift: Shift) -> dict[str, Any]:
                 out[key] = value + delta
     t = out.get("timestamp")
     if isinstance(t, dict) and isinstance(t.get("sec"), int) and isinstance(t.get("nsec"), int):
-        out["timestamp"] = stamp(t["sec"] * 1_000_000_000 + t["nsec"] + shift.t_ns)
+        out["timestamp"] = stamp(t["sec"] * 1_000_000_000 + t["nsec"] + shift.log_ns)
     if shift.suffix and isinstance(out.get("id"), str):
         out["id"] = out["id"] + shift.suffix
     return out

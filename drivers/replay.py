@@ -44,7 +44,7 @@ from drivers.capture import (
     TOPIC_COLOR,
     TOPIC_DEPTH,
     TOPIC_FRAME,
-    TOPIC_SKELETONS,
+    TOPIC_JOINTS,
 )
 from drivers.capture_codec import (
     ChannelSpec,
@@ -53,6 +53,7 @@ from drivers.capture_codec import (
     intrinsics_of,
     json_form,
     parse,
+    role,
     skeletons_of,
 )
 from drivers.errors import (
@@ -67,7 +68,7 @@ from drivers.types import Frame, Intrinsics
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
 _DEFAULT_PERIOD_NS = 33_333_333  # loop spacing of a one-frame capture (30 fps)
-_PARTS = (TOPIC_DEPTH, TOPIC_COLOR, TOPIC_SKELETONS)
+_PARTS = (TOPIC_DEPTH, TOPIC_COLOR, TOPIC_JOINTS)
 
 
 class _ShortRead(Exception):
@@ -111,6 +112,11 @@ class _Scan:
 
     def has_topic(self, topic: str) -> bool:
         return any(c.topic == topic for c in self.channels.values())
+
+    def role(self, channel: Channel) -> str:
+        """The channel's topic in today's layout (old /skeletons: /skeletons/joints)."""
+        schema = self.schemas.get(channel.schema_id)
+        return role(channel.topic, schema.name if schema else "")
 
     def cut_message(self, frames: int) -> str:
         return (f"{self.path}: capture is cut off at byte {self.pos} of {self.size}: "
@@ -206,7 +212,7 @@ def _assemble(scan: _Scan, index: dict[str, Any], parts: dict[str, tuple[str, by
     channels = set(index["channels"])
     decoded: dict[str, Any] = {}
     for name, topic in (("depth", TOPIC_DEPTH), ("color", TOPIC_COLOR),
-                        ("skeletons", TOPIC_SKELETONS)):
+                        ("skeletons", TOPIC_JOINTS)):
         if name not in channels:
             continue
         if topic not in parts:
@@ -221,7 +227,7 @@ def _assemble(scan: _Scan, index: dict[str, Any], parts: dict[str, tuple[str, by
         color_bgr=color_of(decoded[TOPIC_COLOR]) if TOPIC_COLOR in decoded else None,
         depth_registered=bool(index["depth_registered"]),
         intrinsics=intrinsics if index["intrinsics"] else None,
-        skeletons=skeletons_of(decoded[TOPIC_SKELETONS]) if TOPIC_SKELETONS in decoded else (),
+        skeletons=skeletons_of(decoded[TOPIC_JOINTS]) if TOPIC_JOINTS in decoded else (),
         device_id=str(index["device_id"]), source_kind="replay",
         meta={str(k): str(v) for k, v in index["meta"].items()})
 
@@ -256,7 +262,7 @@ class CaptureReader:
             intrinsics: Intrinsics | None = None
             count = 0
             for channel, msg in _scan_messages(scan, f):
-                topic = channel.topic
+                topic = scan.role(channel)
                 if topic in _PARTS:
                     parts[topic] = (channel.message_encoding, msg.data)
                 elif topic == TOPIC_CALIBRATION:
@@ -315,9 +321,10 @@ class CaptureReader:
 
     @staticmethod
     def _json_form(scan: _Scan, channel: Channel, msg: Message) -> Any:
-        if channel.topic in CODED_TOPICS:
+        topic = scan.role(channel)
+        if topic in CODED_TOPICS:
             try:
-                return json_form(channel.topic, msg.data, channel.message_encoding)
+                return json_form(topic, msg.data, channel.message_encoding)
             except _DECODE_ERRORS as exc:
                 raise CaptureFormatError(f"{scan.path}: {channel.topic} message before byte "
                                          f"{scan.pos} is malformed ({exc!r}); the file is "
@@ -396,10 +403,14 @@ def _info_dict(path: Path, size: int, complete: bool, counts: dict[str, int], fr
             "method": "summary" if from_summary else "scan"}
 
 
-def _encoding(channels: Iterable[Channel], metadata: dict[str, str] | None) -> str | None:
-    """The capture's encoding: that of its image and skeleton channels (what replay decodes
-    by), else what its edge_app.capture metadata says (a capture of /frame records only)."""
-    found = {c.message_encoding for c in channels if c.topic in CODED_TOPICS}
+def _encoding(channels: Iterable[Channel], schemas: dict[int, Schema],
+              metadata: dict[str, str] | None) -> str | None:
+    """The capture's encoding: that of its image, calibration and joints channels (what replay
+    decodes by), else what its edge_app.capture metadata says (a capture of /frame records
+    only)."""
+    found = {c.message_encoding for c in channels
+             if role(c.topic, schemas[c.schema_id].name if c.schema_id in schemas else "")
+             in CODED_TOPICS}
     if len(found) > 1:
         return "mixed"
     if found:
@@ -433,7 +444,7 @@ def _info_by_scan(scan: _Scan, f: BinaryIO) -> dict[str, Any]:
     meta = next((m.metadata for m in scan.metadata if m.name == METADATA_NAME), None)
     return _info_dict(scan.path, scan.size, scan.complete, counts, frames, t_range, devices,
                       scan.header, None if scan.complete else scan.pos, scan.cut_reason,
-                      _encoding(scan.channels.values(), meta))
+                      _encoding(scan.channels.values(), scan.schemas, meta))
 
 
 def _info_from_summary(path: Path, f: BinaryIO, size: int) -> dict[str, Any] | None:
@@ -471,7 +482,8 @@ def _info_from_summary(path: Path, f: BinaryIO, size: int) -> dict[str, Any] | N
     for topic in topics.values():
         counts.setdefault(topic, 0)
     return _info_dict(path, size, True, counts, frames, t_range, devices, header, None, None,
-                      _encoding(summary.channels.values(), m), from_summary=True)
+                      _encoding(summary.channels.values(), summary.schemas, m),
+                      from_summary=True)
 
 
 def _summary_crc_ok(f: BinaryIO, size: int) -> bool:
