@@ -18,14 +18,14 @@ protobuf, ``/frame``, ``/detections`` and ``/events`` JSON in both. The encoding
 in the edge_app.capture metadata.
 
 Times: every message's log time, publish time and Foxglove ``timestamp`` is wall-clock time
-(integer ns since 1970): for a live frame its host receive time (t_host_ns, monotonic, moved to
-the wall clock once at open()), for a frame of a source without a clock of its own (dataset,
-replay) the time the recording started (or ``start_wall_ns``) plus its stream time since the
-first frame. The stream (device) time stays in the payload: ``/frame``'s t_ns and t_host_ns,
-``/skeletons/joints``' t_ns, the SceneUpdate entities' ``stream_t_ns``; replay reads and paces by
-those. /detections and /events written with a stream time get the log time of the last frame's
-offset. Chunks are zstd-compressed and each is flushed to the OS as soon as it is written, so a
-killed recorder loses at most the open chunk.
+(integer ns since 1970): the first frame's is when it was received (``start_wall_ns`` if given),
+the others follow by the host receive time (t_host_ns, monotonic) for a live source, by the
+stream time for a source without a clock of its own (dataset, replay). The stream (device) time
+stays in the payload: ``/frame``'s t_ns and t_host_ns, ``/skeletons/joints``' t_ns, the
+SceneUpdate entities' ``stream_t_ns``; replay reads and paces by those. /detections and /events
+written with a stream time get the log time of the last frame's offset. Chunks are
+zstd-compressed and each is flushed to the OS as soon as it is written, so a killed recorder
+loses at most the open chunk.
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ class CaptureWriter:
         self._last_intrinsics: Intrinsics | None = None
         self._t_range: tuple[int, int] | None = None
         self._device_ids: set[str] = set()
-        self._wall_minus_mono_ns = 0
+        self._clock_to_log_ns: int | None = None  # log − frame clock (t_host_ns or t_ns)
         self._log_minus_stream_ns: int | None = None  # of the last frame written
         self._calibration: Any = None  # the last calibration written (protobuf form)
         self._calibration_log_ns = 0
@@ -184,7 +184,6 @@ class CaptureWriter:
             raise InvalidOption(f"jpeg_quality={self.jpeg_quality}; use 1..100")
         if self.start_wall_ns is not None:
             _check_time(self.start_wall_ns, "start_wall_ns")
-        self._wall_minus_mono_ns = time.time_ns() - time.monotonic_ns()
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         try:
             stream = cast(IO[bytes], _FlushingStream(self._file, self.fsync))
@@ -298,12 +297,15 @@ class CaptureWriter:
         """One frame's records (its /frame record last), with the calibration repeated when it
         is due and the /skeletons scene before the /frame record (under the lock)."""
         seq = parts[-1].sequence
+        parts = [p for p in parts if p.topic != TOPIC_CALIBRATION or self._new_calibration(p)]
         topics = {p.topic for p in parts}
-        if TOPIC_CALIBRATION in topics:
-            self._calibration_log_ns = log_ns
-        elif self._calibration is not None and self._calibration_due(log_ns):
+        if TOPIC_CALIBRATION not in topics and self._calibration is not None \
+                and self._calibration_due(log_ns):
             parts.insert(0, EncodedMessage(TOPIC_CALIBRATION, log_ns,
                                            self._restamped_calibration(log_ns), seq))
+            topics.add(TOPIC_CALIBRATION)
+        if TOPIC_CALIBRATION in topics:
+            self._calibration_log_ns = log_ns
         if skeletons or self._scene_shown:  # an empty update clears who left
             scene = skeleton_scene(skeletons, log_ns, t_ns).encode()
             parts.insert(len(parts) - 1, EncodedMessage(TOPIC_SKELETONS, log_ns, scene, seq))
@@ -313,6 +315,17 @@ class CaptureWriter:
                 self._calibration = parse(p.topic, p.data, self.encoding)
             self._add(w, p.topic, p.t_ns, p.data, p.sequence)
         self._count_frame(t_ns, log_ns, device_id)
+
+    def _new_calibration(self, p: EncodedMessage) -> bool:
+        """Whether a calibration record is to be written: due, or not the last one written
+        (the same one again, e.g. at the start of each input of a concat, is left out)."""
+        if self._calibration is None or self._calibration_due(p.t_ns):
+            return True
+        a, b = parse(p.topic, p.data, self.encoding), type(self._calibration)()
+        b.CopyFrom(self._calibration)
+        a.ClearField("timestamp")
+        b.ClearField("timestamp")
+        return bool(a != b)
 
     def _restamped_calibration(self, log_ns: int) -> bytes:
         msg = type(self._calibration)()
@@ -326,10 +339,15 @@ class CaptureWriter:
 
     def _log_time(self, frame: Frame) -> int:
         """A frame's log time: wall clock (see the module doc)."""
-        if frame.source_kind == "live":
-            log = int(frame.t_host_ns) + self._wall_minus_mono_ns
-        else:
-            log = int(frame.t_ns) + self._log_offset(int(frame.t_ns))
+        live = frame.source_kind == "live"
+        clock = int(frame.t_host_ns if live else frame.t_ns)
+        if self._clock_to_log_ns is None:
+            start = self.start_wall_ns
+            if start is None:  # now, less how long ago a live frame was received
+                late = time.monotonic_ns() - clock if live else 0
+                start = time.time_ns() - (late if 0 <= late < 60_000_000_000 else 0)
+            self._clock_to_log_ns = int(start) - clock
+        log = clock + self._clock_to_log_ns
         self._log_minus_stream_ns = log - int(frame.t_ns)
         return log
 
@@ -337,7 +355,7 @@ class CaptureWriter:
         """log − stream time: the last frame's, or that of a first frame at t_ns."""
         if self._log_minus_stream_ns is None:
             start = time.time_ns() if self.start_wall_ns is None else int(self.start_wall_ns)
-            self._log_minus_stream_ns = start - t_ns
+            return start - t_ns
         return self._log_minus_stream_ns
 
     def write_foreign(self, topic: str, spec: ChannelSpec, t_ns: int, data: bytes,

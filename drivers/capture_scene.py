@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from drivers.capture_codec import FRAME_ID
+from drivers.errors import DriverError
 from drivers.joints import CANONICAL, JOINT_SETS, adapt
 from drivers.types import Skeleton
 
@@ -68,8 +69,11 @@ def _entity(s: Skeleton, stamp: Any, stream_t_ns: int) -> Any:
         Vector3,
     )
 
-    j = np.asarray(s.joints_m if s.joint_set == CANONICAL
-                   else adapt(s.joints_m, s.joint_set, CANONICAL), dtype=np.float64)
+    try:
+        j = np.asarray(adapt(s.joints_m, s.joint_set, CANONICAL), dtype=np.float64)
+        bones: tuple[tuple[str, str], ...] = BONES
+    except DriverError:  # a joint set that does not adapt: its joints, no bones
+        j, bones = np.asarray(s.joints_m, dtype=np.float64).reshape(-1, 3), ()
     ok = [bool(np.isfinite(row).all()) for row in j]
     color = Color(r=0.1, g=0.8, b=0.3, a=1.0)
     origin = Pose(position=Vector3(x=0.0, y=0.0, z=0.0),
@@ -81,7 +85,7 @@ def _entity(s: Skeleton, stamp: Any, stream_t_ns: int) -> Any:
                for p, good in zip(j.tolist(), ok, strict=True) if good]
     idx = {n: i for i, n in enumerate(JOINT_SETS[CANONICAL])}
     points = [Point3(x=float(j[i, 0]), y=float(j[i, 1]), z=float(j[i, 2]))
-              for a, b in BONES if ok[idx[a]] and ok[idx[b]] for i in (idx[a], idx[b])]
+              for a, b in bones if ok[idx[a]] and ok[idx[b]] for i in (idx[a], idx[b])]
     lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, pose=origin, points=points,
                            thickness=_BONE_THICKNESS_M, color=color)] if points else []
     return SceneEntity(timestamp=stamp, frame_id=FRAME_ID, id=f"person-{s.track_id}",

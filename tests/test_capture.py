@@ -109,14 +109,16 @@ def test_jpeg_color_is_lossy_but_shaped(tmp_path: Path, encoding: str) -> None:
 
 def test_detections_and_events(tmp_path: Path, encoding: str) -> None:
     path = tmp_path / "e.mcap"
-    with CaptureWriter(path, encoding=encoding) as w:  # type: ignore[arg-type]
-        w.write_frame(make_frame(0))
+    wall_ns = 1_750_000_000_000_000_000
+    with CaptureWriter(path, encoding=encoding,  # type: ignore[arg-type]
+                       start_wall_ns=wall_ns) as w:
+        w.write_frame(make_frame(0))  # stream time T0_NS, logged at wall_ns
         w.write_detections(T0_NS + 1, {"objects": [{"label": "cup", "box": [1, 2, 3, 4]}]})
         w.write_event(T0_NS + 2, {"kind": "fall", "score": 0.75})
         w.write_frame(make_frame(1))
     events = list(CaptureReader(path).messages([TOPIC_EVENTS]))
-    assert [(e.topic, e.t_ns, e.data) for e in events] == [
-        (TOPIC_EVENTS, T0_NS + 2, {"kind": "fall", "score": 0.75})]
+    assert [(e.topic, e.t_ns, e.data) for e in events] == [  # the frame's wall-clock offset
+        (TOPIC_EVENTS, wall_ns + 2, {"kind": "fall", "score": 0.75})]
     assert len(read_all(path)) == 2
     assert info(path)["messages"]["/detections"] == 1
 
@@ -146,7 +148,7 @@ def test_info_summary_and_scan_agree(capture: Path, frames: list[Frame], encodin
     assert fast["duration_s"] == pytest.approx((len(frames) - 1) * PERIOD_NS / 1e9)
     assert fast["bytes"] == capture.stat().st_size and fast["profile"] == PROFILE
     assert {"/camera/depth", "/camera/color", "/camera/calibration", "/skeletons",
-            TOPIC_FRAME} == set(fast["channels"])
+            "/skeletons/joints", TOPIC_FRAME} == set(fast["channels"])
     assert fast["messages"][TOPIC_FRAME] == len(frames)
     assert fast["encoding"] == encoding
 
@@ -517,20 +519,21 @@ def _summary(path: Path) -> Summary:
 
 def test_protobuf_channels_carry_foxglove_sdk_schemas(tmp_path: Path) -> None:
     """What Foxglove needs to open the file: each image channel declares protobuf with the
-    FileDescriptorSet foxglove-sdk itself writes; skeletons a protobuf schema of their own."""
-    from foxglove.messages import CameraCalibration, CompressedImage, RawImage
+    FileDescriptorSet foxglove-sdk itself writes, /skeletons too (SceneUpdate); the joints a
+    protobuf schema of their own."""
+    from foxglove.messages import CameraCalibration, CompressedImage, RawImage, SceneUpdate
     from google.protobuf import descriptor_pb2
 
     path = write(tmp_path / "p.mcap", make_frames(2))
     summary = _summary(path)
     channels = {c.topic: c for c in summary.channels.values()}
     for topic, cls in (("/camera/depth", RawImage), ("/camera/color", CompressedImage),
-                       ("/camera/calibration", CameraCalibration)):
+                       ("/camera/calibration", CameraCalibration), ("/skeletons", SceneUpdate)):
         schema = summary.schemas[channels[topic].schema_id]
         sdk = cls.get_schema()
         assert channels[topic].message_encoding == "protobuf"
         assert (schema.name, schema.encoding, schema.data) == (sdk.name, "protobuf", sdk.data)
-    skel = summary.schemas[channels["/skeletons"].schema_id]
+    skel = summary.schemas[channels["/skeletons/joints"].schema_id]
     files = descriptor_pb2.FileDescriptorSet.FromString(skel.data).file
     assert skel.encoding == "protobuf" and skel.name == "edge_app.Skeletons"
     assert [f.name for f in files] == ["google/protobuf/timestamp.proto",
@@ -570,8 +573,9 @@ def test_old_and_new_encodings_hold_the_same(tmp_path: Path) -> None:
     message's JSON form is the JSON capture's message), the same info but for the encoding;
     the protobuf file is the smaller (no base64)."""
     frames = make_frames(12, size=(48, 64))
-    new = write(tmp_path / "new.mcap", frames, encoding="protobuf")
-    old = write(tmp_path / "old.mcap", frames, encoding="json")
+    wall_ns = 1_750_000_000_000_000_000
+    new = write(tmp_path / "new.mcap", frames, encoding="protobuf", start_wall_ns=wall_ns)
+    old = write(tmp_path / "old.mcap", frames, encoding="json", start_wall_ns=wall_ns)
     assert read_all(new) == read_all(old) == [replayed(f) for f in frames]
     assert list(CaptureReader(new).messages()) == list(CaptureReader(old).messages())
     a, b = info(new), info(old)

@@ -56,7 +56,13 @@ def test_sample_four_times_info(sample_x4: Path) -> None:
     assert four["t_start_ns"] == one["t_start_ns"]
     assert four["t_end_ns"] - four["t_start_ns"] == 4 * span_ns + 3 * period_ns
     assert four["duration_s"] == pytest.approx(4 * one["duration_s"] + 3 / 30, abs=1e-6)
-    assert four["messages"] == {k: 4 * v for k, v in one["messages"].items()}
+    counts, old = dict(four["messages"]), dict(one["messages"])
+    # today's layout: the old /skeletons is /skeletons/joints and drawn as a SceneUpdate in
+    # /skeletons; the calibration (once in the sample) once a second: 29.8 s, 30 or 29 times
+    assert counts.pop("/skeletons/joints") == counts.pop("/skeletons") == 4 * old.pop(
+        "/skeletons")
+    assert old.pop("/camera/calibration") == 1 and counts.pop("/camera/calibration") in (29, 30)
+    assert counts == {k: 4 * v for k, v in old.items()}
     assert four["encoding"] == one["encoding"] == "json"  # the input's
     assert four == {**info(sample_x4, scan=True), "method": "summary"}
     with sample_x4.open("rb") as f:
@@ -80,23 +86,38 @@ def test_sample_four_times_replays_each_pass_unchanged(sample_x4: Path) -> None:
 
 
 def test_each_pass_carries_the_input_bytes(sample_x4: Path) -> None:
-    """Images are copied, not re-compressed; payload timestamps run with the log times (every
-    record's topic, every 5th record's payload); the first pass is the input byte for byte."""
-    original = list(CaptureRecords(SAMPLE))
+    """Images are copied, not re-compressed; log times are wall clock (the sample's, near 0, are
+    moved to the time of the concat) and the payload timestamps run with them (every record's
+    topic, every 5th record's payload); the sample's /skeletons is /skeletons/joints, drawn in
+    /skeletons; the calibration comes once a second."""
+    original = [r for r in CaptureRecords(SAMPLE) if r.topic != "/camera/calibration"]
     records = list(CaptureRecords(sample_x4))
-    assert len(records) == 4 * len(original)
-    assert records[:len(original)] == original
-    for i, r in enumerate(records):
+    scene = [r for r in records if r.topic == "/skeletons"]
+    calibration = [r.t_ns for r in records if r.topic == "/camera/calibration"]
+    rest = [r for r in records if r.topic not in ("/skeletons", "/camera/calibration")]
+    assert len(rest) == 4 * len(original) and len(scene) == 4 * SAMPLE_FRAMES
+    assert {r.spec.schema_name for r in scene} == {"foxglove.SceneUpdate"}
+    gaps = [b - a for a, b in itertools.pairwise(calibration)]
+    assert all(1_000_000_000 <= g < 1_000_000_000 + PERIOD_NS + 2 for g in gaps)
+    pass_ns = read_all(SAMPLE)[-1].t_ns + PERIOD_NS
+    offset = rest[0].t_ns - original[0].t_ns
+    assert offset > codec.WALL_CLOCK_MIN_NS
+    for i, r in enumerate(rest):
         o = original[i % len(original)]
-        assert r.topic == o.topic and r.spec == o.spec
+        k = i // len(original)
+        assert r.topic == {"/skeletons": "/skeletons/joints"}.get(o.topic, o.topic)
+        assert r.t_ns == o.t_ns + offset + k * pass_ns
         if i % 5 == 0 and r.topic in codec.CODED_TOPICS:
-            a, b = codec.parse(r.topic, r.data, "json"), codec.parse(o.topic, o.data, "json")
+            a, b = codec.parse(r.topic, r.data, "json"), codec.parse(r.topic, o.data, "json")
             assert codec.message_time(a) == r.t_ns and codec.message_time(b) == o.t_ns
             if r.topic in ("/camera/depth", "/camera/color"):
                 assert a.data == b.data
+            else:
+                assert a.t_ns == b.t_ns + k * pass_ns  # the stream time
         elif r.topic == "/frame":
             index = json.loads(r.data)
-            assert index["t_ns"] == r.t_ns and r.sequence == index["seq"]
+            assert index["timestamp"] == codec.stamp(r.t_ns) and r.sequence == index["seq"]
+            assert index["t_ns"] == json.loads(o.data)["t_ns"] + k * pass_ns
 
 
 def test_two_inputs_and_encodings(tmp_path: Path) -> None:
@@ -122,7 +143,7 @@ def test_two_inputs_and_encodings(tmp_path: Path) -> None:
                                                                    strict=True))
         meta = info(out)
         assert meta["encoding"] == expected and meta["device_ids"] == ["other", "sim:0"]
-        assert meta["messages"]["/camera/calibration"] == 2
+        assert meta["messages"]["/camera/calibration"] == 1  # b's is a's again, < 1 s on
         assert info(out, scan=True)["encoding"] == expected
 
 
@@ -130,7 +151,8 @@ def test_events_detections_other_channels_and_metadata(tmp_path: Path) -> None:
     path = tmp_path / "e.mcap"
     spec = codec.ChannelSpec("x.Note", "jsonschema", b"{}", "json")
     f0, f1 = make_frame(0), make_frame(1)
-    with CaptureWriter(path) as w:
+    wall_ns = 1_750_000_000_000_000_000  # f0's log time; the others follow by the host clock
+    with CaptureWriter(path, start_wall_ns=wall_ns) as w:
         w.write_frame(f0)
         w.write_detections(T0_NS + 1, {"t_ns": T0_NS, "objects": [{"label": "cup"}]})
         w.write_event(T0_NS + 2, {"id": "R-1-1", "type": "action", "t_start_ns": T0_NS,
@@ -150,11 +172,13 @@ def test_events_detections_other_channels_and_metadata(tmp_path: Path) -> None:
                          "t_end_ns": T0_NS + PERIOD_NS + shift, "seq_start": 2, "seq_end": 3,
                          "t_mono_ns": 77 + host_shift}
     dets = list(CaptureReader(out).messages(["/detections"]))
-    assert [(d.t_ns, d.data["t_ns"]) for d in dets] == [(T0_NS + 1, T0_NS),
-                                                        (T0_NS + 1 + shift, T0_NS + shift)]
-    notes = list(CaptureReader(out).messages(["/notes"]))
+    # logged at the wall-clock time of their stream time (f0's offset), then by the log shift
+    # of the second pass: f1's log time + one period - f0's, which follows the host clock
+    assert [(d.t_ns, d.data["t_ns"]) for d in dets] == [
+        (wall_ns + 1, T0_NS), (wall_ns + 1 + host_shift, T0_NS + shift)]
+    notes = list(CaptureReader(out).messages(["/notes"]))  # logged at the time given
     assert [(n.t_ns, n.data) for n in notes] == [(T0_NS + 3, {"note": "as it is"}),
-                                                 (T0_NS + 3 + shift, {"note": "as it is"})]
+                                                 (T0_NS + 3 + host_shift, {"note": "as it is"})]
     with out.open("rb") as f:
         metadata = [(m.name, m.metadata) for m in make_reader(f).iter_metadata()]
     assert ("site", {"room": "kitchen"}) in metadata

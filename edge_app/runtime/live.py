@@ -1,9 +1,11 @@
 """A live view for the technician: the Foxglove WebSocket protocol (``foxglove-sdk``), so the
 Foxglove app shows what the robot sees, in 3D, in the camera optical frame.
 
-Channels: ``/skeletons`` (foxglove.SceneUpdate: joints as spheres, bones as lines),
-``/detections`` (JSON: the last detector result), ``/zones`` (SceneUpdate cubes, when a
-calibration with zones is loaded), ``/events`` (JSON: every event). Camera images
+Channels: ``/skeletons`` (foxglove.SceneUpdate: joints as spheres, bones as lines, made by
+drivers.capture_scene as in capture files, so one layout serves both), ``/detections``
+(edge_app.Detections JSON: the last detector result), ``/zones`` (SceneUpdate cubes, when a
+calibration with zones is loaded), ``/events`` (edge_app.Event JSON: every event); the JSON
+channels register the capture files' JSON schemas, by name. Camera images
 (``/camera/color``, JPEG) only when ``live.images: true`` — it is someone's home. Bound to
 127.0.0.1 unless ``live.host`` says otherwise.
 """
@@ -11,28 +13,21 @@ calibration with zones is loaded), ``/events`` (JSON: every event). Camera image
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from calibration.schema import Zone
-from drivers.joints import CANONICAL, JOINT_SETS, adapt
+from drivers.capture_codec import TOPIC_DETECTIONS, TOPIC_EVENTS, json_schema_spec
+from drivers.capture_scene import FRAME_ID, skeleton_scene
 from edge_app.config import LiveConfig
 from edge_app.errors import EdgeAppError
 from edge_app.events.schema import Event
 from edge_app.runtime.stages import FrameContext
 
 log = logging.getLogger(__name__)
-FRAME_ID = "camera"
-_BONES = (("head", "neck"), ("neck", "spine"), ("neck", "left_shoulder"),
-          ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
-          ("neck", "right_shoulder"), ("right_shoulder", "right_elbow"),
-          ("right_elbow", "right_wrist"), ("spine", "left_hip"), ("left_hip", "left_knee"),
-          ("left_knee", "left_ankle"), ("spine", "right_hip"), ("right_hip", "right_knee"),
-          ("right_knee", "right_ankle"), ("left_hip", "right_hip"))
-
-
 class LiveError(EdgeAppError, OSError):
     """The live view could not start (port in use, foxglove-sdk missing)."""
 
@@ -70,8 +65,8 @@ class LiveView:
         self._ch = {
             "skeletons": SceneUpdateChannel("/skeletons", context=ctx),
             "zones": SceneUpdateChannel("/zones", context=ctx),
-            "detections": foxglove.Channel("/detections", context=ctx),
-            "events": foxglove.Channel("/events", context=ctx),
+            "detections": _json_channel(foxglove, TOPIC_DETECTIONS, ctx),
+            "events": _json_channel(foxglove, TOPIC_EVENTS, ctx),
         }
         if self.cfg.images:
             self._ch["color"] = CompressedImageChannel("/camera/color", context=ctx)
@@ -83,53 +78,13 @@ class LiveView:
     def process(self, ctx: FrameContext) -> None:
         if self.server is None:
             return
-        from foxglove.messages import SceneUpdate
-
         t = ctx.frame.t_ns
-        ents = [self._skeleton_entity(s.track_id, s.joint_set, s.joints_m, t)
-                for s in ctx.skeletons]
-        self._ch["skeletons"].log(SceneUpdate(entities=ents))
+        self._ch["skeletons"].log(skeleton_scene(ctx.skeletons, time.time_ns(), t))
         self._ch["detections"].log({"t_ns": t, "seq": ctx.frame.seq,
                                     "objects": [d.to_json() for d in ctx.objects]})
         if "color" in self._ch and ctx.frame.color_bgr is not None:
             self._log_image(ctx)
         self.published += 1
-
-    def _skeleton_entity(self, track: int, joint_set: str, joints: np.ndarray, t_ns: int) -> Any:
-        from foxglove.messages import (
-            Color,
-            KeyValuePair,
-            LinePrimitive,
-            LinePrimitiveLineType,
-            Point3,
-            Pose,
-            Quaternion,
-            SceneEntity,
-            SpherePrimitive,
-            Vector3,
-        )
-
-        j = joints if joint_set == CANONICAL else adapt(joints, joint_set, CANONICAL)
-        names = JOINT_SETS[CANONICAL]
-        ok = np.asarray(~np.isnan(j).any(axis=1), dtype=bool)
-        color = Color(r=0.1, g=0.8, b=0.3, a=1.0)
-        ident = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-        spheres = [SpherePrimitive(pose=Pose(position=Vector3(x=float(p[0]), y=float(p[1]),
-                                                              z=float(p[2])), orientation=ident),
-                                   size=Vector3(x=0.05, y=0.05, z=0.05), color=color)
-                   for p, good in zip(j, ok, strict=True) if good]
-        idx = {n: i for i, n in enumerate(names)}
-        pts = []
-        for a, b in _BONES:
-            ia, ib = idx[a], idx[b]
-            if ok[ia] and ok[ib]:
-                pts += [Point3(x=float(j[ia, 0]), y=float(j[ia, 1]), z=float(j[ia, 2])),
-                        Point3(x=float(j[ib, 0]), y=float(j[ib, 1]), z=float(j[ib, 2]))]
-        lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, points=pts, thickness=0.02,
-                               color=color, pose=Pose(position=Vector3(x=0.0, y=0.0, z=0.0),
-                                                      orientation=ident))] if pts else []
-        return SceneEntity(frame_id=FRAME_ID, id=f"person-{track}", spheres=spheres, lines=lines,
-                           metadata=[KeyValuePair(key="stream_t_ns", value=str(t_ns))])
 
     def _publish_zones(self) -> None:
         if not self.zones:
@@ -188,3 +143,12 @@ class LiveView:
             self.server = None
             self._ch = {}
             self._ctx = None
+
+
+def _json_channel(foxglove: Any, topic: str, ctx: Any) -> Any:
+    """A JSON channel that registers the capture's JSON schema of ``topic`` by its name (the
+    SDK names a bare dict schema ``schema-…``)."""
+    name, data = json_schema_spec(topic)
+    return foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding="jsonschema",
+                                                          data=data),
+                            message_encoding="json", context=ctx)
