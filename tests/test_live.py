@@ -84,6 +84,39 @@ def test_client_receives_channels_and_messages(images: bool) -> None:
     assert ev["label"] == "drink" and ev["schema"] == "edge-app.event/1"
     if images:
         assert len(got["/camera/color"]) == 3
+    check_advertised_schemas(chans, got)
+
+
+def check_advertised_schemas(chans: dict[str, dict[str, Any]],
+                             got: dict[str, list[bytes]]) -> None:
+    """Each channel registers a named schema (no generated ``schema-…``), and its messages
+    decode with the schema advertised: protobuf from the FileDescriptorSet, JSON validated by
+    the JSON schema, which is the capture files' one."""
+    import base64
+
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    import drivers.capture_codec as codec
+
+    jsonschema = pytest.importorskip("jsonschema")
+    names = {t: c["schemaName"] for t, c in chans.items()}
+    assert names["/events"] == "edge_app.Event" and names["/detections"] == "edge_app.Detections"
+    assert not any(n.startswith("schema-") for n in names.values()), names
+    for topic in ("/events", "/detections"):
+        c = chans[topic]
+        assert (c["encoding"], c["schemaEncoding"]) == ("json", "jsonschema")
+        schema = json.loads(c["schema"])
+        assert schema == codec.JSON_SCHEMAS[topic][1] and schema["title"] == names[topic]
+        for data in got[topic]:
+            jsonschema.validate(json.loads(data), schema)
+    c = chans["/skeletons"]
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(c["schema"])).file:
+        pool.Add(f)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(c["schemaName"]))
+    scene = cls.FromString(got["/skeletons"][0])
+    assert [e.frame_id for e in scene.entities] == ["camera_optical"]  # as in captures
+    assert [d.type for d in scene.deletions] == [1]  # ALL: only this frame's people
 
 
 def test_live_view_inside_the_loop_serves_while_running() -> None:
