@@ -209,7 +209,7 @@ def test_calibration_comes_once_a_second_and_on_a_change(tmp_path: Path) -> None
     with path.open("rb") as f:  # a slice from 2.1 s on, as Foxglove reads it
         start = frame_logs[63]
         sliced = [c.topic for _, c, _ in make_reader(f).iter_messages(
-            start_time=start, end_time=start + 1_000_000_000 + PERIOD_NS)]
+            starting_at=start, ending_before=start + 1_000_000_000 + PERIOD_NS)]
     assert "/camera/calibration" in sliced
     assert [f.intrinsics for f in read_all(path)] == [f.intrinsics for f in frames]
 
