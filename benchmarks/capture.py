@@ -64,7 +64,7 @@ def write_costs(frames: list[Any], path: Path, encoding: str, color_format: str,
     from drivers.capture import CaptureWriter
     from drivers.capture_codec import (
         TOPIC_DEPTH,
-        TOPIC_SKELETONS,
+        TOPIC_JOINTS,
         depth_message,
         serialize,
         skeletons_message,
@@ -86,7 +86,7 @@ def write_costs(frames: list[Any], path: Path, encoding: str, color_format: str,
     def messages() -> None:
         for f in frames:
             serialize(TOPIC_DEPTH, depth_message(f.depth_mm, f.t_ns), encoding)  # type: ignore
-            serialize(TOPIC_SKELETONS, skeletons_message(f.skeletons, f.t_ns),
+            serialize(TOPIC_JOINTS, skeletons_message(f.skeletons, f.t_ns, f.t_ns),
                       encoding)  # type: ignore[arg-type]
 
     n = len(frames)
@@ -114,7 +114,7 @@ def decode_costs(path: Path, repeat: int) -> dict[str, float]:
 
     out = {"container": cpu_ms_per(n, lambda: sum(1 for _ in CaptureRecords(path)), repeat),
            "depth": cpu_ms_per(n, part("/camera/depth", depth_of), repeat),
-           "skeletons": cpu_ms_per(n, part("/skeletons", skeletons_of), repeat),
+           "skeletons": cpu_ms_per(n, part("/skeletons/joints", skeletons_of), repeat),
            "color": cpu_ms_per(n, part("/camera/color", color_of), repeat),
            "total": cpu_ms_per(n, lambda: sum(1 for _ in CaptureReader(path).frames()),
                                repeat)}

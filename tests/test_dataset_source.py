@@ -109,7 +109,7 @@ def test_cli_record_dataset_then_info(cli: Callable[[list[str]], int], tmp_path:
     assert cli(["capture", "info", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["frames"] == LENGTHS["s02_a01"] and summary["complete"] is True
-    assert summary["channels"] == ["/skeletons", "/frame"]
+    assert summary["channels"] == ["/skeletons/joints", "/skeletons", "/frame"]
     assert summary["duration_s"] == pytest.approx(3 / 30)
     back = list(CaptureReader(out).frames())
     assert np.array_equal(back[2].skeletons[0].joints_m, joints["s02_a01"][2], equal_nan=True)
