@@ -4,11 +4,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
+import re
 import sys
 import traceback
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 from drivers.errors import DriverError, TruncatedCaptureWarning
 from edge_app import __version__
@@ -29,9 +33,50 @@ _SUBCOMMANDS = (
 )
 
 
+_LITERAL = re.compile(r"``([^`]+)``")
+# top-level options that take a value (what follows them is not a subcommand or a capture)
+_VALUED = ("--config", "--events", "--stats", "--model")
+
+
+def plain(text: str | None) -> str | None:
+    """Help text without reStructuredText markup (module docstrings are reused as help):
+    ``x`` becomes 'x'."""
+    return _LITERAL.sub(r"'\1'", text) if text else text
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs["description"] = plain(kwargs.get("description"))
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def replay_path_first(argv: Sequence[str], commands: Sequence[str]) -> list[str]:
+    """``--replay --realtime x.mcap`` as ``--replay x.mcap --realtime``: the capture of a
+    bare ``--replay`` may stand anywhere on the line (argparse takes an optional value only
+    right after its option). A first bare word that is a subcommand is left alone."""
+    args = list(argv)
+    if "--replay" not in args:
+        return args
+    at = args.index("--replay")
+    if at + 1 < len(args) and not args[at + 1].startswith("-"):
+        return args  # the capture follows --replay already
+    i = 0
+    while i < len(args):
+        word = args[i]
+        if word == "--":
+            break
+        if word in _VALUED:
+            i += 2
+            continue
+        if not word.startswith("-"):
+            if word in commands or i < at:
+                return args
+            return [*args[:at + 1], word, *args[at + 1:i], *args[i + 1:]]
+        i += 1
+    return args
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,7 +106,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    commands = [m.rsplit(".", 1)[1].replace("_", "-") for m in _SUBCOMMANDS]
+    args = parser.parse_args(replay_path_first(sys.argv[1:] if argv is None else argv, commands))
+    try:
+        status = _dispatch(parser, args)
+        sys.stdout.flush()  # a pipe closed early shows here, inside the handler below
+        return status
+    except BrokenPipeError:  # the reader went away (| head): stop quietly, as cat does
+        with contextlib.suppress(OSError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes
+        return 141  # 128 + SIGPIPE, what a shell reports for a process killed by it
+
+
+def _dispatch(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
@@ -77,8 +135,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         return int(args.handler(args))
     except (DriverError, EdgeAppError) as exc:
-        print(f"edge-app: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines() or [""]:  # one line per problem (config errors)
+            print(f"edge-app: error: {line}", file=sys.stderr)
         return 1
+    except BrokenPipeError:
+        raise
     except OSError as exc:
         print(f"edge-app: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 1

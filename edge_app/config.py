@@ -11,6 +11,7 @@ what ``run`` would load (edge_app/commands/config.py). The documented example is
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -27,7 +28,8 @@ from edge_app.errors import EdgeAppError
 
 
 class ConfigError(EdgeAppError, ValueError):
-    """The config file is missing, not YAML, or has a key or value that is not allowed."""
+    """The config file is missing, not YAML, or has keys or values that are not allowed (one
+    problem per line of the message)."""
 
 
 Toggle = Literal["auto", "on", "off"]
@@ -225,7 +227,9 @@ class RuleConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    state_file: str = "monitor-state.json"
+    # rule state kept across restarts of a live source (relative: to the working folder; null:
+    # none); a replay keeps none unless given --monitor-state FILE (edge_app/commands/run.py)
+    state_file: str | None = "monitor-state.json"
     rules: tuple[RuleConfig, ...] = ()
 
 
@@ -269,34 +273,52 @@ def _type_name(tp: Any) -> str:
             type(None): "null"}.get(tp, str(tp))
 
 
-def _convert(value: Any, tp: Any, key: str) -> Any:
+class _Reported(ConfigError):
+    """A mapping that cannot be built (a required key missing or wrong): its problems are
+    already in the list; the list or key that holds it leaves it out."""
+
+
+def _convert(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
+    """``value`` as type ``tp``; a wrong scalar raises ConfigError, while a mapping's problems
+    are appended to ``problems`` (so that every problem of the file is reported)."""
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = get_args(tp)
         if value is None and type(None) in args:
             return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _convert(value, a, key)
-            except ConfigError as exc:
-                errors.append(exc)
-        if len(errors) == 1:
-            raise errors[0]
+        real = [a for a in args if a is not type(None)]
+        if len(real) == 1:
+            return _convert(value, real[0], key, problems)
+        for a in real:
+            with contextlib.suppress(ConfigError):
+                return _convert(value, a, key, [])
         raise ConfigError(f"{key}: expected {_type_name(tp)}, got {value!r}")
     if origin is Literal:
-        if value not in get_args(tp):
+        allowed = get_args(tp)
+        if isinstance(value, bool) and "on" in allowed and "off" in allowed:
+            value = "on" if value else "off"  # YAML 1.1 reads a bare on/off as true/false
+        if value not in allowed:
             raise ConfigError(f"{key}: {value!r} is not allowed; allowed values: "
-                              f"{', '.join(repr(a) for a in get_args(tp))}")
+                              f"{', '.join(repr(a) for a in allowed)}")
         return value
     if origin is tuple:
         if not isinstance(value, list):
             raise ConfigError(f"{key}: expected a list, got {value!r}")
-        return tuple(_convert(v, get_args(tp)[0], f"{key}[{i}]") for i, v in enumerate(value))
+        items = []
+        for i, v in enumerate(value):
+            try:
+                items.append(_convert(v, get_args(tp)[0], f"{key}[{i}]", problems))
+            except _Reported:
+                continue
+            except ConfigError as exc:
+                problems.append(str(exc))
+        return tuple(items)
     if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key)  # type: ignore[arg-type]
+        return _build(tp, value, key, problems)  # type: ignore[arg-type]
+    return _scalar(value, tp, key)
+
+
+def _scalar(value: Any, tp: Any, key: str) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: expected true or false, got {value!r}")
@@ -322,7 +344,9 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     raise ConfigError(f"{key}: unsupported type {tp}")  # pragma: no cover
 
 
-def _build(cls: type[Any], obj: Any, prefix: str) -> Any:
+def _build(cls: type[Any], obj: Any, prefix: str, problems: list[str]) -> Any:
+    """``cls`` from the mapping ``obj``; every bad key is appended to ``problems`` and left at
+    its default; a mapping that cannot be built at all raises _Reported."""
     where = prefix or "the top level"
     if obj is None:
         obj = {}
@@ -330,45 +354,62 @@ def _build(cls: type[Any], obj: Any, prefix: str) -> Any:
         raise ConfigError(f"{where}: expected a mapping, got {obj!r}")
     hints = get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
-    unknown = [k for k in obj if k not in names]
-    if unknown:
-        key = f"{prefix}.{unknown[0]}" if prefix else str(unknown[0])
-        raise ConfigError(f"{key}: unknown key; allowed keys in {where}: {', '.join(names)}")
+    for k in obj:
+        if k not in names:
+            key = f"{prefix}.{k}" if prefix else str(k)
+            problems.append(f"{key}: unknown key; allowed keys in {where}: {', '.join(names)}")
     kwargs = {}
+    complete = True
     for f in dataclasses.fields(cls):
         key = f"{prefix}.{f.name}" if prefix else f.name
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         if f.name not in obj:
-            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-                raise ConfigError(f"{key}: required key is missing")
+            if required:
+                problems.append(f"{key}: required key is missing")
+                complete = False
             continue
-        value = _convert(obj[f.name], hints[f.name], key)
+        try:
+            value = _convert(obj[f.name], hints[f.name], key, problems)
+        except _Reported:
+            complete = complete and not required
+            continue
+        except ConfigError as exc:
+            problems.append(str(exc))
+            complete = complete and not required
+            continue
         limit: Limit | None = f.metadata.get(_LIMIT)
         problem = limit.problem(value) if limit is not None and value is not None else None
         if problem is not None:
-            raise ConfigError(f"{key}: {problem}, got {value!r}")
+            problems.append(f"{key}: {problem}, got {value!r}")
+            complete = complete and not required
+            continue
         kwargs[f.name] = value
+    if not complete:
+        raise _Reported(where)
     return cls(**kwargs)
 
 
-def _check_rules(cfg: Config) -> None:
+def _rule_problems(cfg: Config) -> list[str]:
     if cfg.monitor is None:
-        return
+        return []
+    out: list[str] = []
     seen: set[str] = set()
     for i, r in enumerate(cfg.monitor.rules):
         key = f"monitor.rules[{i}]"
         if r.name in seen:
-            raise ConfigError(f"{key}.name: rule name {r.name!r} is used twice")
+            out.append(f"{key}.name: rule name {r.name!r} is used twice")
         seen.add(r.name)
         if not r.match:
-            raise ConfigError(f"{key}.match: required (an action label or 'TYPE:OBJECT')")
+            out.append(f"{key}.match: required (an action label or 'TYPE:OBJECT')")
         if r.kind == "counterpart" and (r.then is None or r.within_s is None):
-            raise ConfigError(f"{key}: kind 'counterpart' needs 'then' and 'within_s'")
+            out.append(f"{key}: kind 'counterpart' needs 'then' and 'within_s'")
         if r.kind == "absent" and r.within_s is None:
-            raise ConfigError(f"{key}.within_s: kind 'absent' needs 'within_s' (seconds)")
+            out.append(f"{key}.within_s: kind 'absent' needs 'within_s' (seconds)")
         if r.between is not None and (len(r.between) != 2 or
                                       not all(_HHMM.match(t) for t in r.between)):
-            raise ConfigError(f"{key}.between: expected two times ['HH:MM', 'HH:MM'], "
-                              f"got {list(r.between)!r}")
+            out.append(f"{key}.between: expected two times ['HH:MM', 'HH:MM'], "
+                       f"got {list(r.between)!r}")
+    return out
 
 
 # (section, key) spelled before the threads section existed -> its threads key
@@ -431,18 +472,38 @@ def thread_budget(t: ThreadsConfig) -> ThreadsConfig:
     return dataclasses.replace(t, cores=cores)
 
 
-def from_dict(obj: Any) -> Config:
-    cfg: Config = _migrate_threads(_build(Config, obj, ""), obj)
-    thread_budget(cfg.threads)
-    _check_rules(cfg)
+def validate(obj: Any) -> tuple[Config, list[str]]:
+    """The config in ``obj`` (a parsed YAML document) and every problem found in it, one line
+    each (``source.queue_size: must be > 0, got 0``); a key with a problem keeps its default."""
+    problems: list[str] = []
+    try:
+        cfg: Config = _build(Config, obj, "", problems)
+    except _Reported:
+        return Config(), problems
+    except ConfigError as exc:  # the document is not a mapping
+        return Config(), [str(exc)]
+    try:
+        cfg = _migrate_threads(cfg, obj)
+        thread_budget(cfg.threads)
+    except ConfigError as exc:
+        problems.append(str(exc))
+    problems += _rule_problems(cfg)
     m = cfg.events.mqtt
     if m is not None and m.password is not None and m.password_file is not None:
-        raise ConfigError("events.mqtt: give either 'password' or 'password_file', not both")
+        problems.append("events.mqtt: give either 'password' or 'password_file', not both")
+    return cfg, problems
+
+
+def from_dict(obj: Any) -> Config:
+    """The config in ``obj``; ConfigError listing every problem, one per line."""
+    cfg, problems = validate(obj)
+    if problems:
+        raise ConfigError("\n".join(problems))
     return cfg
 
 
-def load(path: str | Path) -> Config:
-    """Read and validate ``path``; every problem is a :class:`ConfigError` naming file and key."""
+def read(path: str | Path) -> Any:
+    """The parsed YAML document of ``path``; ConfigError when it cannot be read or parsed."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -459,7 +520,13 @@ def load(path: str | Path) -> Config:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    try:
-        return from_dict(obj)
-    except ConfigError as exc:
-        raise ConfigError(f"{p}: {exc}") from None
+    return obj
+
+
+def load(path: str | Path) -> Config:
+    """Read and validate ``path``; a :class:`ConfigError` names the file and the key of every
+    problem, one per line."""
+    cfg, problems = validate(read(path))
+    if problems:
+        raise ConfigError("\n".join(f"{path}: {p}" for p in problems))
+    return cfg

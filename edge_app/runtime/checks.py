@@ -5,13 +5,17 @@ configured app can emit."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import models
 from edge_app.config import Config, ConfigError
 from edge_app.errors import EdgeAppError, ModelFormatError
 from edge_app.monitor.rules import Producible, unmatchable
 from edge_app.recognition.nbnn import NBNNClassifier
+
+T = TypeVar("T")
 
 
 def load_model(name: str) -> NBNNClassifier:
@@ -29,21 +33,37 @@ def load_model(name: str) -> NBNNClassifier:
 
 def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
     """Load what ``run`` loads at start (``model``: the recogniser when already loaded) and
-    check the names that refer to it; raises ConfigError naming the key. Returns the number of
-    actions the model recognises."""
-    if model is None:
+    check the names that refer to it; raises ConfigError naming the key of every problem (one
+    per line). Returns the number of actions the model recognises."""
+    n_actions, problems = loadable_problems(cfg, model)
+    if problems:
+        raise ConfigError("\n".join(problems))
+    return n_actions
+
+
+def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
+                      ) -> tuple[int, list[str]]:
+    """What :func:`check_loadable` checks, every problem listed (not only the first): the
+    number of actions (0 when the model does not load) and the problems, one line each."""
+    problems: list[str] = []
+
+    def attempt(check: Callable[[], T], default: T) -> T:
         try:
-            model = load_model(cfg.models.recogniser)
-        except EdgeAppError as exc:
-            text = str(exc)
-            raise ConfigError(text if "models.recogniser" in text
-                              else f"models.recogniser: {text}") from None
-    actions = frozenset(str(c) for c in model.classes_ if not str(c).startswith("_"))
-    places = _calibration_objects(cfg.calibration) if cfg.calibration is not None else set()
-    detected = _detector_classes(cfg) if cfg.detection.enabled != "off" else set()
-    _check_mqtt_files(cfg)
-    if cfg.monitor is None:
-        return len(actions)
+            return check()
+        except ConfigError as exc:
+            problems.extend(str(exc).splitlines())
+            return default
+    if model is None:
+        model = attempt(lambda: _model(cfg.models.recogniser), None)
+    actions = (frozenset(str(c) for c in model.classes_ if not str(c).startswith("_"))
+               if model is not None else frozenset())
+    places = (attempt(lambda: _calibration_objects(str(cfg.calibration)), set())
+              if cfg.calibration is not None else set())
+    detected = (attempt(lambda: _detector_classes(cfg), set())
+                if cfg.detection.enabled != "off" else set())
+    attempt(lambda: _check_mqtt_files(cfg), None)
+    if cfg.monitor is None or model is None:
+        return len(actions), problems
     # A rule on a label the configured app can never emit is an error, not a warning: the
     # model, the detector classes and the calibration are all named by this file, so "never"
     # is certain, and such a rule is silently wrong at run time (an 'absent' rule alerts the
@@ -57,8 +77,17 @@ def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
         for key, pattern in (("match", r.match), ("then", r.then)):
             why = unmatchable(pattern, can) if pattern is not None else None
             if why is not None:
-                raise ConfigError(f"monitor.rules[{i}].{key}: {why}")
-    return len(actions)
+                problems.append(f"monitor.rules[{i}].{key}: {why}")
+    return len(actions), problems
+
+
+def _model(name: str) -> NBNNClassifier:
+    try:
+        return load_model(name)
+    except EdgeAppError as exc:
+        text = str(exc)
+        raise ConfigError(text if "models.recogniser" in text
+                          else f"models.recogniser: {text}") from None
 
 
 def _calibration_objects(path: str) -> set[str]:
