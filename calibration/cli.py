@@ -22,14 +22,17 @@ from calibration.schema import TaggedObject
 from calibration.session import Options, ZoneSpec, run, validate
 from drivers.types import Frame
 
-EXAMPLE = """\
+# where the installed service's calibration lives: the one path the example config, this help
+# and the prompt name (config/edge-app.example.yaml, key 'calibration')
+SERVICE_CALIBRATION = "/etc/edge-app/calibration/{serial}.json"
+EXAMPLE = f"""\
 examples:
   edge-calibrate --source replay:session.mcap --out cal/ --board charuco --squares 5x7 \\
       --square-mm 60 --marker-mm 45 --board-at 1.0,0.2,90 \\
       --zone fridge_door=20:100 --zone pill_shelf=21 --tag 30=pill_box --non-interactive
-  edge-calibrate --source oak: --out /etc/edge-app/calibration/{serial}.json   (asks the rest)
+  edge-calibrate --source oak: --out {SERVICE_CALIBRATION}   (asks the rest)
 
---out: a file, a file name with {serial}, or a folder (an existing one, or a path ending in '/',
+--out: a file, a file name with {{serial}}, or a folder (an existing one, or a path ending in '/',
 created if needed), where SERIAL.json and SERIAL.png are written.
 --zone NAME=MARKER_ID[:MARKER_MM]  a cube of --zone-box-m edge centred on that ArUco marker
 --zone NAME=px:U,V                 ... centred on the depth at pixel (U, V) of the color image
@@ -49,7 +52,8 @@ def _parser() -> argparse.ArgumentParser:
                     "objects; writes one calibration file per device serial and a PNG report.",
         epilog=EXAMPLE)
     p.add_argument("--source", metavar="URI", help="frame source, e.g. replay:FILE.mcap")
-    p.add_argument("--out", metavar="FILE", help="calibration file (or folder) to write")
+    p.add_argument("--out", metavar="FILE", help="calibration file (JSON) or folder to write; "
+                   f"the service reads {SERVICE_CALIBRATION} (its config's 'calibration')")
     p.add_argument("--report", metavar="PNG", help="report image (default: next to --out)")
     p.add_argument("--board", choices=("chessboard", "charuco"), default="charuco")
     p.add_argument("--squares", default="5x7", metavar="COLSxROWS",
@@ -229,7 +233,7 @@ def _main(args: argparse.Namespace, prompt: _Prompt, say: Callable[[str], None])
     if not args.source:
         raise InvalidOption("--source is missing; pass --source URI (e.g. replay:FILE.mcap)")
     if not args.out:
-        args.out = prompt.ask("calibration file to write", "calibration-{serial}.json")
+        args.out = prompt.ask("calibration file to write", SERVICE_CALIBRATION)
     if not args.out:
         raise InvalidOption("--out is missing; pass --out FILE (or a folder)")
     if args.frames < 1:

@@ -1,5 +1,10 @@
 # edge-app configuration (validated at start; check with: edge-app config check FILE).
 # Every key is optional; the values shown are the defaults unless marked "example".
+# Relative paths are taken from the working folder: the service runs in /var/lib/edge-app (the
+# unit's WorkingDirectory and StateDirectory), so its state and events stay there. A folder the
+# app has to create for a file is named in a log line.
+# auto | on | off options: on and off may be written bare (YAML reads them as true/false, which
+# these options take as on/off).
 
 source:
   uri: "replay:"          # replay:PATH.mcap ("replay:" alone = shipped sample), openni2:[SERIAL], oak:[MXID], dataset:DIR[#ID]
@@ -14,7 +19,7 @@ models:
   detector: null          # ONNX object detector (edge_app/detection), when available
   pose: null              # pose model for tracking (edge_app/pose), when available
 
-calibration: null         # per-device calibration file (calibration/), e.g. /var/lib/edge-app/calibration/SERIAL.yaml
+calibration: null         # example: /etc/edge-app/calibration/SERIAL.json, the JSON file 'edge-calibrate --out /etc/edge-app/calibration/{serial}.json' writes for the camera SERIAL (calibration/README.md)
 
 # One thread budget for the whole process, checked together at start. The loop has four threads
 # of its own that compute (capture, processing = tracking + contact, the detection worker,
@@ -68,7 +73,7 @@ events:
   console: true           # human-readable lines on stdout
   heartbeat_s: 30.0       # health event every N seconds (sensor state, fps, drops, model versions)
   jsonl:                  # example; omit for none. --events PATH overrides path
-    path: /var/log/edge-app/events.jsonl   # "-" = stdout
+    path: events.jsonl    # "-" = stdout; /var/log/edge-app/events.jsonl keeps them beside the logs (the unit's LogsDirectory)
     max_bytes: 52428800   # rotate to events.jsonl.1 ... at this size
     keep: 5
   mqtt:                   # example; omit for none
@@ -81,11 +86,11 @@ events:
     password_file: null
     tls: null                         # e.g. {ca_file: /etc/ssl/certs/ca.pem, cert_file: null, key_file: null, insecure: false}
     keepalive_s: 30
-    outbox: /var/lib/edge-app/mqtt-outbox.sqlite   # events wait here while the broker is away
+    outbox: mqtt-outbox.sqlite        # events wait here while the broker is away
     drain_timeout_s: 5.0              # at shutdown, wait this long for the outbox to empty (also while reconnecting)
 
 monitor:                  # example rules; omit the section for none
-  state_file: /var/lib/edge-app/monitor-state.json   # survives restarts
+  state_file: monitor-state.json   # rule state of the live source, survives restarts (null: none); a replay starts fresh unless given --monitor-state FILE
   # match / then: an action of models.recogniser (the shipped model: bend, carry, clap, drink,
   # phone_call, pick_up, pull, push, read_watch, sit_down, stand_up, take_umbrella,
   # tie_shoelace, walk, wave), or TYPE:OBJECT with TYPE one of action, contact_start,

@@ -35,7 +35,7 @@ _SUBCOMMANDS = (
 
 _LITERAL = re.compile(r"``([^`]+)``")
 # top-level options that take a value (what follows them is not a subcommand or a capture)
-_VALUED = ("--config", "--events", "--stats", "--model")
+_VALUED = ("--config", "--events", "--stats", "--model", "--monitor-state")
 
 
 def plain(text: str | None) -> str | None:
@@ -97,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--model", metavar="MODEL",
                         help="with --replay: recogniser model file (from 'edge-app train') or "
                              "shipped model name")
+    parser.add_argument("--monitor-state", metavar="FILE",
+                        help="with --replay: monitor rule state to continue from and keep "
+                             "(default: none, a replay starts with fresh rule state)")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name in _SUBCOMMANDS:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import sys
 import threading
 from pathlib import Path
@@ -36,6 +37,10 @@ def add_runtime_flags(p: argparse.ArgumentParser, top_level: bool = False) -> No
                    help="recogniser: a model file made by 'edge-app train' or a shipped model "
                         "name (default: models.recogniser of the config, the shipped everyday "
                         "model)")
+    p.add_argument("--monitor-state", default=d, metavar="FILE",
+                   help="monitor rule state to read and keep (default: monitor.state_file of "
+                        "the config for a live source; none for a replay, which starts with "
+                        "fresh rule state: pass the service's file to continue from it)")
 
 
 def add_parser(sub: Any) -> None:
@@ -86,8 +91,10 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
          loop_forever: bool | None = None, max_frames: int | None = None,
          model_path: str | None = None) -> int:
     """Frames → stages → events (printed, JSONL, MQTT), then a summary line."""
-    from edge_app.runtime.build import Overrides, build
+    from edge_app.runtime.build import Overrides, build, source_uri
 
+    cfg = monitor_state_for(cfg, source_uri(uri or cfg.source.uri),
+                            getattr(args, "monitor_state", None))
     ov = Overrides(uri=uri, realtime=realtime or None, loop=loop_forever or None,
                    events=getattr(args, "events", None), stats=getattr(args, "stats", None),
                    live=bool(getattr(args, "live", False)), max_frames=max_frames,
@@ -119,6 +126,25 @@ def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool 
         raise UsageError(f"{b.uri.removeprefix('replay:')} has no complete frame to replay; "
                          "see 'edge-app capture info' on it, or record it again")
     return status
+
+
+def is_recording(uri: str) -> bool:
+    """A replay, a dataset or an OpenNI2 recording (not a live camera)."""
+    scheme, _, rest = uri.partition(":")
+    return scheme in ("replay", "dataset") or (
+        scheme == "openni2" and rest.partition("?")[0].lower().endswith(".oni"))
+
+
+def monitor_state_for(cfg: Config, uri: str, state_file: str | None) -> Config:
+    """``cfg`` with the monitor's state file for this source: ``state_file`` when given, else
+    the config's for a live source and none for a recording (a test replay must not inherit,
+    nor change, the service's open fridge door or its daily counts)."""
+    if cfg.monitor is None:
+        return cfg
+    if state_file is None and not is_recording(uri):
+        return cfg
+    return dataclasses.replace(cfg, monitor=dataclasses.replace(cfg.monitor,
+                                                                state_file=state_file))
 
 
 def summary_span(t0_ns: int | None, t1_ns: int | None) -> float:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from edge_app.events.schema import Event, EventError
+from edge_app.files import make_folder
 
 
 class JsonlSink:
@@ -33,7 +34,7 @@ class JsonlSink:
             return
         path = Path(self.path)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            make_folder(path.parent, f"events file {path.name}")
             self._f = path.open("a", encoding="utf-8")
         except OSError as exc:
             raise EventError(f"events file {self.path} cannot be opened for writing "

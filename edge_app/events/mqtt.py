@@ -25,6 +25,7 @@ import paho.mqtt.client as mqtt
 
 from edge_app.config import MqttConfig
 from edge_app.events.schema import Event, EventError
+from edge_app.files import make_folder
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +56,7 @@ class MqttSink:
             return
         path = Path(self.cfg.outbox)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            make_folder(path.parent, f"MQTT outbox {path.name}")
             self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from edge_app.errors import EdgeAppError
+from edge_app.files import make_folder
 
 STATE_VERSION = "edge-app.monitor-state/1"
 
@@ -46,7 +47,7 @@ class StateFile:
     def save(self, rules: dict[str, Any]) -> None:
         data = json.dumps({"version": STATE_VERSION, "rules": rules}, indent=1, sort_keys=True)
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            make_folder(self.path.parent, f"monitor state {self.path.name}")
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
             try:
                 with os.fdopen(fd, "w") as f:
