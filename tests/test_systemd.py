@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -42,22 +43,104 @@ def test_unit_declares_notify_watchdog_restart_and_unprivileged_user() -> None:
     assert k["StateDirectory"] == ["edge-app"] and k["LogsDirectory"] == ["edge-app"]
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None,
-                    reason="systemd-analyze not installed (apt-get install systemd)")
-def test_unit_passes_systemd_analyze_verify(tmp_path: Path) -> None:
-    exe = shutil.which("edge-app") or str(Path(sys.executable).parent / "edge-app")
-    unit = tmp_path / "edge-app.service"  # the installed path replaced by this checkout's entry
-    unit.write_text(UNIT.read_text().replace("/opt/edge-app/venv/bin/edge-app", exe))
+INSTALL = ["sh", str(ROOT / "systemd" / "install.sh")]
+VENV = Path(sys.prefix)  # this interpreter's environment, with edge-app and its extras
+NEEDS_VENV = pytest.mark.skipif(not (VENV / "bin" / "edge-app").exists(),
+                                reason="the tests do not run in a venv with edge-app installed")
+NEEDS_ANALYZE = pytest.mark.skipif(shutil.which("systemd-analyze") is None,
+                                   reason="systemd-analyze not installed (apt-get install systemd)")
+
+
+def _rooted(text: str, root: Path) -> str:
+    """The unit with the documented install layout's paths moved under ``root``."""
+    for path in ("/opt/edge-app", "/etc/edge-app", "/var/lib/edge-app"):
+        text = text.replace(path, f"{root}{path}")
+    return text
+
+
+def _install(root: Path, source: str) -> str:
+    """This checkout's install script under ``root`` with the tests' venv as the venv."""
+    r = subprocess.run([*INSTALL, "--root", str(root), "--venv", str(VENV), "--source", source],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """A fresh install under a temporary root, its source the shipped sample (``replay:``)."""
+    root = tmp_path_factory.mktemp("root")
+    return root, _install(root, "replay:")
+
+
+@NEEDS_VENV
+def test_install_writes_the_source_picks_its_extra_and_checks_the_config(
+        tmp_path: Path) -> None:
+    """The dummy OpenNI2 camera (Debian's libopenni2-0): the [openni2] extra, and config check
+    (run by the script) loads the OpenNI2 library and finds the device."""
+    out = _install(tmp_path, "openni2:dummy")
+    from edge_app import config
+
+    cfg = config.load(tmp_path / "etc/edge-app/config.yaml")
+    assert cfg.source.uri == "openni2:dummy" and cfg.events.console is False
+    assert "source openni2:dummy needs the pip extra [openni2]" in out
+    assert f"{tmp_path}/etc/edge-app/config.yaml: ok (source openni2:dummy" in out
+    assert (tmp_path / "opt/edge-app/venv/bin/edge-app").exists()
+    assert (tmp_path / "etc/systemd/system/edge-app.service").read_text() == UNIT.read_text()
+
+
+@NEEDS_VENV
+@NEEDS_ANALYZE
+def test_unit_passes_systemd_analyze_verify_in_the_install_layout(
+        installed: tuple[Path, str], tmp_path: Path) -> None:
+    root, _ = installed
+    unit = tmp_path / "edge-app.service"
+    unit.write_text(_rooted((root / "etc/systemd/system/edge-app.service").read_text(), root))
     r = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0, r.stderr
     assert "edge-app.service" not in r.stderr, r.stderr
 
 
+@NEEDS_VENV
+def test_the_installed_service_command_starts(installed: tuple[Path, str]) -> None:
+    """The unit's ExecStart, in its WorkingDirectory, with the installed config: frames flow,
+    and every file it writes stays in the working folder."""
+    root, _ = installed
+    keys = _unit_keys()
+    cmd = shlex.split(_rooted(keys["ExecStart"][0], root))
+    work = Path(_rooted(keys["WorkingDirectory"][0], root))
+    stats = work / "stats.json"
+    r = subprocess.run([*cmd, "--frames", "5", "--stats", str(stats)], cwd=work,
+                       capture_output=True, text=True, timeout=120,
+                       env={k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"})
+    assert r.returncode == 0, r.stderr
+    assert json.loads(stats.read_text())["frames"] == 5
+    assert {p.name for p in work.iterdir()} >= {"events.jsonl", "mqtt-outbox.sqlite"}
+    assert "created folder" not in r.stderr  # every file it wrote is in its working folder
+
+
+def test_readme_service_command_is_the_units() -> None:
+    exec_start = _unit_keys()["ExecStart"][0]
+    readme = (ROOT / "README.md").read_text()
+    assert f"{exec_start}   # what systemd runs" in readme
+
+
+def test_install_needs_a_source_before_it_installs_anything(tmp_path: Path) -> None:
+    r = subprocess.run([*INSTALL, "--root", str(tmp_path)], capture_output=True, text=True,
+                       timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "pass --source URI" in r.stderr
+    assert not (tmp_path / "opt").exists()
+    r = subprocess.run([*INSTALL, "--root", str(tmp_path), "--source", "usb:"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "'usb:' is none of oak:, openni2:" in r.stderr
+
+
 def test_install_script_lays_out_unit_config_and_udev_rules(tmp_path: Path) -> None:
-    r = subprocess.run(["sh", str(ROOT / "systemd" / "install.sh"), "--root", str(tmp_path)],
+    r = subprocess.run([*INSTALL, "--root", str(tmp_path), "--source", "oak:"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+    assert "needs the pip extra [oak]" in r.stdout
     assert (tmp_path / "etc/systemd/system/edge-app.service").read_text() == UNIT.read_text()
     cfg = tmp_path / "etc/edge-app/config.yaml"
     from edge_app import config
@@ -67,9 +150,20 @@ def test_install_script_lays_out_unit_config_and_udev_rules(tmp_path: Path) -> N
     assert (tmp_path / "etc/udev/rules.d/99-edge-app-cameras.rules").exists() == rules.exists()
     # a second run keeps the edited config
     cfg.write_text("source: {uri: 'openni2:'}\n")
-    subprocess.run(["sh", str(ROOT / "systemd" / "install.sh"), "--root", str(tmp_path)],
+    subprocess.run([*INSTALL, "--root", str(tmp_path), "--source", "oak:"],
                    capture_output=True, text=True, timeout=60, check=True)
     assert "openni2" in cfg.read_text()
+
+
+@NEEDS_VENV
+def test_install_reads_the_source_of_an_existing_config(tmp_path: Path) -> None:
+    cfg = tmp_path / "etc/edge-app/config.yaml"
+    cfg.parent.mkdir(parents=True)
+    cfg.write_text("source: {uri: 'oak:'}\nevents: {console: false}\n")
+    r = subprocess.run([*INSTALL, "--root", str(tmp_path), "--venv", str(VENV)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "source oak: needs the pip extra [oak]" in r.stdout
 
 
 def _fast_config(tmp_path: Path, speed: float = 3.0) -> Path:
