@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from edge_app.config import DetectionConfig
 from edge_app.detection import HOUSEHOLD_CLASSES, DetectionInputError, ObjectDetector
 
 
@@ -21,8 +22,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("image", type=Path, metavar="IMAGE", help="an image file OpenCV can read")
     p.add_argument("--json", action="store_true",
                    help='a JSON list on stdout: {"label", "score", "box": [x1, y1, x2, y2]}')
-    p.add_argument("--min-score", type=float, default=0.25, metavar="S",
-                   help="report threshold in [0, 1] (default 0.25)")
+    p.add_argument("--min-score", type=float, default=None, metavar="S",
+                   help="report threshold in [0, 1] (default: detection.min_score of --config, "
+                        f"else the service's default {DetectionConfig().min_score:g})")
+    p.add_argument("--config", metavar="FILE", help="take the threshold from this config")
     p.add_argument("--classes", default=",".join(HOUSEHOLD_CLASSES), metavar="A,B",
                    help="comma-separated COCO names to keep, or 'all' (default: the household "
                         "classes)")
@@ -47,6 +50,11 @@ def read_image(path: Path) -> npt.NDArray[np.uint8]:
 def run(args: argparse.Namespace) -> int:
     names = args.classes.strip()
     classes = None if names == "all" else [c.strip() for c in names.split(",") if c.strip()]
+    if args.min_score is None:
+        from edge_app import config
+
+        cfg = config.load(args.config) if args.config else config.Config()
+        args.min_score = cfg.detection.min_score  # the loop's full-frame threshold
     det = ObjectDetector(classes=classes, min_score=args.min_score, threads=args.threads,
                          resize=args.resize).load()
     found = det.detect(read_image(args.image))

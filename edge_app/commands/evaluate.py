@@ -10,8 +10,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
+from edge_app import progress
 from edge_app.commands.train import add_common_model_options
 from edge_app.errors import UsageError
 from edge_app.recognition.data import load_training_samples
@@ -59,7 +58,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--classes", action="append", metavar="SET",
                    help="AS1|AS2|AS3|ALL|label,label,... (repeatable; default ALL)")
     p.add_argument("--variant", nargs="+", default=None, metavar="NAME",
-                   help=f"variants to compare (default nf+td+co); known: {AUTO} (chosen in "
+                   help=f"variants to compare (default nf+td+co, while 'edge-app train' makes "
+                        f"{AUTO} in canonical15 by default: a note says so); known: {AUTO} "
+                        "(chosen in "
                         "each fold's training subjects by leave-one-subject-out), "
                         f"{', '.join(VARIANTS)}, with /modifiers (e.g. co/body/mirror)")
     p.add_argument("--object-cue", default="none", metavar="none|oracle|noisy:P",
@@ -125,6 +126,25 @@ def _load(args: argparse.Namespace, protocol: str
     return samples, joint_set, identity, shared, folds
 
 
+def _plan(args: argparse.Namespace, samples: list[Sample], protocol: str,
+          shared_folds: list[tuple[list[int], list[int]]] | None, variants: list[str]
+          ) -> list[tuple[str, str, list[Sample], list[tuple[list[int], list[int]]]]]:
+    """(classes name, variant, samples, folds) of every job, computed before any work so the
+    progress total is known."""
+    plan = []
+    for classes in args.classes or ["ALL"]:
+        name, subset = select_classes(samples, classes)
+        if shared_folds is not None:  # cross-dataset: the tested dataset's samples test
+            test_ids = {samples[i].id for i in shared_folds[0][1]}
+            folds = [([i for i, s in enumerate(subset) if s.id not in test_ids],
+                      [i for i, s in enumerate(subset) if s.id in test_ids])]
+        else:
+            folds = splits(subset, protocol, args.train_subjects, args.train_episodes,
+                           args.train_views)
+        plan += [(name, v, list(subset), folds) for v in variants]
+    return plan
+
+
 def run(args: argparse.Namespace) -> int:
     variants = args.variant or ["nf+td+co"]
     parse_object_cue(args.object_cue)
@@ -133,49 +153,47 @@ def run(args: argparse.Namespace) -> int:
             variant_config(v)  # validate names before any work
     protocol = _check_options(args)
     samples, joint_set, identity, shared, shared_folds = _load(args, protocol)
-    results: list[Result] = []
-    jobs = [(c, v) for c in (args.classes or ["ALL"]) for v in variants]
     # auto's inner folds: the held-out condition of the protocol (an unseen camera for
     # cross-view: leave-one-view-out over the training views; else an unseen person)
     inner = "view" if protocol == "cross-view" else "subject"
+    plan = _plan(args, samples, protocol, shared_folds if shared is not None else None,
+                 variants)
+    results: list[Result] = []
     caches: dict[str, dict[str, Any]] = {v: {} for v in variants}
-    bar = tqdm(total=0, disable=args.no_progress or not sys.stderr.isatty(), unit="seq",
-               desc="evaluate")  # sequences described + sequences classified, all folds
+    # one bar over every fold of every (classes, variant), its total known before the first;
+    # each sequence described or classified refreshes it (a plain line every few seconds off
+    # a terminal, also inside a long fold)
+    with progress.bar(sum(len(f) for *_, f in plan), "evaluate", "fold",
+                      enabled=not args.no_progress) as b:
+        for name, variant, subset, folds in plan:
+            seqs = 0
 
-    def progress(more: int, done: int) -> None:
-        if more:
-            bar.total = (bar.total or 0) + more
-            bar.refresh()
-        if done:
-            bar.update(done)
-    n_folds, folds_done = 0, 0
+            def on_sequences(more: int, done: int, what: str = f"{name} {variant}") -> None:
+                nonlocal seqs
+                seqs += done
+                b.set_postfix_str(f"{what}: {seqs} sequences", refresh=False)
+                b.update(0)
+            opts = {"n_components": args.n_components, "search": args.search}
+            res = run_protocol(subset, folds,
+                               None if variant == AUTO else
+                               partial(make_classifier, variant, joint_set, **opts),
+                               name, variant, on_fold=lambda: b.update(1),
+                               cache=caches[variant], progress=on_sequences,
+                               object_cue=args.object_cue,
+                               choose=chooser(joint_set, hold_out=inner, **opts)
+                               if variant == AUTO else None)
+            results.append(res)
+    if variants != [AUTO] or joint_set != "canonical15":
+        print(f"note: this measures {', '.join(variants)} in joint set {joint_set}; the model "
+              f"'edge-app train' makes by default is {AUTO} in canonical15: pass --variant "
+              f"{AUTO} --joints canonical15 to measure that one", file=sys.stderr)
+    _print_table(args, protocol, identity, shared, joint_set, results)
+    _write_outputs(args, protocol, identity, shared, joint_set, inner, variants, results)
+    return 0
 
-    def on_fold() -> None:
-        nonlocal folds_done
-        folds_done += 1
-        bar.set_postfix_str(f"{folds_done}/{n_folds} folds done")
-    for classes, variant in jobs:
-        name, subset = select_classes(samples, classes)
-        if shared is not None:  # cross-dataset: the tested dataset's samples test
-            test_ids = {samples[i].id for i in shared_folds[0][1]}
-            folds = [([i for i, s in enumerate(subset) if s.id not in test_ids],
-                      [i for i, s in enumerate(subset) if s.id in test_ids])]
-        else:
-            folds = splits(subset, protocol, args.train_subjects, args.train_episodes,
-                           args.train_views)
-        n_folds += len(folds)
-        bar.set_postfix_str(f"{variant}, fold {folds_done + 1}/{n_folds}"
-                            + (": choosing the variant" if variant == AUTO else ""))
-        opts = {"n_components": args.n_components, "search": args.search}
-        res = run_protocol(subset, folds,
-                           None if variant == AUTO else
-                           partial(make_classifier, variant, joint_set, **opts),
-                           name, variant, on_fold=on_fold, cache=caches[variant], progress=progress,
-                           object_cue=args.object_cue,
-                           choose=chooser(joint_set, hold_out=inner, **opts)
-                           if variant == AUTO else None)
-        results.append(res)
-    bar.close()
+
+def _print_table(args: argparse.Namespace, protocol: str, identity: list[dict[str, object]],
+                 shared: SharedClasses | None, joint_set: str, results: list[Result]) -> None:
     if shared is not None:
         print(f"{identity[0]['name']}: trained on "
               f"{', '.join(str(i['name']) for i in identity[1:])}, joint set {joint_set}")
@@ -195,6 +213,12 @@ def run(args: argparse.Namespace) -> int:
             counts = Counter(f["chosen_variant"] for f in r.folds)
             print(f"{'':<10} auto chose " + ", ".join(f"{v} ({n} fold{'s' * (n > 1)})"
                                                      for v, n in counts.most_common()))
+
+
+def _write_outputs(args: argparse.Namespace, protocol: str, identity: list[dict[str, object]],
+                   shared: SharedClasses | None, joint_set: str, inner: str,
+                   variants: list[str], results: list[Result]) -> None:
+    """--json and --plots."""
     options = {"joint_set": joint_set, "object_cue": args.object_cue,
                "train_subjects": args.train_subjects,
                "train_episodes": args.train_episodes,
@@ -222,7 +246,6 @@ def run(args: argparse.Namespace) -> int:
                           r.confusion, [names.get(c, c) for c in r.labels],
                           f"{identity[0]['name']} {r.classes} {r.variant} ({protocol}): "
                           f"{100 * r.accuracy:.1f}%")
-    return 0
 
 
 def _label_names(root: str) -> dict[str, str]:

@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from drivers.skeleton_dataset import load
 from edge_app.errors import UsageError
+from edge_app.files import check_out_folder
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -64,6 +65,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    check_out_folder(args.out)  # before minutes of training
     samples, joint_set, identity = load_training_samples(args.datasets,
                                                          args.joints or "canonical15")
     if joint_set.startswith("custom"):  # a dataset's own subset of joints (drivers.joints)
