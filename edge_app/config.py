@@ -389,12 +389,25 @@ def _build(cls: type[Any], obj: Any, prefix: str, problems: list[str]) -> Any:
     return cls(**kwargs)
 
 
-def _rule_problems(cfg: Config) -> list[str]:
+def _file_positions(obj: Any) -> list[int]:
+    """Where in the file's monitor.rules list each built rule stands (a rule that could not be
+    built is left out of the config, so the config's positions shift)."""
+    monitor = obj.get("monitor") if isinstance(obj, dict) else None
+    raw = monitor.get("rules") if isinstance(monitor, dict) else None
+    out = []
+    for i, r in enumerate(raw if isinstance(raw, list) else []):
+        with contextlib.suppress(ConfigError):
+            _build(RuleConfig, r, "", [])
+            out.append(i)
+    return out
+
+
+def _rule_problems(cfg: Config, positions: list[int]) -> list[str]:
     if cfg.monitor is None:
         return []
     out: list[str] = []
     seen: set[str] = set()
-    for i, r in enumerate(cfg.monitor.rules):
+    for i, r in zip(positions, cfg.monitor.rules, strict=True):
         key = f"monitor.rules[{i}]"
         if r.name in seen:
             out.append(f"{key}.name: rule name {r.name!r} is used twice")
@@ -487,7 +500,7 @@ def validate(obj: Any) -> tuple[Config, list[str]]:
         thread_budget(cfg.threads)
     except ConfigError as exc:
         problems.append(str(exc))
-    problems += _rule_problems(cfg)
+    problems += _rule_problems(cfg, _file_positions(obj))
     m = cfg.events.mqtt
     if m is not None and m.password is not None and m.password_file is not None:
         problems.append("events.mqtt: give either 'password' or 'password_file', not both")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import sys
 import typing
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -340,3 +341,102 @@ def test_rules_on_labels_the_app_produces_pass(cli: Cli, tmp_path: Path,
                   ABSENT % (6, "'action:drink'"), extra=f"calibration: {cal}\n")
     assert cli(["config", "check", str(_write(tmp_path, text))]) == 0
     assert "7 monitor rules" in capsys.readouterr().out
+
+
+# --- issue 28: a config that says what it means -------------------------------------------------
+
+def test_bare_on_and_off_are_the_tri_state_values(tmp_path: Path) -> None:
+    """YAML 1.1 reads bare on/off as true/false: the auto|on|off options take them back."""
+    p = _write(tmp_path, "tracking: {enabled: on}\ndetection: {enabled: off}\n"
+                         "contact: {enabled: 'on'}\nsource: {depth_registered: off}\n"
+                         "live: {images: on}\n")
+    cfg = config.load(p)
+    assert (cfg.tracking.enabled, cfg.detection.enabled, cfg.contact.enabled) == ("on", "off", "on")
+    assert cfg.source.depth_registered == "off"
+    assert cfg.live.images is True  # a true/false option stays a boolean
+    with pytest.raises(ConfigError, match=r"tracking.enabled: 5 is not allowed"):
+        config.from_dict({"tracking": {"enabled": 5}})
+
+
+def test_every_problem_is_listed_not_only_the_first(tmp_path: Path) -> None:
+    p = _write(tmp_path, "sorce: {}\nsource: {queue_size: 0, uri: 3}\n"
+                         "monitor: {rules: [{kind: absent, match: drink}, "
+                         "{name: b, kind: absent, match: drink}]}\n")
+    with pytest.raises(ConfigError) as info:
+        config.load(p)
+    lines = str(info.value).splitlines()
+    assert [ln.removeprefix(f"{p}: ").split(":")[0] for ln in lines] == [
+        "sorce", "source.uri", "source.queue_size", "monitor.rules[0].name",
+        "monitor.rules[1].within_s"]
+    assert all(ln.startswith(f"{p}: ") for ln in lines)
+
+
+def test_config_check_lists_every_problem_of_what_run_would_use(
+        cli: Cli, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The source's backend (depthai not importable), the model, the calibration and a path
+    that cannot be written: four problems, four lines, exit 1."""
+    monkeypatch.setitem(sys.modules, "depthai", None)  # `import depthai` raises ImportError
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    p = _write(tmp_path, f"source: {{uri: 'oak:'}}\nmodels: {{recogniser: nope}}\n"
+                         f"calibration: {tmp_path / 'none.json'}\n"
+                         f"events: {{jsonl: {{path: {blocked / 'sub' / 'e.jsonl'}}}}}\n")
+    assert cli(["config", "check", str(p)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 4 and all(ln.startswith(f"edge-app: error: {p}: ") for ln in err), err
+    assert "source.uri: 'oak:': depthai is not installed" in err[0]
+    assert "pip install edge-app[oak]" in err[0]
+    assert "models.recogniser" in err[1] and "calibration:" in err[2]
+    assert "events.jsonl.path" in err[3] and "cannot be created" in err[3]
+
+
+def test_config_check_opens_a_replayed_capture(cli: Cli, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    p = _write(tmp_path, f"source: {{uri: 'replay:{tmp_path / 'gone.mcap'}'}}\n")
+    _one_line_error(cli, ["config", "check", str(p)], capsys, "source.uri:", "gone.mcap")
+    good = _write(tmp_path, "source: {uri: 'openni2:dummy'}\n", "d.yaml")
+    assert cli(["config", "check", str(good)]) == 0  # Debian's libopenni2-0 with its dummy
+
+
+def test_example_paths_are_the_defaults_and_relative_to_the_working_folder() -> None:
+    cfg = config.load(EXAMPLE)
+    assert cfg.events.jsonl is not None and cfg.events.mqtt is not None
+    assert cfg.monitor is not None
+    assert cfg.events.jsonl.path == config.JsonlConfig().path == "events.jsonl"
+    assert cfg.events.mqtt.outbox == config.MqttConfig().outbox == "mqtt-outbox.sqlite"
+    assert cfg.monitor.state_file == config.MonitorConfig().state_file == "monitor-state.json"
+    text = EXAMPLE.read_text()
+    header = text.split("\n\n", 1)[0]
+    assert "Relative paths are taken from the working folder" in header
+    assert "/var/lib/edge-app" not in text.split("\n\n", 1)[1].replace(
+        "the service runs in /var/lib/edge-app", "")
+
+
+def test_a_folder_made_for_a_file_is_logged(tmp_path: Path,
+                                            caplog: pytest.LogCaptureFixture) -> None:
+    from edge_app.events.jsonl import JsonlSink
+    from edge_app.monitor.state import StateFile
+
+    sink = JsonlSink(str(tmp_path / "logs" / "events.jsonl"))
+    with caplog.at_level("INFO", logger="edge_app.files"):
+        sink.open()
+        sink.open()
+        StateFile(tmp_path / "state" / "m.json").save({})
+        StateFile(tmp_path / "state" / "m.json").save({})  # the folder exists now: no line
+    sink.close()
+    made = [r.getMessage() for r in caplog.records]
+    assert made == [f"created folder {tmp_path / 'logs'} for the events file events.jsonl",
+                    f"created folder {tmp_path / 'state'} for the monitor state m.json"]
+
+
+def test_one_calibration_path_and_format_everywhere() -> None:
+    from calibration import cli as calibrate
+
+    path = calibrate.SERVICE_CALIBRATION
+    assert path == "/etc/edge-app/calibration/{serial}.json"
+    example = EXAMPLE.read_text()
+    (line,) = [ln for ln in example.splitlines() if ln.startswith("calibration:")]
+    assert path.replace("{serial}", "SERIAL") in line and f"--out {path}" in line
+    assert "JSON" in line
+    assert path in " ".join(calibrate._parser().format_help().split())

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.errors import DriverError
-from edge_app.config import Config
+from edge_app.config import Config, ConfigError
 from edge_app.runtime.checks import loadable_problems
 
 
@@ -42,12 +42,8 @@ def check(args: argparse.Namespace) -> int:
     problems += source_problems(cfg.source.uri)
     n_actions, more = loadable_problems(cfg)
     problems += more + path_problems(cfg)
-    if problems:
-        for p in problems:
-            print(f"{args.file}: {p}")
-        print(f"{args.file}: {len(problems)} problem{'s' * (len(problems) > 1)}; the service "
-              "would not start")
-        return 1
+    if problems:  # one line each on stderr (edge_app.cli), exit status 1
+        raise ConfigError("\n".join(f"{args.file}: {p}" for p in problems))
     if args.json:
         print(json.dumps(asdict(cfg), indent=2))
     else:
@@ -82,6 +78,8 @@ def source_problems(uri: str) -> list[str]:
             source.close()
     except DriverError as exc:
         return [f"source.uri: {uri!r}: {exc}"]
+    except ImportError as exc:  # a registered plugin backend that is not installed
+        return [f"source.uri: {uri!r}: its backend cannot be imported ({exc}); install it"]
     return []
 
 
