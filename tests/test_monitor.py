@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
@@ -166,3 +167,46 @@ def test_monitor_alerts_become_events_in_the_loop(tmp_path: Path) -> None:
     alerts = [e for e in evs if e["type"] == "alert"]
     assert len(alerts) == 1 and alerts[0]["label"] == "fridge"
     assert alerts[0]["data"]["kind"] == "counterpart"
+
+
+# --- issue 28: monitor state per source -----------------------------------------------------------
+
+def test_state_file_follows_the_source() -> None:
+    """Hand cases of edge_app.commands.run.monitor_state_for: a live source keeps the config's
+    file, a recording none, unless --monitor-state names one."""
+    from edge_app.commands.run import monitor_state_for
+    from edge_app.config import from_dict
+
+    cfg = from_dict({"monitor": {"state_file": "svc.json", "rules": [
+        {"name": "d", "kind": "absent", "match": "drink", "within_s": 60}]}})
+
+    def state(uri: str, given: str | None = None) -> str | None:
+        m = monitor_state_for(cfg, uri, given).monitor
+        assert m is not None and m.rules == cfg.monitor.rules  # type: ignore[union-attr]
+        return m.state_file
+
+    assert state("oak:") == "svc.json" and state("openni2:") == "svc.json"
+    assert state("replay:/x.mcap") is None and state("dataset:/d#1") is None
+    assert state("openni2:rec.ONI?depth_registered=on") is None
+    assert state("replay:/x.mcap", "svc.json") == "svc.json"
+    assert state("oak:", "other.json") == "other.json"
+    assert monitor_state_for(from_dict({}), "replay:/x.mcap", None).monitor is None
+
+
+def test_a_replay_neither_reads_nor_writes_the_services_state(
+        cli: Callable[[Sequence[str]], int], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The sample's drink leaves a 'counterpart' rule pending: with the config's state file a
+    replay would write it there (and the next replay would start from it)."""
+    service = tmp_path / "service-state.json"
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"monitor:\n  state_file: {service}\n  rules:\n"
+                   "    - {name: drink_then_walk, kind: counterpart, match: drink, then: walk, "
+                   "within_s: 3600}\n")
+    assert cli(["--replay", "--config", str(cfg)]) == 0
+    assert not service.exists()
+    kept = tmp_path / "replay-state.json"
+    assert cli(["--replay", "--config", str(cfg), "--monitor-state", str(kept)]) == 0
+    state = json.loads(kept.read_text())
+    assert state["rules"]["drink_then_walk"]["pending"], state
+    assert not service.exists()
+    capsys.readouterr()
