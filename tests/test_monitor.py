@@ -194,7 +194,8 @@ def test_state_file_follows_the_source() -> None:
 
 
 def test_a_replay_neither_reads_nor_writes_the_services_state(
-        cli: Callable[[Sequence[str]], int], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        cli: Callable[[Sequence[str]], int], tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     """The sample's drink leaves a 'counterpart' rule pending: with the config's state file a
     replay would write it there (and the next replay would start from it)."""
     service = tmp_path / "service-state.json"

@@ -57,10 +57,11 @@ def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
         model = attempt(lambda: _model(cfg.models.recogniser), None)
     actions = (frozenset(str(c) for c in model.classes_ if not str(c).startswith("_"))
                if model is not None else frozenset())
-    places = (attempt(lambda: _calibration_objects(str(cfg.calibration)), set())
-              if cfg.calibration is not None else set())
-    detected = (attempt(lambda: _detector_classes(cfg), set())
-                if cfg.detection.enabled != "off" else set())
+    none: set[str] = set()
+    places = (attempt(lambda: _calibration_objects(str(cfg.calibration)), none)
+              if cfg.calibration is not None else none)
+    detected = (attempt(lambda: _detector_classes(cfg), none)
+                if cfg.detection.enabled != "off" else none)
     attempt(lambda: _check_mqtt_files(cfg), None)
     if cfg.monitor is None or model is None:
         return len(actions), problems
