@@ -21,6 +21,7 @@ from drivers.skeleton_dataset import load
 from edge_app import progress
 from edge_app.commands.recipe import stepper
 from edge_app.errors import UsageError
+from edge_app.files import check_out_folder
 from edge_app.modelfile import SpotterPart, save
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
@@ -71,6 +72,7 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train and write the model; 0 on success."""
+    check_out_folder(args.out)  # before minutes of training
     if args.recipe is not None:
         if args.datasets:
             raise UsageError(f"--recipe {args.recipe} names its datasets; drop "
