@@ -20,7 +20,7 @@ from drivers.joints import adapt
 from edge_app import modelfile
 from edge_app.commands.run import load_default_model
 from edge_app.config import Config, ConfigError
-from edge_app.errors import ModelFormatError, UsageError
+from edge_app.errors import ModelFormatError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.nbnn import NBNNClassifier
@@ -113,7 +113,7 @@ def test_chained_stream_speed_and_background_joins() -> None:
                                atol=1e-5)
     gap = cs.joints[:a, 0, 0]  # a stretch of the background piece at 10 fps
     np.testing.assert_allclose(np.diff(gap), 0.03, atol=1e-5)
-    with pytest.raises(UsageError, match="background pieces"):
+    with pytest.raises(SpottingError, match="background pieces"):
         chain([seg], [], "canonical15", np.random.default_rng(0), opt)
 
 

@@ -13,8 +13,9 @@ from conftest import Imported
 from sklearn.decomposition import PCA
 
 from drivers.joints import adapt
-from edge_app.errors import NotFittedError, UsageError
+from edge_app.errors import ModelFormatError, NotFittedError
 from edge_app.recognition.descriptor import block_sizes
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.recognition.geometry import mirror
@@ -151,7 +152,7 @@ def test_block_pca_hand_made() -> None:
     assert block_scale(4.0, 2.0) == 1.0
     with pytest.raises(NotFittedError):
         BlockPCA().transform(x)
-    with pytest.raises(UsageError, match="the blocks 2"):
+    with pytest.raises(RecognitionError, match="the blocks 2"):
         BlockPCA([(2, 1.0)]).fit(x)
 
 
@@ -165,7 +166,7 @@ def test_mirroring_happens_inside_fit(kard: Imported) -> None:
     b.fit_descriptors([b.describe(j) for j in joints], labels, fps=30.0,
                       mirrored=[b.describe(mirror(j, "canonical15")) for j in joints])
     assert np.array_equal(a.train_, b.train_) and a.n_train_segments_ == 2 * len(joints)
-    with pytest.raises(UsageError, match="mirror images"):
+    with pytest.raises(RecognitionError, match="mirror images"):
         b.fit_descriptors([b.describe(j) for j in joints], labels)
     plain = NBNNClassifier(n_components=16).fit(joints, labels)
     assert plain.n_train_segments_ == len(joints)
@@ -176,7 +177,7 @@ def test_a_model_file_with_retired_decoder_levers_is_refused() -> None:
     assert "class_bias" not in d and "shift_s" not in d
     assert DecoderParams.from_json({**d, "class_bias": {}, "shift_s": {}}) == \
         DecoderParams.from_json(d)
-    with pytest.raises(UsageError, match=r"\['class_bias'\].*rebuild the model"):
+    with pytest.raises(ModelFormatError, match=r"\['class_bias'\].*rebuild the model"):
         DecoderParams.from_json({**d, "class_bias": {"a": 0.5}})
 
 
@@ -204,5 +205,5 @@ def test_stream_training_shows_every_stage(kard: Imported,
         assert stage in err
     assert model.decoder.duration_weight == 0.0 and report.inner["real"]["streams"] == 3
     assert set(report.seconds) == {"synthesise", "inner_folds", "tuning", "final"}
-    with pytest.raises(UsageError, match="held settings \\['lag'\\]"):
+    with pytest.raises(SpottingError, match="held settings \\['lag'\\]"):
         train_stream_model(samples, recs, "canonical15", StreamTraining(held=(("lag", 1.0),)))

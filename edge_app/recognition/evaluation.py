@@ -341,6 +341,15 @@ def _predict(model: Any, test: Sequence[Sample], descs: Sequence[npt.NDArray[np.
     return [str(x) for x in model.classes_[np.argmin(scores, axis=1)]]
 
 
+def _warn_unseen(model: Any, test_labels: Sequence[str]) -> None:
+    """Test labels the fold's model never saw count as errors (it cannot predict them), not
+    silently dropped: say so."""
+    unseen = sorted(set(test_labels) - set(model.classes_.tolist()))
+    if unseen:
+        warnings.warn(f"test labels {unseen} have no training sample in this split; "
+                      "their samples count as misclassified", stacklevel=3)
+
+
 def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
                  make_model: Callable[[], Any] | None, classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
@@ -384,11 +393,7 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
                                   progress=progress) if getattr(model, "mirror", False) else None)
         fold_info.append({"test_subjects": sorted({samples[i].subject for i in test}),
                           "chosen_variant": name, **info})
-        known = set(model.classes_.tolist())
-        unseen = sorted({samples[i].label for i in test} - known)
-        if unseen:  # counted as errors (the model cannot predict them), not silently dropped
-            warnings.warn(f"test labels {unseen} have no training sample in this split; "
-                          "their samples count as misclassified", stacklevel=2)
+        _warn_unseen(model, [samples[i].label for i in test])
         if test:
             pred.extend(_predict(model, [samples[i] for i in test], [descs[i] for i in test],
                                  object_cue, len(pred), progress))

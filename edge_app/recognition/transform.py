@@ -14,7 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.errors import NotFittedError, UsageError
+from edge_app.errors import NotFittedError
+from edge_app.recognition.errors import RecognitionError
 
 FloatArray = npt.NDArray[np.float32]
 NORMALISATIONS = ("block", "zscore", "minmax", "none")
@@ -53,14 +54,14 @@ class BlockPCA:
 
     def _validate(self, d: int) -> None:
         if self.normalisation not in NORMALISATIONS:
-            raise UsageError(f"normalisation={self.normalisation!r}; allowed: "
+            raise RecognitionError(f"normalisation={self.normalisation!r}; allowed: "
                              f"{', '.join(NORMALISATIONS)}")
         if self.n_components < 0 or self.max_fit_rows < 0:
-            raise UsageError(f"n_components={self.n_components}, max_fit_rows="
+            raise RecognitionError(f"n_components={self.n_components}, max_fit_rows="
                              f"{self.max_fit_rows}: must be >= 0 (0 = no PCA / every row)")
         size = sum(n for n, _ in self.blocks)
         if self.normalisation == "block" and size != d:
-            raise UsageError(f"descriptors have {d} dimensions, the blocks {size}; describe "
+            raise RecognitionError(f"descriptors have {d} dimensions, the blocks {size}; describe "
                              "them with the features the blocks come from")
 
     def fit(self, x: npt.ArrayLike) -> BlockPCA:

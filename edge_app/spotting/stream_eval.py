@@ -18,8 +18,7 @@ import numpy as np
 from drivers.registry import create_source
 from drivers.skeleton_dataset import Segment, SkeletonDataset
 from drivers.types import Frame
-from edge_app.errors import UsageError
-from edge_app.spotting.interface import SpottedAction, Spotter
+from edge_app.spotting.interface import SpottedAction, Spotter, SpottingError
 from edge_app.spotting.prf import prf
 
 
@@ -131,6 +130,6 @@ def recordings(ds: SkeletonDataset) -> dict[str, list[Segment]]:
             recs[seg.id].append(seg)
     recs = {k: v for k, v in recs.items() if v}
     if not recs:
-        raise UsageError(f"{ds.root} has no continuous recordings with segments.csv; "
+        raise SpottingError(f"{ds.root} has no continuous recordings with segments.csv; "
                          "evaluate-stream needs e.g. the UTKinect import")
     return recs

@@ -27,11 +27,10 @@ import numpy as np
 import numpy.typing as npt
 
 from edge_app import progress as prog
-from edge_app.errors import UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.spotting.decoder import decode
-from edge_app.spotting.interface import SpottedAction
+from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.recordings import Recording
 from edge_app.spotting.stream_eval import match
@@ -86,7 +85,7 @@ def from_recording(rec: Recording, joint_set: str, name: str = "") -> LabelledSt
     """The frames of a recording that have a skeleton, in ``joint_set``."""
     frames = [f for f in rec.frames if f.skeletons]
     if len(frames) < 2:
-        raise UsageError(f"recording {name or rec.subject}: fewer than 2 frames with a skeleton")
+        raise SpottingError(f"recording {name or rec.subject}: fewer than 2 frames with a skeleton")
     return LabelledStream(rec.subject,
                           np.stack([f.skeletons[0].joints_in(joint_set) for f in frames]),
                           np.array([f.t_ns for f in frames], np.int64),
@@ -237,7 +236,7 @@ def durations_of(samples: Sequence[Sample], vocabulary: set[str]) -> dict[str, D
             secs.setdefault(s.label, []).append(s.joints.shape[0] / s.fps)
     missing = sorted(vocabulary - set(secs))
     if missing:
-        raise UsageError(f"no training durations for {missing} (samples without a frame rate)")
+        raise SpottingError(f"no training durations for {missing} (samples without a frame rate)")
     return {k: Duration.fit(v) for k, v in sorted(secs.items())}
 
 
@@ -388,7 +387,7 @@ def validation_folds(source: PoolSource, recordings: Sequence[LabelledStream],
             b.set_postfix_str(f"held out {','.join(g)}")
             m = source.fit(every - set(g))
             if list(m.classes) != classes:
-                raise UsageError(f"the inner fold without subjects {g} lacks frames of some "
+                raise SpottingError(f"the inner fold without subjects {g} lacks frames of some "
                                  f"actions: {list(m.classes)} vs {classes}")
             for into, streams in ((real, recordings), (syn, synthetic)):
                 into += [(s, m.costs(source.cache.get(s, o.features, source.joint_set)))
@@ -479,10 +478,10 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     opt.pools.features.validate()
     vocabulary = {s.label for s in samples}
     if len(vocabulary) < 2:
-        raise UsageError(f"stream training needs two or more actions; got {sorted(vocabulary)}")
+        raise SpottingError(f"stream training needs two or more actions; got {sorted(vocabulary)}")
     unknown = sorted(set(dict(opt.held)) - set(GRID))
     if unknown:
-        raise UsageError(f"held settings {unknown}: not decoder settings the tuner knows; "
+        raise SpottingError(f"held settings {unknown}: not decoder settings the tuner knows; "
                          f"allowed: {', '.join(GRID)}")
     report = TrainingReport()
     with report.timed("synthesise"):

@@ -20,8 +20,8 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.joints import joint_names
-from edge_app.errors import UsageError
 from edge_app.recognition.preprocess import resample
+from edge_app.spotting.interface import SpottingError
 
 Joints = npt.NDArray[np.float32]
 JOINS = ("background", "still", "rest")
@@ -55,11 +55,11 @@ class ChainOptions:
     def validate(self) -> None:
         bad = [j for j in self.joins if j not in JOINS]
         if bad or not self.joins:
-            raise UsageError(f"joins {list(self.joins)}; allowed: {', '.join(JOINS)}")
+            raise SpottingError(f"joins {list(self.joins)}; allowed: {', '.join(JOINS)}")
         if not (0 < self.speed[0] <= self.speed[1]) or not (0 <= self.gap_s[0] <= self.gap_s[1]):
-            raise UsageError(f"speed={self.speed}, gap_s={self.gap_s}: need 0 < low ≤ high")
+            raise SpottingError(f"speed={self.speed}, gap_s={self.gap_s}: need 0 < low ≤ high")
         if self.fps <= 0 or self.blend_s < 0 or self.n_actions < 1:
-            raise UsageError(f"fps={self.fps}, blend_s={self.blend_s}, n_actions="
+            raise SpottingError(f"fps={self.fps}, blend_s={self.blend_s}, n_actions="
                              f"{self.n_actions}: need positive fps and actions")
 
 
@@ -99,12 +99,12 @@ def chain(segments: Sequence[Piece], background: Sequence[Piece], joint_set: str
     opt = options or ChainOptions(fps=segments[0].fps if segments else 30.0)
     opt.validate()
     if not segments or any(p.label is None for p in segments):
-        raise UsageError("chaining needs labelled segments")
+        raise SpottingError("chaining needs labelled segments")
     names = joint_names(joint_set)
     hip = _hip(names)
     joins = [j for j in opt.joins if j != "background" or background]
     if not joins:
-        raise UsageError("no join possible: 'background' joins need background pieces")
+        raise SpottingError("no join possible: 'background' joins need background pieces")
     order = rng.permutation(len(segments))[:opt.n_actions]
     parts: list[Joints] = []
     out_segments: list[tuple[str, int, int]] = []
@@ -139,12 +139,7 @@ def chain(segments: Sequence[Piece], background: Sequence[Piece], joint_set: str
         kind = joins[int(rng.integers(len(joins)))]
         if gap > 0:  # (before the first segment too: streams start with a join)
             if kind == "background":
-                b = background[int(rng.integers(len(background)))]
-                bx = at_rate(b.joints, b.fps, opt.fps)
-                if bx.shape[0] > gap:
-                    s0 = int(rng.integers(0, bx.shape[0] - gap + 1))
-                    bx = bx[s0:s0 + gap]
-                add(place(bx))
+                add(place(_background_join(background, gap, opt.fps, rng)))
             else:
                 pose = parts[-1][-1] if kind == "still" and parts else place(x)[0]
                 held = np.repeat(pose[None], gap, axis=0) + rng.normal(
@@ -155,9 +150,21 @@ def chain(segments: Sequence[Piece], background: Sequence[Piece], joint_set: str
     return ChainedStream(joints, np.arange(joints.shape[0]) / opt.fps, out_segments)
 
 
+def _background_join(background: Sequence[Piece], gap: int, fps: float,
+                     rng: np.random.Generator) -> Joints:
+    """A random stretch of ``gap`` frames (all of it when shorter) of a random background
+    piece, at ``fps``."""
+    b = background[int(rng.integers(len(background)))]
+    bx = at_rate(b.joints, b.fps, fps)
+    if bx.shape[0] > gap:
+        s0 = int(rng.integers(0, bx.shape[0] - gap + 1))
+        bx = bx[s0:s0 + gap]
+    return bx
+
+
 def _hip(names: tuple[str, ...]) -> list[int]:
     if "hip_center" in names:
         return [names.index("hip_center")]
     if {"left_hip", "right_hip"} <= set(names):
         return [names.index("left_hip"), names.index("right_hip")]
-    raise UsageError(f"joint set {names} has no hips to place pieces by")
+    raise SpottingError(f"joint set {names} has no hips to place pieces by")
