@@ -11,9 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # Being removed by other work of issue 24; counted again once they are gone:
-# tools/build_recogniser.py (the shipped model is built by `edge-app train --recipe`, item 4),
 # benchmarks/objects_streams.py (its retired spotters and levers leave it, item 3).
-NOT_YET = {"tools/build_recogniser.py", "benchmarks/objects_streams.py"}
+NOT_YET = {"benchmarks/objects_streams.py"}
 
 
 def long_functions(folder: str, limit: int, root: Path = ROOT) -> list[str]:
@@ -49,7 +48,5 @@ def test_no_function_over_100_lines_in_benchmarks_and_tools(folder: str) -> None
     assert long_functions(folder, 100) == []
 
 
-@pytest.mark.xfail(strict=False, reason="issue 24: the edge_app/ refactors (spotters, training, "
-                   "runtime stages) are still being merged; the lead makes this strict")
 def test_no_function_over_60_lines_in_edge_app() -> None:
     assert long_functions("edge_app", 60) == []

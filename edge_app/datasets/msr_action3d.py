@@ -132,17 +132,7 @@ def _import(folder: Path, dest: Path, fmt: str, pattern: str,
              "the per-joint confidence column was dropped",
              "labels a01..a20 are the MSR Action3D action numbers; subject 1..10, episode 1..3"]
     if subset == "cvpr12":
-        list_path = _find_cvpr12(folder)
-        wanted = read_cvpr12_list(list_path)
-        missing = sorted(wanted - files.keys())
-        if missing:
-            report.note(f"{len(missing)} ids of {list_path.name} have no file: "
-                        f"{', '.join(missing)}")
-        left_out = sorted(files.keys() - wanted)
-        report.note(f"subset cvpr12: kept the {len(wanted) - len(missing)} sequences of "
-                    f"{list_path.name}, left out {len(left_out)}: {', '.join(left_out)}")
-        notes.append(f"subset cvpr12 ({list_path.name}): left out {', '.join(left_out)}")
-        files = {k: v for k, v in files.items() if k in wanted}
+        files = _cvpr12_subset(folder, files, report, notes)
     sentinels: dict[str, int] = {}
     name = "MSR Action3D" + (" (screen)" if fmt.endswith("screen") else "")
     with open_writer(dest, name, "msr20", FPS, source=f"MSR Action3D ({folder.name})",
@@ -179,6 +169,23 @@ def _import(folder: Path, dest: Path, fmt: str, pattern: str,
                                 "sequences left with < 2 frames; what was dropped/fixed:",
                                 *report.lines]
     return report
+
+
+def _cvpr12_subset(folder: Path, files: dict[str, tuple[Path, re.Match[str]]],
+                   report: ImportReport, notes: list[str]
+                   ) -> dict[str, tuple[Path, re.Match[str]]]:
+    """The files of the standard 557-sequence list (what is missing or left out is noted)."""
+    list_path = _find_cvpr12(folder)
+    wanted = read_cvpr12_list(list_path)
+    missing = sorted(wanted - files.keys())
+    if missing:
+        report.note(f"{len(missing)} ids of {list_path.name} have no file: "
+                    f"{', '.join(missing)}")
+    left_out = sorted(files.keys() - wanted)
+    report.note(f"subset cvpr12: kept the {len(wanted) - len(missing)} sequences of "
+                f"{list_path.name}, left out {len(left_out)}: {', '.join(left_out)}")
+    notes.append(f"subset cvpr12 ({list_path.name}): left out {', '.join(left_out)}")
+    return {k: v for k, v in files.items() if k in wanted}
 
 
 def _compare_frame_counts(folder: Path, files: dict[str, tuple[Path, re.Match[str]]],

@@ -162,17 +162,21 @@ def import_pyskl(src: Path, dest: Path, progress: bool = True, joints: str | Non
         if n_mismatch:
             report.note(f"{n_mismatch} annotations have total_frames != keypoint T; used T")
         _write_splits(dest, split, ids, report)
-        w.meta["notes"] = [
-            f"imported from {src} by edge-app dataset import --format pyskl",
-            "joints: person 0 of each annotation, metres, optical frame; Kinect camera space "
-            "(x to the sensor's left, y up, z forward) -> (-x, -y, z)",
-            "labels: " + (f"names from {labels} (line 1 = label 0)" if labels is not None
-                          else "A### = PySKL label + 1 (NTU action code: label 0 = A001)"),
-            "subject/episode from NTU-style frame_dir SsssCcccPpppRrrrAaaa (P, R), else empty",
-            f"fps {FPS:g} is nominal: the pickle gives no frame rate",
-            "splits/NAME.txt: the pickle's splits, one stored id per line",
-            *report.lines]
+        w.meta["notes"] = [*_notes(src, labels), *report.lines]
     return report
+
+
+def _notes(src: Path, labels: Path | None) -> list[str]:
+    """The import's notes for dataset.json (what was read, how, and what is nominal)."""
+    return [
+        f"imported from {src} by edge-app dataset import --format pyskl",
+        "joints: person 0 of each annotation, metres, optical frame; Kinect camera space "
+        "(x to the sensor's left, y up, z forward) -> (-x, -y, z)",
+        "labels: " + (f"names from {labels} (line 1 = label 0)" if labels is not None
+                      else "A### = PySKL label + 1 (NTU action code: label 0 = A001)"),
+        "subject/episode from NTU-style frame_dir SsssCcccPpppRrrrAaaa (P, R), else empty",
+        f"fps {FPS:g} is nominal: the pickle gives no frame rate",
+        "splits/NAME.txt: the pickle's splits, one stored id per line"]
 
 
 def _label_name(label: int, names: list[str] | None, labels: Path | None, frame_dir: str

@@ -107,30 +107,7 @@ def import_utkinect(src: Path, dest: Path, progress: bool = True) -> ImportRepor
     labels = parse_labels(label_path)
     files = sorted((m.group(1), p, m) for p in folder.glob("joints_s??_e??.txt")
                    if (m := _NAME.match(p.name)))
-    frames: dict[str, npt.NDArray[np.int64]] = {}
-    arrays: dict[str, npt.NDArray[np.float32]] = {}
-    n_dup = n_dup_frames = 0
-    for rec, path, _ in track(files, "utkinect", progress):
-        rows = load_table(path, str(path))
-        if rows.shape[1] != 61:
-            raise ImportFormatError(f"{path}: {rows.shape[1]} numbers per line, expected 61 "
-                                    "(frame_no, then x y z of 20 joints)")
-        frame_no = rows[:, 0].astype(np.int64)
-        xyz = rows[:, 1:].reshape(-1, 20, 3)
-        if np.any(np.diff(frame_no) < 0):
-            raise ImportFormatError(f"{path}: frame numbers decrease; expected a sorted "
-                                    "recording")
-        keep = dedup_frames(frame_no)
-        zero = zero_frames(xyz)
-        if zero.any():
-            report.note(f"{rec}: dropped {int(zero.sum())} all-zero lines")
-        n_dup += int((~keep).sum())
-        n_dup_frames += len(np.unique(frame_no[~keep]))
-        keep &= ~zero
-        frames[rec] = frame_no[keep]
-        arrays[rec] = to_optical(xyz[keep], flip_x=True)
-    report.note(f"dropped {n_dup} lines repeating the previous line's frame number "
-                f"({n_dup_frames} frame numbers on two or more lines; kept the first line)")
+    frames, arrays = _read_recordings(files, report, progress)
     steps = np.concatenate([np.diff(f) for f in frames.values()]) if frames else np.ones(1)
     fps = SOURCE_FPS / float(np.median(steps))
     segments = _segments(labels, frames, report)
@@ -156,6 +133,38 @@ def import_utkinect(src: Path, dest: Path, progress: bool = True) -> ImportRepor
             "frame_numbers/ID.npy (int32, (T,))",
             *report.lines]
     return report
+
+
+def _read_recordings(files: list[tuple[str, Path, re.Match[str]]], report: ImportReport,
+                     progress: bool) -> tuple[dict[str, npt.NDArray[np.int64]],
+                                              dict[str, npt.NDArray[np.float32]]]:
+    """Each recording's kept frame numbers and joints (optical frame): all-zero lines and lines
+    repeating the previous line's frame number dropped (and counted in ``report``)."""
+    frames: dict[str, npt.NDArray[np.int64]] = {}
+    arrays: dict[str, npt.NDArray[np.float32]] = {}
+    n_dup = n_dup_frames = 0
+    for rec, path, _ in track(files, "utkinect", progress):
+        rows = load_table(path, str(path))
+        if rows.shape[1] != 61:
+            raise ImportFormatError(f"{path}: {rows.shape[1]} numbers per line, expected 61 "
+                                    "(frame_no, then x y z of 20 joints)")
+        frame_no = rows[:, 0].astype(np.int64)
+        xyz = rows[:, 1:].reshape(-1, 20, 3)
+        if np.any(np.diff(frame_no) < 0):
+            raise ImportFormatError(f"{path}: frame numbers decrease; expected a sorted "
+                                    "recording")
+        keep = dedup_frames(frame_no)
+        zero = zero_frames(xyz)
+        if zero.any():
+            report.note(f"{rec}: dropped {int(zero.sum())} all-zero lines")
+        n_dup += int((~keep).sum())
+        n_dup_frames += len(np.unique(frame_no[~keep]))
+        keep &= ~zero
+        frames[rec] = frame_no[keep]
+        arrays[rec] = to_optical(xyz[keep], flip_x=True)
+    report.note(f"dropped {n_dup} lines repeating the previous line's frame number "
+                f"({n_dup_frames} frame numbers on two or more lines; kept the first line)")
+    return frames, arrays
 
 
 def _segments(labels: list[LabelEntry], frames: dict[str, npt.NDArray[np.int64]],
