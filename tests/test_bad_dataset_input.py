@@ -42,10 +42,14 @@ def _edge_app(*args: str) -> subprocess.CompletedProcess[str]:
 def _one_line(proc: subprocess.CompletedProcess[str], *needles: str) -> str:
     assert proc.returncode == 1, (proc.returncode, proc.stdout, proc.stderr)
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("edge-app: error: "), proc.stderr
+    # progress lines (``train: describing 6 segments``) may come first; the error is one line,
+    # the last, and nothing else on stderr is an error or a traceback
+    errors = [ln for ln in lines if ln.startswith("edge-app: error: ")]
+    assert len(errors) == 1 and lines[-1] == errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
     for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
+        assert n in errors[0], errors[0]
+    return errors[0]
 
 
 @pytest.mark.parametrize("name", ["sequences.csv", "segments.csv", "objects.csv"])
