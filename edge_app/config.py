@@ -163,26 +163,40 @@ class DecodingConfig:
 
 
 @dataclass(frozen=True)
+class VotingConfig:
+    # the voting spotter (rolling windows of the recogniser, edge_app.spotting.voting): each
+    # window length every stride_s; a window votes when its confidence reaches min_confidence
+    # (chosen by LOSO inside UTKinect's training subjects); a frame leaves the background at
+    # min_votes summed confidence
+    stride_s: float = positive(0.5)
+    min_confidence: float = unit(0.3)
+    min_votes: float = non_negative(1.2)
+
+
+@dataclass(frozen=True)
 class RecognitionConfig:
-    # which spotter finds object-free actions (edge_app.spotting.registry; the model file must
-    # carry its model part); each spotter's settings in the block of its name
-    spotter: Literal["decoding"] = "decoding"
+    # which spotter finds object-free actions (edge_app.spotting.registry): auto = the one the
+    # model file carries (a file with none: voting); each spotter's settings in the block of
+    # its name
+    spotter: Literal["auto", "decoding", "voting"] = "auto"
     decoding: DecodingConfig = field(default_factory=DecodingConfig)
+    voting: VotingConfig = field(default_factory=VotingConfig)
     blas_threads: int | None = positive(None)  # older name of threads.blas (still read)
 
 
 # recognition keys of the spotters retired by issue 24 (refused, naming the way out), and the
 # flat keys that moved into a spotter's block (read, with a deprecation note)
-_RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal",
-                        "stride_s": "voting", "min_confidence": "voting",
-                        "min_votes": "voting"}
-_MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s")}
+_RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal"}
+_MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s"),
+                      "stride_s": ("voting", "stride_s"),
+                      "min_confidence": ("voting", "min_confidence"),
+                      "min_votes": ("voting", "min_votes")}
 
 
 def _migrate_recognition(obj: Any) -> Any:
     """The ``recognition`` section of ``obj`` with the older flat keys moved into their
-    spotter's block (each with a deprecation note in the log) and ``spotter: auto`` read as
-    the default; keys of retired spotters are a :class:`ConfigError` naming the key."""
+    spotter's block (each with a deprecation note in the log); keys and names of retired
+    spotters are a :class:`ConfigError` naming the key."""
     sec = obj.get("recognition") if isinstance(obj, dict) else None
     if not isinstance(sec, dict):
         return obj
@@ -192,13 +206,10 @@ def _migrate_recognition(obj: Any) -> Any:
             raise ConfigError(f"recognition.{key}: a setting of the {spotter} spotter, which "
                               "was retired (issue 24: the decoding spotter replaced it); "
                               "remove the key")
-    if sec.get("spotter") in ("proposals", "voting", "windows"):
+    if sec.get("spotter") in ("proposals", "windows"):
         raise ConfigError(f"recognition.spotter: {sec['spotter']!r} was retired (issue 24: "
-                          "the decoding spotter replaced it); set 'decoding' or remove the key")
-    if sec.get("spotter") == "auto":
-        log.warning("recognition.spotter: 'auto' is the older spelling of the default; "
-                    "set 'decoding' or remove the key")
-        sec["spotter"] = "decoding"
+                          "the decoding spotter replaced it); set 'auto', 'decoding' or "
+                          "'voting', or remove the key")
     for old, (block, new) in _MOVED_RECOGNITION.items():
         if old not in sec:
             continue

@@ -18,7 +18,7 @@ from edge_app.recognition.evaluation import Sample, splits
 from edge_app.recognition.variants import variant_config
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.interface import SpottedAction
-from edge_app.spotting.registry import DEFAULT, SPOTTERS
+from edge_app.spotting.registry import DEFAULT
 from edge_app.spotting.stream_eval import recordings, score
 from edge_app.spotting.stream_training import (
     CHOSEN,
@@ -45,9 +45,10 @@ def add_parser(sub: Any) -> None:
                         "every subject that does not train)")
     p.add_argument("--variant", default="best")
     p.add_argument("--iou", type=float, default=0.5, help="IoU threshold θ (default 0.5)")
-    p.add_argument("--spotter", choices=tuple(SPOTTERS), default=DEFAULT,
-                   help="decoding: the stream decoded from per-frame scores (the one spotter "
-                        "of object-free actions; edge_app.spotting.registry)")
+    p.add_argument("--spotter", choices=(DEFAULT,), default=DEFAULT,
+                   help="decoding: the stream decoded from per-frame scores (the spotter this "
+                        "command evaluates; voting is measured by "
+                        "benchmarks/segments_only_streams.py)")
     p.add_argument("--wait", type=float, default=None, metavar="S",
                    help="seconds after an action's end before it is final (the decoder's "
                         f"lag, default {CHOSEN.lag_s})")

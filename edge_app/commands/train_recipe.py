@@ -96,16 +96,16 @@ def held_out_figures(model: NBNNClassifier, kind: SpotterKind, part: Any, test: 
                                           if s.id.startswith(d.key + "/")])), 4)
               for d in recipe.datasets}
     recs = [r for r in data.recordings if held_out(r.subject, recipe)]
-    stream = _stream_figures(kind, part, recs, data) if recs else None
+    stream = _stream_figures(model, kind, part, recs, data) if recs else None
     return {"held_out_accuracy": round(acc, 4), "held_out_accuracy_per_dataset": per_ds,
             "held_out_stream": stream, "held_out_stream_spotter": kind.name}
 
 
-def _stream_figures(kind: SpotterKind, part: Any, recs: list[Recording], data: Inputs
-                    ) -> dict[str, float]:
+def _stream_figures(model: NBNNClassifier, kind: SpotterKind, part: Any,
+                    recs: list[Recording], data: Inputs) -> dict[str, float]:
     results = []
     for r in recs:
-        sp = kind.make(part, None)
+        sp = kind.make(model, part, None)
         dets = [d for f in r.frames for d in sp.push(f)] + list(sp.finish())
         results.append((dets, [Segment(r.subject, lab, a, b) for lab, a, b in r.segments]))
     sc = score(results, data.rates[recs[0].subject.split(":")[0]])

@@ -237,15 +237,22 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
 
 
 def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:
-    """The spotter of object-free actions ``recognition.spotter`` names (``spotting.registry``),
-    with its settings block (``recognition.<name>``), on the model file's part for it."""
+    """The spotter of object-free actions ``recognition.spotter`` names (``spotting.registry``;
+    ``auto``: the one the model file carries, voting for a file with none), with its settings
+    block (``recognition.<name>``), on the recogniser and the file's part for it."""
     r = cfg.recognition
+    name: str = r.spotter
+    if name == "auto":
+        name = model.spotter.kind if model.spotter is not None else "voting"
     try:
-        kind = spotter_kind(r.spotter)
-        part = model.spotter_part(kind.name, f"model {model_name or 'given'}")
-        return kind.make(part, getattr(r, kind.name))
+        kind = spotter_kind(name)
+        if kind.standalone and (model.spotter is None or model.spotter.kind != kind.name):
+            part = kind.model_part()
+        else:
+            part = model.spotter_part(kind.name, f"model {model_name or 'given'}")
+        return kind.make(model.recogniser, part, getattr(r, kind.name))
     except SpottingError as exc:
-        raise ConfigError(f"recognition.spotter: {r.spotter!r} cannot run: {exc}") from None
+        raise ConfigError(f"recognition.spotter: {name!r} cannot run: {exc}") from None
 
 
 def source_uri(uri: str) -> str:
