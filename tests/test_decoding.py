@@ -19,7 +19,7 @@ from test_segmentation import _frames
 from drivers.joints import adapt
 from edge_app import modelfile
 from edge_app.commands.run import load_default_model
-from edge_app.config import Config, ConfigError
+from edge_app.config import Config, ConfigError, RecognitionConfig
 from edge_app.errors import ModelFormatError, UsageError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
@@ -29,6 +29,7 @@ from edge_app.runtime.build import make_spotter
 from edge_app.spotting import SpottingError
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
+from edge_app.spotting.voting import VotingSpotter
 from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
@@ -426,17 +427,20 @@ def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
         bare.spotter_part("decoding")
     with pytest.raises(SpottingError, match="runs on a stream model"):
         DecodingSpotter(nb)  # type: ignore[arg-type]
-    # the runtime: the decoding spotter on the file's part, the shipped /1 file through the
-    # migration, and a clear refusal for a file without a spotter section
+    # the runtime (recognition.spotter: auto, the default): the decoding spotter on the file's
+    # part, the shipped /1 file through the migration, voting (the recogniser alone) for a
+    # file without a spotter section; 'decoding' asked of that file is a clear refusal
     cfg = Config()
     assert isinstance(make_spotter(cfg, back), DecodingSpotter)
     shipped = load_default_model()
     assert shipped.provenance.migrated_from == "edge-app-nbnn/1" or \
         shipped.provenance.recipe is not None
     assert isinstance(make_spotter(cfg, shipped), DecodingSpotter)
+    assert isinstance(make_spotter(cfg, bare, "bare.npz"), VotingSpotter)
+    decoding = Config(recognition=RecognitionConfig(spotter="decoding"))
     with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run: "
                                           r"model bare.npz has no spotter section"):
-        make_spotter(cfg, bare, "bare.npz")
+        make_spotter(decoding, bare, "bare.npz")
 
 
 def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(

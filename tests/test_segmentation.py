@@ -1,13 +1,17 @@
-"""Segmentation of continuous streams: contact onsets, rolling windows, stream edges."""
+"""Segmentation of continuous streams: contact onsets, the voting spotter's rolling windows,
+stream edges."""
 
 from __future__ import annotations
 
 import numpy as np
 from conftest import Imported
 
+from drivers.joints import adapt
 from drivers.types import Frame, Skeleton
 from edge_app.commands.run import load_default_model
+from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.spotting import ContactSegmenter, DecodingSpotter
+from edge_app.spotting.voting import VotingSpotter
 
 
 def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0: int = 0):
@@ -83,3 +87,35 @@ def test_stream_start_and_end_are_handled(kard: Imported) -> None:
     short = DecodingSpotter(model)
     got = [d for f in _frames(walk[:3], ds.fps, ds.joint_set) for d in short.push(f)]
     assert got + list(short.finish()) == []
+
+
+def test_voting_finds_two_concatenated_segments_in_order(kard: Imported) -> None:
+    """A recogniser of three KARD actions (subjects 1-9) and an unseen person's (subject 10)
+    high throw followed by a drink and 2 s of standing still, frame after frame: the voting
+    spotter reports the two labels in order, the boundary where the segments meet (frame 91,
+    within a third of a second), each final only after its end."""
+    _, ds = kard
+    ids = {s.id for s in ds.sequences}
+
+    def joints(seq_id: str) -> np.ndarray:
+        return adapt(ds.joints(seq_id), ds.joint_set, "canonical15")
+
+    train = [(f"a{a}_s{s:02d}_e{e:02d}", lab) for a, lab in
+             (("05", "high_throw"), ("14", "walk"), ("16", "drink"))
+             for s in range(1, 10) for e in (1, 2)]
+    train = [(i, lab) for i, lab in train if i in ids]
+    model = NBNNClassifier(joint_set="canonical15", n_components=16).fit(
+        [joints(i) for i, _ in train], [lab for _, lab in train], fps=ds.fps)
+    throw, drink = joints("a05_s10_e01"), joints("a16_s10_e01")
+    spotter = VotingSpotter(model)
+    d = sorted(model.train_durations_s_.values())  # ≈ 2.9, 4.2, 6.9 s
+    # window lengths: the 20/50/85 % quantiles of the three mean durations, to 0.1 s
+    hand = (d[0] + 0.4 * (d[1] - d[0]), d[1], d[1] + 0.7 * (d[2] - d[1]))
+    assert spotter.scales_ns == [int(round(s, 1) * 1e9) for s in hand]
+    still = np.repeat(drink[-1:], 60, axis=0)  # then 2 s standing still
+    frames = list(_frames(np.concatenate([throw, drink, still]), ds.fps, "canonical15"))
+    got = [d for f in frames for d in spotter.push(f)] + list(spotter.finish())
+    assert [d.label for d in got] == ["high_throw", "drink"]
+    assert abs(got[1].seq_start - len(throw)) <= ds.fps / 3
+    assert got[0].seq_start <= 5 and got[1].seq_end >= len(throw) + len(drink) - 5
+    assert all(d.t_emit_ns >= d.t_end_ns for d in got)
