@@ -29,7 +29,6 @@ from edge_app.runtime.build import make_spotter
 from edge_app.spotting import SpottingError
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
-from edge_app.spotting.voting import VotingSpotter
 from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
@@ -61,6 +60,7 @@ from edge_app.spotting.verifier import (
     nested_f1,
     segment_features,
 )
+from edge_app.spotting.voting import VotingSpotter
 
 S = 1_000_000_000
 

@@ -1,6 +1,6 @@
 """What a user brings: a model made with ``edge-app train`` deploys as it is (durations for the
-spotters, the decoding spotter's stream model from its continuous recordings or from synthetic
-streams of its segments), a bare capture path is
+spotters, the decoding spotter's stream model from its continuous recordings, the voting
+spotter for a model of segments only), a bare capture path is
 ``replay:``, a model that cannot take the source's skeletons is refused in one line, and a
 recognition thread that crashes makes the process exit non-zero."""
 
@@ -10,14 +10,18 @@ import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import Imported
 from helpers import ListSource, make_frames
 
 from edge_app import modelfile
+from edge_app.config import Config
 from edge_app.data import sample_capture
 from edge_app.events.jsonl import JsonlSink
 from edge_app.runtime import FrameContext, Runtime
+from edge_app.runtime.build import make_spotter
+from edge_app.spotting.voting import VotingSpotter
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -26,27 +30,33 @@ def _actions(out: str) -> list[str]:
     return [ln for ln in out.splitlines() if "(confidence" in ln]
 
 
-def test_a_model_trained_on_segments_only_gets_a_decoding_spotter_from_synthetic_streams(
+def test_a_model_trained_on_segments_only_gets_the_voting_spotter(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """KARD has no continuous recordings: the model records its durations and objects, gets
-    a decoding spotter trained on synthetic streams chained from its own segments (the file's
-    spotter section, with the training data's digest) and, through the contact path, finds
-    the sample's drink with its cup (subject 10 held out: a person the model never saw)."""
+    """KARD has no continuous recordings: ``--spotter auto`` gives the voting spotter (its
+    section empty: nothing learned beyond the recogniser, so training adds nothing), the
+    model records its durations and objects and the training data's digest, and the runtime
+    runs it: through the contact path it finds the sample's drink with its cup (subject 10
+    held out: a person the model never saw). (The decoding spotter on synthetic streams,
+    ``--spotter decoding``, takes minutes to train: benchmarks/segments_only_streams.py.)"""
     _, ds = kard
     model = tmp_path / "kard.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
                 "--classes", "drink,walk,phone_call,sit_down,stand_up",
                 "--exclude-subjects", "10", "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "spotter: decoding (trained on synthetic streams" in out
+    assert "spotter: voting (trained on segments)" in out
     trained = modelfile.load(model)
     m = trained.recogniser
-    assert trained.spotter is not None and trained.spotter.kind == "decoding"
-    assert set(trained.spotter.part.actions) == {"drink", "walk", "phone_call", "sit_down",
-                                                 "stand_up"}
+    assert trained.spotter is not None and trained.spotter.kind == "voting"
+    assert trained.provenance.training["spotter"] == "voting"
+    with np.load(model) as z:
+        meta = json.loads(z["meta"].tobytes())
+        assert not any(k.startswith("spotter.") for k in z.files)
+    assert meta["spotter"] == {"kind": "voting", "version": 1, "payload": {}}
     assert trained.provenance.data_sha256 is not None and trained.provenance.recipe is None
     assert set(m.train_durations_s_) == {"drink", "walk", "phone_call", "sit_down", "stand_up"}
     assert m.train_durations_s_["drink"] > 0.5 and "cup" in m.object_actions_
+    assert isinstance(make_spotter(Config(), trained), VotingSpotter)
     assert cli(["--replay", str(sample_capture()), "--model", str(model)]) == 0
     acts = _actions(capsys.readouterr().out)
     assert any(" drink " in a and "with cup" in a for a in acts), acts
