@@ -19,7 +19,6 @@ import tempfile
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -40,10 +39,6 @@ from edge_app.spotting.synthetic_streams import ChainOptions
 JS = "canonical15"
 DATASETS = (("KARD", "kard", import_kard, "KARD"),
             ("Florence3D", "flo", import_florence3d, "Florence3D"))
-# the product's settings for a model of segments only (edge_app.spotting.decoding): the
-# shipped build's pool caps and tuning subset
-SEGMENTS_ONLY = {"class_rows": 3000, "background_rows": 3000, "compress": "random",
-                 "tune_synthetic_max": 60}
 TEST_SEED = 1000  # the training streams use seeds 0 and 1
 OUT = ROOT / "benchmarks" / "segments_only.json"
 Results = list[tuple[list[SpottedAction], list[Segment]]]
@@ -67,19 +62,19 @@ def truth(s: LabelledStream) -> list[Segment]:
 
 
 def decoding_spotter(train: Sequence[Sample]) -> Callable[[], Any]:
-    """The decoding spotter as ``edge-app train`` gives a segments-only model."""
-    from edge_app.spotting import DecodingSpotter
-    from edge_app.spotting.stream_training import CHOSEN, train_stream_model
+    """The decoding spotter as ``edge-app train --spotter decoding`` gives a segments-only
+    model (``train_decoding`` with no recordings: synthetic streams, the SEGMENTS_ONLY caps)."""
+    from edge_app.spotting.decoding import DecodingSpotter, train_decoding
 
-    model, _ = train_stream_model(train, [], JS, replace(CHOSEN, **SEGMENTS_ONLY))
+    model, _ = train_decoding(train, [], JS)
     return lambda: DecodingSpotter(model)
 
 
 def voting_spotter(train: Sequence[Sample]) -> Callable[[], Any]:
-    """Frame voting with the recogniser ``edge-app train --spotter voting`` fitted (variant
-    best, no background class)."""
+    """Frame voting on the recogniser ``edge-app train`` fits for a segments-only model
+    (``--spotter auto``: voting; variant best, no background class), at its defaults."""
     from edge_app.recognition.variants import make_classifier
-    from edge_app.spotting import VotingSpotter
+    from edge_app.spotting.voting import VotingSpotter
 
     m = make_classifier("best", JS).fit([s.joints for s in train], [s.label for s in train],
                                         [s.object for s in train],
