@@ -10,10 +10,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# Being removed by other work of issue 24; counted again once they are gone:
-# tools/build_recogniser.py (the shipped model is built by `edge-app train --recipe`, item 4),
-# benchmarks/objects_streams.py (its retired spotters and levers leave it, item 3).
-NOT_YET = {"tools/build_recogniser.py", "benchmarks/objects_streams.py"}
+# Files not counted yet (other work of issue 24 removes their long functions); none left.
+NOT_YET: set[str] = set()
 
 
 def long_functions(folder: str, limit: int, root: Path = ROOT) -> list[str]:
