@@ -3,7 +3,7 @@ registered depth, ArUco-tagged objects and the calibration's zones (``objects``)
 contact with hysteresis (``detector``), and what the hands hold (``held``, shared by the
 detection and contact stages)."""
 
-from edge_app.contact.detector import HANDS, ContactDetector, ContactEvent
+from edge_app.contact.detector import HANDS, ContactDetector, ContactEvent, ObjectContacts
 from edge_app.contact.held import HeldObjects, Placement
 from edge_app.contact.objects import (
     ObjectError,
@@ -16,7 +16,7 @@ from edge_app.contact.objects import (
     zone_observations,
 )
 
-__all__ = ["HANDS", "ContactDetector", "ContactEvent", "HeldObjects", "ObjectError",
-           "ObjectObservation", "Placement",
+__all__ = ["HANDS", "ContactDetector", "ContactEvent", "HeldObjects", "ObjectContacts",
+           "ObjectError", "ObjectObservation", "Placement",
            "detect_in_regions", "detect_markers", "hand_regions", "lift_box", "nearest",
            "zone_observations"]

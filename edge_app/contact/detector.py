@@ -12,7 +12,7 @@ sighting after such a gap continues the contact (counted in ``gaps_bridged``).
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,6 +31,50 @@ class ContactEvent:
     t_ns: int  # start: when the hand first came near; end: when it last was near
     t_emit_ns: int  # stream time at which the event became certain
     distance_m: float
+    hands: tuple[str, ...] = ()  # per object (ObjectContacts): every hand in the contact
+
+
+@dataclass
+class _Open:
+    first: ContactEvent
+    now: set[str]  # hands in contact now
+    every: list[str]  # every hand of this contact, in the order they came
+    last_near_ns: int = 0
+    min_d: float = float("inf")
+
+
+class ObjectContacts:
+    """Per-hand contacts made per object: one contact is one object with the hands that touch
+    it. It starts when the first hand's contact with the object starts and ends when the last
+    one's ends (at the latest time a hand was near); ``hands`` lists every hand of it, in the
+    order they came, and ``hand`` is the first."""
+
+    def __init__(self) -> None:
+        self._open: dict[str, _Open] = {}
+
+    def feed(self, events: Iterable[ContactEvent]) -> Iterator[ContactEvent]:
+        """The per-object events for these per-hand ones."""
+        for ev in events:
+            cur = self._open.get(ev.object)
+            if ev.kind == "start":
+                if cur is None:
+                    self._open[ev.object] = _Open(ev, {ev.hand}, [ev.hand], ev.t_ns,
+                                                  ev.distance_m)
+                    yield replace(ev, hands=(ev.hand,))
+                else:
+                    cur.now.add(ev.hand)
+                    cur.every += [] if ev.hand in cur.every else [ev.hand]
+                    cur.min_d = min(cur.min_d, ev.distance_m)
+                continue
+            if cur is None:
+                continue
+            cur.now.discard(ev.hand)
+            cur.last_near_ns = max(cur.last_near_ns, ev.t_ns)
+            cur.min_d = min(cur.min_d, ev.distance_m)
+            if not cur.now:
+                del self._open[ev.object]
+                yield ContactEvent("end", cur.first.hand, ev.object, cur.last_near_ns,
+                                   ev.t_emit_ns, cur.min_d, tuple(cur.every))
 
 
 @dataclass

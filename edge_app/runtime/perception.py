@@ -11,6 +11,7 @@ from edge_app.contact import (
     ContactDetector,
     ContactEvent,
     HeldObjects,
+    ObjectContacts,
     ObjectObservation,
     detect_markers,
 )
@@ -67,7 +68,8 @@ class ContactStage:
     the detection stage: a held cup the detector calls a bowl for a moment stays the cup),
     ArUco-tagged objects of the calibration file (posed from the marker alone, looked for every
     ``marker_every_s`` on the color image and kept until the next look) and its static zones.
-    Emits ``contact_start`` / ``contact_end``, each with the track of the person whose hand it is.
+    Emits ``contact_start`` / ``contact_end`` per object (one pair for a cup in both hands, the
+    hands listed in its data), each with the track of the person whose hands they are.
 
     tags: marker id → (object name, marker side in metres); dictionary: the ArUco dictionary.
     """
@@ -90,7 +92,8 @@ class ContactStage:
         self._last_t: int | None = None
         self._marker_t: int | None = None
         self._markers: list[ObjectObservation] = []
-        self._tracks: dict[tuple[str, str], int | None] = {}  # (hand, object): track at start
+        self.per_object = ObjectContacts()
+        self._tracks: dict[str, int | None] = {}  # object: track at start
 
     def _tagged(self, f: Frame) -> list[ObjectObservation]:
         """The tagged objects in view (looked for at most every marker_every_s)."""
@@ -104,7 +107,7 @@ class ContactStage:
         return self._markers
 
     def _emit(self, ctx: FrameContext | None, ev: ContactEvent, track: int | None) -> Event:
-        key = (ev.hand, ev.object)
+        key = ev.object
         if ev.kind == "start":
             self.starts += 1
             self._tracks[key] = track
@@ -112,7 +115,8 @@ class ContactStage:
             track = self._tracks.pop(key, track)
         fields: dict[str, Any] = dict(
             object=ev.object, track_id=track, t_start_ns=ev.t_ns, t_end_ns=ev.t_emit_ns,
-            data={"hand": ev.hand, "distance_m": round(float(ev.distance_m), 3)})
+            data={"hand": ev.hand, "hands": list(ev.hands),
+                  "distance_m": round(float(ev.distance_m), 3)})
         kind = "contact_start" if ev.kind == "start" else "contact_end"
         return ctx.event(kind, **fields) if ctx is not None else Event.new(kind, **fields)
 
@@ -123,14 +127,17 @@ class ContactStage:
         placed = self.held.place(f, s, ctx.objects)
         self.unplaced += placed.unplaced
         obs = [*self.zones, *self._tagged(f), *placed.observations]
-        out = tuple(self._emit(ctx, ev, s.track_id if s else None) for ev in self.detector.update(
-            f.t_ns, s.joints_m if s else None, s.joint_set if s else "canonical15", obs))
+        per_hand = self.detector.update(f.t_ns, s.joints_m if s else None,
+                                        s.joint_set if s else "canonical15", obs)
+        out = tuple(self._emit(ctx, ev, s.track_id if s else None)
+                    for ev in self.per_object.feed(per_hand))
         return Added(out) if out else NOTHING
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
         if self._last_t is None:
             return []
-        return [self._emit(ctx, ev, None) for ev in self.detector.finish(self._last_t)]
+        return [self._emit(ctx, ev, None)
+                for ev in self.per_object.feed(self.detector.finish(self._last_t))]
 
     def info(self) -> dict[str, Any]:
         return {"zones": len(self.zones), "tags": len(self.tags), "starts": self.starts,

@@ -11,7 +11,7 @@ from drivers.types import Frame, Skeleton
 from edge_app.detection import Detection2D
 from edge_app.events.schema import Event
 from edge_app.monitor import ActivityMonitor
-from edge_app.spotting import ContactSpotter, SpottedAction, Spotter
+from edge_app.spotting import ContactSegmenter, SpottedAction, Spotter
 from edge_app.spotting.arbitration import Arbiter
 
 
@@ -70,18 +70,20 @@ class Stage(Protocol):
 
 class SegmentationStage:
     """Segmentation + recognition: a :class:`Spotter` for object-free actions and, optionally, a
-    :class:`ContactSpotter` for actions segmented by a contact onset; the :class:`Arbiter`
-    decides which window-spotted actions are reported (one report per action)."""
+    :class:`ContactSegmenter` for the object actions of contact spans: a spotted action that is
+    an action of the object of a contact it overlaps is reported with the object; the contact's
+    own segment only when the spotter found nothing compatible in the span. The
+    :class:`Arbiter` decides which other spotted actions are reported (one report per action)."""
 
     name = "recognition"
     deferred = True  # runs on the loop's recognition thread (edge_app.runtime.deferred)
 
     def __init__(self, spotter: Spotter, model_name: str = "",
-                 contact_segmenter: ContactSpotter | None = None,
+                 contact_segmenter: ContactSegmenter | None = None,
                  arbiter: Arbiter | None = None) -> None:
         self.spotter = spotter
         self.model_name = model_name
-        self.contact_segmenter = contact_segmenter  # object actions from contact onsets
+        self.contact_segmenter = contact_segmenter  # object actions of contact spans
         self.arbiter = arbiter or Arbiter({})
         self._track: int | None = None  # the person of the latest frame (for finish())
 
@@ -109,9 +111,24 @@ class SegmentationStage:
             for ev in ctx.events:
                 if ev.type == "contact_start" and ev.object:
                     cs.contact_started(ev.object, ev.t_start_ns or frame.t_ns)
+                elif ev.type == "contact_end" and ev.object:
+                    cs.contact_ended(ev.object, ev.t_start_ns or frame.t_ns)
             out += [self._contact_event(d, ctx, track) for d in cs.push(frame)]
-        out += [self._event(d, ctx, track) for d in self.spotter.push(frame) if self._reported(d)]
+        out += [e for d in self.spotter.push(frame)
+                if (e := self._spotted_event(d, ctx, track)) is not None]
         return Added(tuple(out)) if out else NOTHING
+
+    def _spotted_event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None
+                       ) -> Event | None:
+        """The event of a spotted action: with the object of the contact span it is an action
+        of, or as it is if the arbiter reports it, or none."""
+        cs = self.contact_segmenter
+        if cs is not None:
+            claimed, obj = cs.claim(d)
+            if claimed:
+                self.arbiter.counts["in_contact"] += 1
+                return self._event(d, ctx, track, obj)
+        return self._event(d, ctx, track) if self._reported(d) else None
 
     def _contact_event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None
                        ) -> Event:
@@ -124,16 +141,18 @@ class SegmentationStage:
         return self.arbiter.decide(d, cs.open_spans() if cs is not None else ()) == "report"
 
     def finish(self, ctx: FrameContext | None) -> list[Event]:
-        out = []
-        if self.contact_segmenter is not None:
+        out: list[Event] = []
+        out += [e for d in self.spotter.finish()
+                if (e := self._spotted_event(d, ctx, self._track)) is not None]
+        if self.contact_segmenter is not None:  # spans the spotter's last actions did not claim
             out += [self._contact_event(d, ctx, self._track)
                     for d in self.contact_segmenter.finish()]
-        return out + [self._event(d, ctx, self._track) for d in self.spotter.finish()
-                      if self._reported(d)]
+        return out
 
     def info(self) -> dict[str, Any]:
         return {"model": self.model_name,
-                "windows": {k: self.arbiter.counts[k] for k in ("report", "merged", "straddles")}}
+                "windows": {k: self.arbiter.counts[k]
+                             for k in ("report", "merged", "straddles", "in_contact")}}
 
 
 class MonitorStage:
