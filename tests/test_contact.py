@@ -178,3 +178,25 @@ def test_a_second_contact_starts_at_its_own_approach() -> None:
     steps += [(5.0 + i / 10, 0.05, True) for i in range(10)]              # second drink
     got = _run(det, steps)
     assert got == [("start", 0.0, 0.2), ("end", 0.9, 1.5), ("start", 5.0, 5.2)]
+
+
+def test_a_cup_in_both_hands_is_one_contact() -> None:
+    """Per-hand contacts made per object (times in ns): the left hand takes the cup at 10, the
+    right joins at 20 and leaves (last near 50), the left lets go (last near 40, certain at
+    60): one start (at 10, the left hand's) and one end, at the last time a hand was near, with
+    both hands."""
+    from edge_app.contact import ContactEvent, ObjectContacts
+
+    per = ObjectContacts()
+    hand = [ContactEvent("start", "left_wrist", "cup", 10, 15, 0.05),
+            ContactEvent("start", "right_wrist", "cup", 20, 25, 0.03),
+            ContactEvent("start", "right_wrist", "bottle", 22, 27, 0.04),
+            ContactEvent("end", "right_wrist", "cup", 50, 55, 0.03),
+            ContactEvent("end", "left_wrist", "cup", 40, 60, 0.05)]
+    got = list(per.feed(hand))
+    assert got == [ContactEvent("start", "left_wrist", "cup", 10, 15, 0.05, ("left_wrist",)),
+                   ContactEvent("start", "right_wrist", "bottle", 22, 27, 0.04,
+                                ("right_wrist",)),
+                   ContactEvent("end", "left_wrist", "cup", 50, 60, 0.03,
+                                ("left_wrist", "right_wrist"))]
+    assert list(per.feed([ContactEvent("end", "left_wrist", "cup", 70, 75, 0.1)])) == []

@@ -1,8 +1,8 @@
 """Issue 25's captures of a cup that is already in the hand (tools/held_object_captures.py,
 generated here from the shipped sample and KARD subject 10), replayed through ``edge-app
---replay``: plain checks of what each capture holds, and the events the issue targets. Targets
-that today's product misses (finding object actions inside the whole contact span is issue 25
-item 3) are xfail; each says what the product reports instead."""
+--replay``: plain checks of what each capture holds, and the events the issue targets: one
+contact per object, and the object actions found inside the whole contact span (issue 25 item 3),
+each with the cup, however long the cup was held before."""
 
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ from edge_app.detection.detector import ObjectDetector
 Events = list[dict[str, Any]]
 NAMES = joint_names("canonical15")
 FPS = 30.0
-ITEM_3 = "issue 25 item 3 (object actions inside the whole contact span) is not done yet: "
 
 
 def _replay(capture: Path) -> Events:
@@ -181,9 +180,6 @@ def test_three_sips_is_one_contact(three_sips_events: Events) -> None:
     assert _contacts(three_sips_events) == [("contact_start", "cup"), ("contact_end", "cup")]
 
 
-@pytest.mark.xfail(strict=False, reason=ITEM_3 + "the contact segment from t = 0 covers the "
-                   "1.5 s hold and is rejected; the window spotter finds the 3 drinks without "
-                   "the cup")
 def test_three_sips_gives_three_drinks_with_the_cup(three_sips_events: Events) -> None:
     assert _actions(three_sips_events) == [("drink", "cup")] * 3
 
@@ -224,8 +220,5 @@ def test_walk_in_is_one_contact(walk_in_events: Events) -> None:
     assert _contacts(walk_in_events) == [("contact_start", "cup"), ("contact_end", "cup")]
 
 
-@pytest.mark.xfail(strict=False, reason=ITEM_3 + "the contact segment from the onset covers the "
-                   "walk and turn and is taken for a drink with the cup; the real drink comes "
-                   "from the window spotter without the cup")
 def test_walk_in_gives_one_drink_with_the_cup(walk_in_events: Events) -> None:
     assert _actions(walk_in_events) == [("drink", "cup")]

@@ -7,7 +7,7 @@ from conftest import Imported
 
 from drivers.types import Frame, Skeleton
 from edge_app.commands.run import load_default_model
-from edge_app.spotting import ContactSegmenter, DecodingSpotter
+from edge_app.spotting import ContactSegmenter, DecodingSpotter, SpottedAction
 
 
 def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0: int = 0):
@@ -18,8 +18,9 @@ def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0
 
 
 def test_contact_onset_segments_an_unseen_persons_drink(kard: Imported) -> None:
-    """KARD subject 10 (held out of the shipped model) drinks; a cup contact at the onset opens
-    a segment of the drink's mean training length, classified with the cup as object cue."""
+    """KARD subject 10 (held out of the shipped model) drinks; with no spotter claiming the
+    contact span, the cup contact's own segment (the drink's mean training length from where
+    the hand starts moving) is classified with the cup as object cue."""
     _, ds = kard
     model = load_default_model().recogniser
     seg = ContactSegmenter(model)
@@ -29,14 +30,74 @@ def test_contact_onset_segments_an_unseen_persons_drink(kard: Imported) -> None:
     for i, f in enumerate(_frames(joints, ds.fps, ds.joint_set)):
         if i == 0:
             seg.contact_started("cup", f.t_ns)
-            seg.contact_started("cup", f.t_ns)  # a second start inside the open segment: ignored
-            seg.contact_started("remote", f.t_ns)  # no action uses it: no segment
+            seg.contact_started("cup", f.t_ns)  # a second start while it is open: the same
         found.extend(seg.push(f))
     found.extend(seg.finish())
-    assert [d.label for d in found] == ["drink"]
+    assert [(d.label, d.object) for d in found] == [("drink", "cup")]
     length_s = (found[0].t_end_ns - found[0].t_start_ns) / 1e9
     expected = model.train_durations_s_["drink"]
-    assert abs(length_s - min(expected, joints.shape[0] / ds.fps)) < 0.1
+    assert length_s <= expected + 0.05 and length_s > 0.5 * expected
+
+
+def _held_then(still_s: float, joints: np.ndarray, fps: float) -> np.ndarray:
+    """``still_s`` of the first pose (holding the cup still), then the motion."""
+    return np.concatenate([np.repeat(joints[:1], int(still_s * fps), axis=0), joints])
+
+
+def test_the_contact_segment_starts_where_the_hand_moves(kard: Imported) -> None:
+    """The cup in the hand 2 s before the drink: the segment starts at the hand's movement, not
+    at the onset (which would put the still hold into it), and is a drink with the cup."""
+    _, ds = kard
+    seg = ContactSegmenter(load_default_model().recogniser)
+    joints = _held_then(2.0, ds.joints("a16_s10_e02"), ds.fps)
+    found = []
+    for i, f in enumerate(_frames(joints, ds.fps, ds.joint_set)):
+        if i == 0:
+            seg.contact_started("cup", f.t_ns)
+        found.extend(seg.push(f))
+    found.extend(seg.finish())
+    assert [(d.label, d.object) for d in found] == [("drink", "cup")]
+    assert found[0].t_start_ns >= 1.9e9 and found[0].seq_start >= int(1.9 * ds.fps)
+
+
+def test_holding_still_is_no_action(kard: Imported) -> None:
+    """6 s of one pose with the cup in the hand, the contact ended: nothing."""
+    _, ds = kard
+    seg = ContactSegmenter(load_default_model().recogniser, wait_s=0.5)
+    joints = _held_then(6.0, ds.joints("a16_s10_e01")[:1], ds.fps)
+    found = []
+    for i, f in enumerate(_frames(joints, ds.fps, ds.joint_set)):
+        if i == 0:
+            seg.contact_started("cup", f.t_ns)
+        if i == 120:
+            seg.contact_ended("cup", f.t_ns)
+        found.extend(seg.push(f))
+    found.extend(seg.finish())
+    assert found == []
+
+
+def test_spotted_actions_in_a_contact_span_take_its_object(kard: Imported) -> None:
+    """Hand-made spotted actions against a cup contact from 1 s to 9 s (times in seconds): a
+    drink in it is the cup's (however many); a walk in it, or a drink after it, is not; a span
+    the spotter claimed gives no segment of its own."""
+    _, ds = kard
+    seg = ContactSegmenter(load_default_model().recogniser, wait_s=0.5)
+    s = 1_000_000_000
+
+    def act(label: str, t0: float, t1: float) -> SpottedAction:
+        return SpottedAction(label, int(t0 * s), int(t1 * s), 0.5, int(t0 * 30), int(t1 * 30))
+
+    seg.contact_started("cup", 1 * s)
+    assert seg.claim(act("drink", 2.0, 5.0)) == (True, "cup")  # while the contact is open
+    assert seg.claim(act("walk", 2.0, 5.0)) == (False, None)
+    seg.contact_ended("cup", 9 * s)
+    assert seg.claim(act("drink", 6.0, 8.5)) == (True, "cup")  # a second sip, reported late
+    assert seg.claim(act("drink", 9.5, 12.0)) == (False, None)  # after the contact
+    seg.contact_started("remote", 20 * s)  # the model has no action with it: as it is
+    assert seg.claim(act("wave", 21.0, 23.0)) == (True, None)
+    joints = _held_then(0.0, ds.joints("a16_s10_e01"), ds.fps)
+    found = [d for f in _frames(joints, ds.fps, ds.joint_set, t0_ns=s) for d in seg.push(f)]
+    assert found + list(seg.finish()) == [] and seg.claimed == 2
 
 
 def test_contact_at_stream_end_is_classified_on_what_there_is(kard: Imported) -> None:
