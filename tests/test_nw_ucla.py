@@ -16,8 +16,9 @@ from conftest import Imported
 from drivers.skeleton_dataset import DatasetWriter, SequenceInfo, load
 from edge_app.datasets.label_map import SHARED_ACTIONS, label_map, shared_action
 from edge_app.datasets.nw_ucla import ACTIONS, import_nw_ucla
-from edge_app.errors import ImportFormatError, UsageError
+from edge_app.errors import ImportFormatError
 from edge_app.recognition.data import load_training_samples
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample, cross_dataset, splits
 
 Cli = Callable[[Sequence[str]], int]
@@ -218,9 +219,10 @@ def test_view_split_never_trains_on_a_test_view(nw_ucla: Imported) -> None:
         assert sorted(train + test) == list(range(len(samples)))
     ((train, test),) = splits(samples, "cross-view")
     assert (len(train), len(test)) == (516 + 503, 369)
-    with pytest.raises(UsageError, match=r"--train-views 4: view\(s\) 4 are not in the dataset"):
+    with pytest.raises(RecognitionError,
+                       match=r"--train-views 4: view\(s\) 4 are not in the dataset"):
         splits(samples, "cross-view", train_views="4")
-    with pytest.raises(UsageError, match="0 test samples"):
+    with pytest.raises(RecognitionError, match="0 test samples"):
         splits(samples, "cross-view", train_views="1,2,3")
 
 
@@ -307,7 +309,7 @@ def test_cross_dataset_relabels_and_reports_hand_made() -> None:
         "shared_classes": ["sit_down", "walk"],
         "label_map": {"UTKinect-Action3D": {"sitDown": "sit_down", "walk": "walk"},
                       "NW-UCLA": {"sit_down": "sit_down", "walk_around": "walk"}}}
-    with pytest.raises(UsageError, match="share no action after the label map"):
+    with pytest.raises(RecognitionError, match="share no action after the label map"):
         cross_dataset([("UTKinect-Action3D", _samples(["push"], "u"))], ("NW-UCLA", nw))
 
 

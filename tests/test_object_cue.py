@@ -7,8 +7,8 @@ import pytest
 from conftest import Imported
 
 from drivers.skeleton_dataset import Segment
-from edge_app.errors import UsageError
 from edge_app.recognition.descriptor import FeatureConfig
+from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import cue_objects, load_samples, parse_object_cue
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.spotting import SpottedAction as Detection
@@ -65,7 +65,7 @@ def test_cue_modes() -> None:
     assert 15 <= wrong <= 45  # about half, and a replaced object is always a different one
     assert cue_objects(samples, "noisy:0") == [s.object for s in samples]
     for bad in ("noisy:2", "noisy:x", "always"):
-        with pytest.raises(UsageError, match="object-cue"):
+        with pytest.raises(RecognitionError, match="object-cue"):
             parse_object_cue(bad)
 
 
