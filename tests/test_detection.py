@@ -283,7 +283,11 @@ def test_corrupted_model_is_a_clear_error(corrupted_models: Path, cli: Cli,
 def test_cli_json_and_text(cli: Cli, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "coffee.png"
     cv2.imwrite(str(path), bgr(data.coffee()))
-    assert cli(["detect", str(path), "--json"]) == 0
+    # the default is the loop's full-frame threshold (detection.min_score, 0.4): the cup on this
+    # photo scores 0.28 (the loop finds held objects in hand crops, at hand_min_score)
+    assert cli(["detect", str(path)]) == 0
+    assert "nothing above score 0.4" in capsys.readouterr().out
+    assert cli(["detect", str(path), "--json", "--min-score", "0.25"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out[0]["label"] == "cup" and isinstance(out[0]["score"], float)
     assert len(out[0]["box"]) == 4 and iou(out[0]["box"], CUP_BOX) > 0.8
