@@ -33,7 +33,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    ROOT,
+    add_output_options,
     load_average,
     log,
     render_section,
@@ -120,9 +120,7 @@ def main() -> int:
     ap.add_argument("--only", nargs="+", metavar="KEY", help="some of: "
                     + " ".join(k for k, _ in DATASETS))
     ap.add_argument("--reuse", type=Path, metavar="LOG")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/auto_loso.json; measures nothing")
+    add_output_options(ap, "auto_loso")
     args = ap.parse_args()
     if args.render:
         print(render_section("auto_loso", render, out_dir=args.out))

@@ -36,8 +36,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    BENCH,
     ROOT,
+    add_output_options,
     load_average,
     log,
     render_section,
@@ -208,10 +208,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs per figure (median)")
     ap.add_argument("--no-write", action="store_true",
                     help="print, do not touch capture.json or RESULTS.md")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/capture.json; measures nothing")
-    ap.add_argument("--out", type=Path, default=BENCH,
-                    help="folder of capture.json and RESULTS.md (default benchmarks/)")
+    add_output_options(ap, "capture")
     args = ap.parse_args()
     if not args.render:
         command = f"python benchmarks/capture.py --seconds {args.seconds:g} --repeat {args.repeat}"

@@ -11,6 +11,7 @@ section's :data:`KEEP` line, which :func:`write_section` carries over.
 
 from __future__ import annotations
 
+import argparse
 import datetime as dt
 import json
 import os
@@ -212,3 +213,12 @@ def previous_run(name: str, path: Path, starts: tuple[str, ...]) -> str:
     if not tables:
         return ""
     return "\n\n".join([KEPT_HEADING, "\n".join(stamp_lines), *tables])
+
+
+def add_output_options(ap: argparse.ArgumentParser, name: str, folder_holds: str = "") -> None:
+    """Every benchmark's ``--render`` (re-render the section from OUT/NAME.json, measure
+    nothing) and ``--out`` (the folder of NAME.json and RESULTS.md, default benchmarks/)."""
+    ap.add_argument("--render", action="store_true",
+                    help=f"re-render the section from OUT/{name}.json; measures nothing")
+    ap.add_argument("--out", type=Path, default=BENCH,
+                    help=f"folder of {name}.json, RESULTS.md{folder_holds} (default benchmarks/)")

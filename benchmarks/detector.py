@@ -36,7 +36,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    BENCH,
+    add_output_options,
     fmt_load,
     load_average,
     log,
@@ -258,10 +258,7 @@ def main() -> int:
     ap.add_argument("--candidate", type=Path, help="also time this unshipped model file")
     ap.add_argument("--reps", type=int, default=60)
     ap.add_argument("--crop-rounds", type=int, default=3, help="rounds over the hand crops")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/detector.json; measures nothing")
-    ap.add_argument("--out", type=Path, default=BENCH,
-                    help="folder of detector.json and RESULTS.md (default benchmarks/)")
+    add_output_options(ap, "detector")
     args = ap.parse_args()
     if args.render:
         print(render_section("detector", render, out_dir=args.out))

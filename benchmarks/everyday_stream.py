@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
     ROOT,
+    add_output_options,
     load_average,
     log,
     previous_run,
@@ -221,10 +222,7 @@ def main() -> int:
     ap.add_argument("--recipe", type=Path, default=RECIPE,
                     help="the recipe whose inputs and spotter settings to use (default: the "
                          "shipped model's)")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks",
-                    help="folder of everyday_stream.json and RESULTS.md")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/everyday_stream.json; measures nothing")
+    add_output_options(ap, "everyday_stream")
     args = ap.parse_args()
     if args.render:
         print(render_section(NAME, render, out_dir=args.out))

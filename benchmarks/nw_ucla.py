@@ -27,8 +27,8 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    ROOT,
     SHARED,
+    add_output_options,
     load_average,
     log,
     render_section,
@@ -251,9 +251,7 @@ def main() -> int:
     ap.add_argument("--variants", nargs="+", default=list(DEFAULT_VARIANTS), metavar="NAME",
                     help="variants to evaluate (any name edge-app evaluate --variant takes; "
                          f"default {' '.join(DEFAULT_VARIANTS)})")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/nw_ucla.json; measures nothing")
+    add_output_options(ap, "nw_ucla")
     args = ap.parse_args()
     if not args.render:
         for v in args.variants:

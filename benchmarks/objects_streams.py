@@ -44,6 +44,7 @@ import numpy as np
 from benchmarks.common import (
     ROOT,
     SHARED,
+    add_output_options,
     load_average,
     log,
     previous_run,
@@ -493,10 +494,7 @@ def main() -> int:
                     help="keep each step's result in this folder and resume from it")
     ap.add_argument("--levers", default="",
                     help="comma list of lever names to run (default: all)")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks",
-                    help="folder of objects_streams.json and RESULTS.md")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/objects_streams.json; measures nothing")
+    add_output_options(ap, "objects_streams")
     args = ap.parse_args()
     which = {x.strip() for x in args.levers.split(",") if x.strip()} or None
     unknown = (which or set()) - {n for n, *_ in LEVERS}

@@ -48,8 +48,8 @@ import numpy.typing as npt
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    BENCH,
     ROOT,
+    add_output_options,
     load_average,
     log,
     previous_run,
@@ -573,10 +573,7 @@ def main() -> int:
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--no-write", action="store_true",
                     help="print, do not touch runtime.json or RESULTS.md")
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/runtime.json; measures nothing")
-    ap.add_argument("--out", type=Path, default=BENCH,
-                    help="folder of runtime.json, RESULTS.md and figures/ (default benchmarks/)")
+    add_output_options(ap, "runtime", " and figures/")
     args = ap.parse_args()
     if args.child:
         return child_main(json.loads(args.child))

@@ -31,8 +31,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.common import (
-    BENCH,
     ROOT,
+    add_output_options,
     load_average,
     log,
     render_section,
@@ -172,10 +172,7 @@ def render(res: dict[str, Any]) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
-    ap.add_argument("--render", action="store_true",
-                    help="re-render the section from OUT/sensors.json; measures nothing")
-    ap.add_argument("--out", type=Path, default=BENCH,
-                    help="folder of sensors.json and RESULTS.md (default benchmarks/)")
+    add_output_options(ap, "sensors")
     args = ap.parse_args()
     if not args.render:
         load0 = load_average()
