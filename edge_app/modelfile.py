@@ -167,7 +167,9 @@ def migrate_v1(arrays: Arrays, meta: dict[str, Any], where: str) -> tuple[Arrays
     out = {f"recogniser.{k}": v for k, v in arrays.items() if not k.startswith("stream_")}
     spotter = None
     if extra.get("stream_model") is not None:
-        spotter = {"kind": "decoding", "version": 1, "payload": extra["stream_model"]}
+        # /1 stream models scored every frame (version 2 names the rate: 0, every frame)
+        spotter = {"kind": "decoding", "version": 2,
+                   "payload": {**extra["stream_model"], "rate_hz": 0.0}}
         out.update({f"spotter.{k[len('stream_'):]}": v for k, v in arrays.items()
                     if k.startswith("stream_")})
     provenance = {"package_version": field_of(meta, "package_version", str, where),

@@ -204,6 +204,6 @@ def test_stream_training_shows_every_stage(kard: Imported,
     for stage in ("inner folds: 3/3 fold", "tuning the decoder:", "final pools"):
         assert stage in err
     assert model.decoder.duration_weight == 0.0 and report.inner["real"]["streams"] == 3
-    assert set(report.seconds) == {"synthesise", "inner_folds", "tuning", "final"}
+    assert set(report.seconds) == {"synthesise", "descriptors", "inner_folds", "tuning", "final"}
     with pytest.raises(SpottingError, match="held settings \\['lag'\\]"):
         train_stream_model(samples, recs, "canonical15", StreamTraining(held=(("lag", 1.0),)))

@@ -150,7 +150,7 @@ def _decoding(args: argparse.Namespace, streams: dict[str, LabelledStream],
     out: Results = []
     waits: dict[str, Results] = {str(w): [] for w in WAITS}
     for r in test_recs:
-        s = streams[r]
+        s = cache.at_rate(streams[r], model.rate_hz, model.features, joint_set)
         costs = model.costs(cache.get(s, model.features, joint_set))
         out.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder), recs[r]))
         for w in WAITS:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -65,24 +65,87 @@ class _Rows:
         return self.a[:self.n]
 
 
+@dataclass(frozen=True)
+class Final:
+    """A segment the best cut fixed, before the reporting rules: the action as it would be
+    reported (``t_emit_ns``: when it became final), its action index, its verifier features
+    (F,), and the stream's last frame length (ns) at that time (for lateness)."""
+
+    action: SpottedAction
+    k: int
+    features: npt.NDArray[np.float64] = field(repr=False)
+    frame_ns: int
+
+
+class Gate:
+    """The reporting rules over final segments, in order: one final later than its lag plus
+    a frame is late (counted in ``late``; left out past ``max_delay_ns``); one of the action
+    last reported that starts within ``refractory_s`` of its end is its continuation
+    (``merged``); then ``min_confidence`` (``unsure``) and the verifier (``rejected``). Which
+    segments become final does not depend on these rules, so one decoding can be judged by
+    many of them (the tuner's cache)."""
+
+    def __init__(self, actions: Sequence[str], params: DecoderParams, lag_ns: int) -> None:
+        self.params = params
+        self.lag_ns = lag_ns
+        self.max_delay_ns = (None if params.max_delay_s is None
+                             else max(int(params.max_delay_s * 1e9), lag_ns))
+        self._refractory_ns = int(params.refractory_s * 1e9)
+        self.late: collections.Counter[str] = collections.Counter()
+        self.merged = self.unsure = self.rejected = 0
+        self._last: tuple[int, int] | None = None  # (action, end t_ns) of the last reported
+        self._verify_idx: npt.NDArray[np.intp] | None = None
+        if params.verifier is not None:
+            known = verifier_feature_names(list(actions))
+            unknown = [f for f in params.verifier.features if f not in known]
+            if unknown:
+                raise SpottingError(f"the model's verifier uses features {unknown} this "
+                                    f"decoder does not compute (actions {list(actions)}): "
+                                    "rebuild the model with 'edge-app train'")
+            self._verify_idx = np.array([known.index(f) for f in params.verifier.features],
+                                        np.intp)
+
+    def admit(self, f: Final) -> bool:
+        """Whether the final segment is reported (the counters and the last report updated)."""
+        a = f.action
+        since_end = a.t_emit_ns - a.t_end_ns
+        late = since_end > self.lag_ns + f.frame_ns + 1_000_000
+        left_out = late and self.max_delay_ns is not None and since_end > self.max_delay_ns
+        if late:
+            self.late["left out" if left_out else "reported"] += 1
+        if (self._last is not None and self._last[0] == f.k
+                and a.t_start_ns - self._last[1] < self._refractory_ns):
+            self.merged += 1
+            self._last = (f.k, a.t_end_ns)
+            return False
+        if left_out:
+            return False
+        v = self.params.verifier
+        if a.confidence < self.params.min_confidence:
+            self.unsure += 1
+        elif (v is not None and self._verify_idx is not None
+              and v.probability(f.features[self._verify_idx]) < v.threshold):
+            self.rejected += 1
+        else:
+            self._last = (f.k, a.t_end_ns)
+            return True
+        return False
+
+
 class OnlineDecoder:
     """Per-frame costs in (``push``), final action segments out.
 
     classes: the cost columns' names (the actions and ``_background``); params: the decoder's
     settings (see :class:`DecoderParams`; its ``max_delay_s``: a segment the best cut takes up
     only later than this after its end — it was not on the best cut when its lag passed — is
-    fixed but not reported); lag_s overrides params.lag_s. ``late``: how many segments were
-    reported late, or left out for it; ``merged``: segments taken as the continuation of the
-    same action reported just before (``params.refractory_s``); ``unsure``: final segments
-    not reported for a confidence below ``params.min_confidence``; ``rejected``: final
-    segments the ``params.verifier`` did not report. keep_features: keep each reported
-    segment's verifier features (all of ``verifier_feature_names(actions)``, (F,)) in
-    ``features``, in report order (for training the verifier; off in the service, where it
-    would grow).
+    fixed but not reported); lag_s overrides params.lag_s. The reporting rules and their
+    counters (``late``, ``merged``, ``unsure``, ``rejected``) are the :class:`Gate`'s.
+    keep_finals: keep every final segment (:class:`Final`, reported or not) in ``finals``
+    (for training and tuning; off in the service, where it would grow).
     """
 
     def __init__(self, classes: Sequence[str], params: DecoderParams,
-                 lag_s: float | None = None, keep_features: bool = False) -> None:
+                 lag_s: float | None = None, keep_finals: bool = False) -> None:
         names = [str(c) for c in classes]
         if BACKGROUND not in names:
             raise SpottingError(f"decoder needs a {BACKGROUND!r} cost column; got {names}")
@@ -95,26 +158,9 @@ class OnlineDecoder:
         self.lag_ns = int((params.lag_s if lag_s is None else lag_s) * 1e9)
         if self.lag_ns < 0:
             raise SpottingError(f"lag_s={lag_s}: must be ≥ 0 (seconds after an action's end)")
-        self.max_delay_ns = (None if params.max_delay_s is None
-                             else max(int(params.max_delay_s * 1e9), self.lag_ns))
-        self.late: collections.Counter[str] = collections.Counter()
-        self.merged = 0
-        self.unsure = 0
-        self.rejected = 0
-        self.features: list[npt.NDArray[np.float64]] | None = [] if keep_features else None
+        self.gate = Gate(self.actions, params, self.lag_ns)
+        self.finals: list[Final] | None = [] if keep_finals else None
         self._prev: tuple[int, int] | None = None  # (action, end t_ns) of the last final one
-        self._verify_idx: npt.NDArray[np.intp] | None = None
-        if params.verifier is not None:
-            known = verifier_feature_names(self.actions)
-            unknown = [f for f in params.verifier.features if f not in known]
-            if unknown:
-                raise SpottingError(f"the model's verifier uses features {unknown} this "
-                                    f"decoder does not compute (actions {self.actions}): "
-                                    "rebuild the model with 'python tools/build_recogniser.py'")
-            self._verify_idx = np.array([known.index(f) for f in params.verifier.features],
-                                        np.intp)
-        self._refractory_ns = int(params.refractory_s * 1e9)
-        self._last: tuple[int, int] | None = None  # (action, end t_ns) of the last reported
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
         dur = [params.durations[c] for c in self.actions]
@@ -124,7 +170,10 @@ class OnlineDecoder:
         self._hi = np.array([d.hi_s for d in dur])[:, None]
         self._hi_s = max(d.hi_s for d in dur)
         self._bias = np.full(len(self.actions), params.bias)
-        na = len(self.actions)
+        self._prior: dict[bytes, npt.NDArray[np.float64]] = {}  # weighted log-prior by dur_s
+        self._init_state(len(self.actions))
+
+    def _init_state(self, na: int) -> None:
         self._t = _Rows(3)  # t_ns, seq, w (s)
         self._cum = _Rows(na)  # running sum of evidence up to (not including) each frame
         # running sums of action costs, of valid counts, of (d_bg − d_c) / d_bg and of frames
@@ -142,31 +191,61 @@ class OnlineDecoder:
         self._count = 0  # frames pushed
         self._last_t_ns: int | None = None
 
+    @property
+    def late(self) -> collections.Counter[str]:
+        return self.gate.late
+
+    @property
+    def merged(self) -> int:
+        return self.gate.merged
+
+    @property
+    def unsure(self) -> int:
+        return self.gate.unsure
+
+    @property
+    def rejected(self) -> int:
+        return self.gate.rejected
+
     # -- the dynamic programme ----------------------------------------------------------------
+    def evidence(self, w_s: npt.NDArray[np.float64], costs: npt.NDArray[np.float64]
+                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Per frame, from frame lengths w_s (T,) s and costs (T, C): the evidence of each
+        action (T, A) and the running-sum increments (T, 4A) (costs, valid, relative margin,
+        won); NaN costs give none."""
+        ca = costs[:, self._act]
+        bg = costs[:, self._bg:self._bg + 1]
+        ok = np.isfinite(ca) & np.isfinite(bg)
+        margin = bg - np.where(ok, ca, 0.0)
+        r = np.where(ok, w_s[:, None] * (margin / self.params.tau + self.params.rate_bias), 0.0)
+        rel = np.where(ok, margin / np.maximum(np.where(ok, bg, 1.0), 1e-9), 0.0)
+        lowest = np.where(ok, ca, np.inf)
+        k = np.argmin(lowest, axis=1)
+        won = np.zeros_like(ca)
+        rows = np.flatnonzero(ok.any(axis=1))
+        won[rows, k[rows]] = (ca[rows, k[rows]] < bg[rows, 0]).astype(np.float64)
+        return r, np.concatenate([np.where(ok, ca, 0.0), ok, rel, won], axis=1)
+
     def push(self, t_ns: int, seq: int, costs: npt.ArrayLike) -> list[SpottedAction]:
         """Add one frame's costs (C,) (NaN: no evidence at this frame); the segments that
         became final."""
-        c = np.asarray(costs, np.float64)
-        w = 0.0 if self._last_t_ns is None else min((t_ns - self._last_t_ns) / 1e9, MAX_FRAME_S)
         if self._last_t_ns is not None and t_ns <= self._last_t_ns:
             raise SpottingError(f"frame times must increase: {t_ns} after {self._last_t_ns}")
+        w = 0.0 if self._last_t_ns is None else min((t_ns - self._last_t_ns) / 1e9, MAX_FRAME_S)
+        r, inc = self.evidence(np.array([w]), np.asarray(costs, np.float64)[None, :])
+        return self.step(t_ns, seq, w, r[0], inc[0])
+
+    def step(self, t_ns: int, seq: int, w_s: float, r: npt.NDArray[np.float64],
+             inc: npt.NDArray[np.float64]) -> list[SpottedAction]:
+        """Add one frame whose evidence (A,) and increments (4A,) are already computed
+        (:meth:`evidence`; ``w_s``: its length in s); the segments that became final."""
         self._last_t_ns = t_ns
-        ca = c[self._act]
-        ok = np.isfinite(ca) & np.isfinite(c[self._bg])
-        r = np.where(ok, w * ((c[self._bg] - np.where(ok, ca, 0.0)) / self.params.tau
-                              + self.params.rate_bias), 0.0)
-        self._t.append((t_ns, seq, w))
+        self._t.append((t_ns, seq, w_s))
         self._cum.append(self._sum_r)
         self._cost.append(self._sum_c)
         self._f.append((self._f_last,))
         self._sum_r = self._sum_r + r
-        rel = np.where(ok, (c[self._bg] - np.where(ok, ca, 0.0))
-                       / np.maximum(np.where(ok, c[self._bg], 1.0), 1e-9), 0.0)
-        won = np.zeros(len(ca))
-        if ok.any():
-            k = int(np.argmin(np.where(ok, ca, np.inf)))
-            won[k] = float(ca[k] < c[self._bg])
-        self._sum_c = self._sum_c + np.concatenate([np.where(ok, ca, 0.0), ok, rel, won])
+        self._sum_c = self._sum_c + inc
         self._count += 1
         f_after, back = self._best_end(self._t.n - 1, self._sum_r)
         self._f_last = f_after
@@ -193,17 +272,32 @@ class OnlineDecoder:
                  int(np.searchsorted(t[:li + 1, 0], t_i - self._hi_s * 1e9, side="left")))
         best, arg = float(f[li, 0]), None
         if lo <= li:
-            js = np.arange(lo, li + 1)
-            dur_s = (t_i - t[js, 0]) / 1e9 + t[li, 2]
-            ev = sum_after[:, None] - self._cum.view()[js].T  # (A, nJ): evidence of j..li
-            lp = self._log_prior(dur_s)
-            w = self.params.duration_weight  # 0: only the bounds (never 0 × −inf = nan)
-            wlp = w * lp if w > 0 else np.where(np.isneginf(lp), -np.inf, 0.0)
-            s = f[js, 0][None, :] + ev + wlp + self._bias[:, None]
-            k, jj = np.unravel_index(int(np.argmax(s)), s.shape)
-            if s[k, jj] > best:
-                best, arg = float(s[k, jj]), (int(k), int(js[jj]) + base)
+            dur_s = (t_i - t[lo:li + 1, 0]) / 1e9 + t[li, 2]
+            s = sum_after - self._cum.view()[lo:li + 1]  # (nJ, A): evidence of j..li
+            s += f[lo:li + 1]
+            s += self._weighted_prior(dur_s)
+            s += self._bias
+            st = s.T  # action-major, as the ties are broken: the first action, then start
+            k, jj = np.unravel_index(int(np.argmax(st)), st.shape)
+            if st[k, jj] > best:
+                best, arg = float(st[k, jj]), (int(k), lo + int(jj) + base)
         return best, arg
+
+    def _weighted_prior(self, dur_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """(n, A) λ × duration log-prior of segments of ``dur_s`` (n,) seconds (λ = 0: only the
+        bounds, never 0 × −inf = nan); cached by the durations, which repeat frame after frame
+        in a stream at a steady rate."""
+        key = dur_s.tobytes()
+        hit = self._prior.get(key)
+        if hit is None:
+            lp = self._log_prior(dur_s)
+            w = self.params.duration_weight
+            hit = np.ascontiguousarray((w * lp if w > 0 else
+                                        np.where(np.isneginf(lp), -np.inf, 0.0)).T)
+            if len(self._prior) >= 512:
+                self._prior.clear()
+            self._prior[key] = hit
+        return hit
 
     def _log_prior(self, dur_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """(A, n) duration log-prior of every action (``Duration.log_prob``, all at once)."""
@@ -247,32 +341,15 @@ class OnlineDecoder:
             end_ns = int(self._t.view()[s.i - self._t.base, 0])
             if not final and now_ns - end_ns < self.lag_ns:
                 return out
-            # final later than its lag plus one frame: the best cut took it up late
-            late = now_ns - end_ns > self.lag_ns + int(self._t.view()[-1, 2] * 1e9) + 1_000_000
-            if late:
-                self.late["left out" if self.max_delay_ns is not None and
-                          now_ns - end_ns > self.max_delay_ns else "reported"] += 1
-            start_ns = int(self._t.view()[s.j - self._t.base, 0])
-            again = (self._last is not None and self._last[0] == s.k
-                     and start_ns - self._last[1] < self._refractory_ns)
-            if again:
-                self.merged += 1
-                self._last = (s.k, end_ns)
-            elif not late or self.max_delay_ns is None or now_ns - end_ns <= self.max_delay_ns:
-                a, x = self._action(s, now_ns)
-                v = self.params.verifier
-                if a.confidence < self.params.min_confidence:
-                    self.unsure += 1
-                elif (v is not None and self._verify_idx is not None
-                      and v.probability(x[self._verify_idx]) < v.threshold):
-                    self.rejected += 1
-                else:
-                    out.append(a)
-                    if self.features is not None:
-                        self.features.append(x)
-                    self._last = (s.k, end_ns)
+            a, x = self._action(s, now_ns)
+            f = Final(a, s.k, x, int(self._t.view()[-1, 2] * 1e9))
+            if self.finals is not None:
+                self.finals.append(f)
+            if self.gate.admit(f):
+                out.append(a)
             self._prev = (s.k, end_ns)
             self._rebase(s.i + 1)
+
 
     def _rebase(self, anchor: int) -> None:
         """Fix the cut up to ``anchor`` (absolute): the frames after it are cut again with
@@ -359,18 +436,51 @@ class OnlineDecoder:
                                onehot])
 
 
+def decode_finals(times_ns: Sequence[int] | npt.NDArray[np.int64],
+                  seqs: Sequence[int] | npt.NDArray[np.int64], costs: npt.ArrayLike,
+                  classes: Sequence[str], params: DecoderParams, lag_s: float | None = None
+                  ) -> tuple[list[SpottedAction], list[Final]]:
+    """The online decoder run over a whole recorded stream, costs (T, C) per frame (each
+    frame's evidence computed at once, then the frames pushed one by one, as live): the
+    reported actions and every final segment (:class:`Final`)."""
+    dec = OnlineDecoder(classes, params, lag_s, keep_finals=True)
+    t = np.asarray(times_ns, np.int64)
+    q = np.asarray(seqs, np.int64)
+    c = np.asarray(costs, np.float64)
+    if t.shape[0] != q.shape[0] or c.shape[:1] != t.shape or c.ndim != 2:
+        raise SpottingError(f"times {t.shape}, frame numbers {q.shape} and costs {c.shape} of "
+                            "one stream must have one row per frame")
+    if t.size > 1 and np.any(np.diff(t) <= 0):
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise SpottingError(f"frame times must increase: {t[k + 1]} after {t[k]}")
+    w = np.minimum(np.diff(t, prepend=t[:1]) / 1e9, MAX_FRAME_S)
+    r, inc = dec.evidence(w, c)
+    out: list[SpottedAction] = []
+    for i in range(t.size):
+        out += dec.step(int(t[i]), int(q[i]), float(w[i]), r[i], inc[i])
+    out += dec.finish()
+    assert dec.finals is not None
+    return out, dec.finals
+
+
+def judge(finals: Sequence[Final], classes: Sequence[str], params: DecoderParams,
+          lag_s: float | None = None) -> list[Final]:
+    """The final segments ``params``' reporting rules report (:class:`Gate`): the decoding of
+    settings that differ from the decoded ones only in ``refractory_s``, ``min_confidence``,
+    ``max_delay_s`` or the verifier, without decoding again."""
+    gate = Gate([c for c in classes if c != BACKGROUND], params,
+                int((params.lag_s if lag_s is None else lag_s) * 1e9))
+    return [f for f in finals if gate.admit(f)]
+
+
 def decode(times_ns: Sequence[int] | npt.NDArray[np.int64],
            seqs: Sequence[int] | npt.NDArray[np.int64], costs: npt.ArrayLike,
            classes: Sequence[str], params: DecoderParams, lag_s: float | None = None,
            features: list[npt.NDArray[np.float64]] | None = None) -> list[SpottedAction]:
     """The online decoder run over a whole recorded stream: costs (T, C) per frame.
     features: if given, each reported action's verifier features (F,) are appended to it."""
-    dec = OnlineDecoder(classes, params, lag_s, keep_features=features is not None)
-    c = np.asarray(costs)
-    out: list[SpottedAction] = []
-    for t, q, row in zip(times_ns, seqs, c, strict=True):
-        out += dec.push(int(t), int(q), row)
-    out += dec.finish()
-    if features is not None and dec.features is not None:
-        features.extend(dec.features)
+    out, finals = decode_finals(times_ns, seqs, costs, classes, params, lag_s)
+    if features is not None:
+        reported = {id(a) for a in out}
+        features.extend(f.features for f in finals if id(f.action) in reported)
     return out

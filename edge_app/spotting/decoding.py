@@ -25,7 +25,7 @@ from edge_app.recognition.frame_features import frame_descriptors
 from edge_app.spotting.decoder import OnlineDecoder
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.recordings import Recording
-from edge_app.spotting.stream_model import StreamModel
+from edge_app.spotting.stream_model import StreamModel, min_gap_ns
 from edge_app.spotting.synthetic_streams import Piece
 
 
@@ -51,6 +51,8 @@ class DecodingSpotter:
         self._rows: collections.deque[tuple[int, npt.NDArray[np.float32]]] = \
             collections.deque()
         self._last_ns: int | None = None
+        self._kept_ns: int | None = None
+        self._min_gap_ns = min_gap_ns(model.rate_hz)
 
     @property
     def lag_s(self) -> float:
@@ -63,11 +65,15 @@ class DecodingSpotter:
             return  # a repeated timestamp: nothing new to decode
         self._last_ns = frame.t_ns
         m = self.model
-        costs = np.full(len(m.classes), np.nan)
-        if frame.skeletons:
+        if frame.skeletons:  # every frame's joints describe the kept ones
             self._rows.append((frame.t_ns, frame.skeletons[0].joints_in(m.joint_set)))
             while frame.t_ns - self._rows[0][0] > self._horizon_ns:
                 self._rows.popleft()
+        if self._kept_ns is not None and frame.t_ns - self._kept_ns < self._min_gap_ns:
+            return  # between the internal rate's frames (stream_model.keep_frames)
+        self._kept_ns = frame.t_ns
+        costs = np.full(len(m.classes), np.nan)
+        if frame.skeletons:
             times = np.array([r[0] for r in self._rows], np.float64) / 1e9
             desc = frame_descriptors(np.stack([r[1] for r in self._rows]), times,
                                      m.joint_set, m.features, last=1)

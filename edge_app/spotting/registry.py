@@ -84,7 +84,7 @@ def train_voting(samples: Any, recordings: Any, joint_set: str, progress: Any = 
 
 
 SPOTTERS: dict[str, SpotterKind] = {
-    "decoding": SpotterKind("decoding", 1, DecodingSpotter, StreamModel,
+    "decoding": SpotterKind("decoding", 2, DecodingSpotter, StreamModel,
                             read=StreamModel.from_file, write=StreamModel.to_file,
                             make=_make_decoding, train=train_decoding),
     "voting": SpotterKind("voting", 1, VotingSpotter, VotingPart, read=_read_voting,

@@ -11,7 +11,7 @@ whatever the number of candidate segments.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -196,7 +196,9 @@ class DecoderParams:
 class StreamModel:
     """Frame features, their projection (D, k) and offset (k,) (y = x @ P − offset), the
     class-sorted training frames ``train`` (N, k) with ``class_starts`` (C,) for ``classes``
-    (the actions and :data:`BACKGROUND`), the search backend and the decoder's settings."""
+    (the actions and :data:`BACKGROUND`), the search backend, the decoder's settings and the
+    internal frame rate (``rate_hz``: the stream is scored and decoded at most this often,
+    whatever the camera's rate; :func:`keep_frames`)."""
 
     features: FrameFeatureConfig
     joint_set: str
@@ -209,6 +211,7 @@ class StreamModel:
     search: str = "exact"
     search_options: dict[str, int] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)  # how it was trained (kept in the file)
+    rate_hz: float = 0.0  # the frames it scores: at most this rate (keep_frames); 0: every one
     _index: list[ClassSearch] = field(default_factory=list, init=False, repr=False,
                                       compare=False)
 
@@ -252,14 +255,15 @@ class StreamModel:
         return out
 
     def with_decoder(self, decoder: DecoderParams) -> StreamModel:
-        return StreamModel(self.features, self.joint_set, self.classes, self.projection,
-                           self.offset, self.train, self.class_starts, decoder, self.search,
-                           dict(self.search_options), dict(self.info))
+        return replace(self, decoder=decoder, info=dict(self.info))
 
     def with_search(self, search: str, **options: int) -> StreamModel:
-        return StreamModel(self.features, self.joint_set, self.classes, self.projection,
-                           self.offset, self.train, self.class_starts, self.decoder, search,
-                           options, dict(self.info))
+        return replace(self, search=search, search_options=options, info=dict(self.info))
+
+    def keep(self, times_ns: npt.ArrayLike) -> npt.NDArray[np.bool_]:
+        """Which frames of a stream at times (T,) ns this model scores (:func:`keep_frames`
+        at its ``rate_hz``)."""
+        return keep_frames(times_ns, self.rate_hz)
 
     # -- the spotter section of a model file (edge_app.modelfile): arrays and a JSON object
     def to_file(self) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
@@ -268,7 +272,7 @@ class StreamModel:
         return arrays, {"features": self.features.to_json(), "joint_set": self.joint_set,
                         "classes": list(self.classes), "decoder": self.decoder.to_json(),
                         "search": self.search, "search_options": self.search_options,
-                        "info": self.info}
+                        "info": self.info, "rate_hz": self.rate_hz}
 
     @classmethod
     def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any],
@@ -290,10 +294,36 @@ class StreamModel:
                        field_of(meta, "search", str, where),
                        field_of(meta, "search_options",
                                 lambda v: {str(k): int(x) for k, x in dict(v).items()}, where),
-                       field_of(meta, "info", dict, where))
+                       field_of(meta, "info", dict, where),
+                       field_of(meta, "rate_hz", float, where))
         except SpottingError as exc:
             raise ModelFormatError(f"{where}: {exc}; rebuild the model with 'edge-app train'"
                                    ) from None
+
+
+def min_gap_ns(rate_hz: float) -> int:
+    """The least time (ns) between two frames kept at ``rate_hz`` (0: none): 3/4 of a period,
+    so a camera's jitter does not skip a frame."""
+    return int(0.75e9 / rate_hz) if rate_hz > 0 else 0
+
+
+def keep_frames(times_ns: npt.ArrayLike, rate_hz: float) -> npt.NDArray[np.bool_]:
+    """The frames (T,) of a stream at times ``times_ns`` (increasing) kept at an internal rate
+    of at most ``rate_hz`` (0: every frame): the first, then each one at least 3/4 of a period
+    after the last kept. The rule needs only the past, so the live spotter keeps exactly the
+    frames training kept (30 fps → 15 Hz: every other frame; → 10 Hz: every third)."""
+    t = np.asarray(times_ns, np.int64)
+    keep = np.zeros(t.shape[0], bool)
+    if rate_hz <= 0 or t.size == 0:
+        keep[:] = True
+        return keep
+    gap_ns = min_gap_ns(rate_hz)
+    last = None
+    for i, ti in enumerate(t.tolist()):
+        if last is None or ti - last >= gap_ns:
+            keep[i] = True
+            last = ti
+    return keep
 
 
 def fit_pools(descs: list[FloatArray], labels: list[npt.NDArray[np.str_]],

@@ -16,6 +16,7 @@ F1; the decoder's eagerness again on that nested F1. The final pools come from e
 
 from __future__ import annotations
 
+import collections
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -29,7 +30,7 @@ import numpy.typing as npt
 from edge_app import progress as prog
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
-from edge_app.spotting.decoder import decode
+from edge_app.spotting.decoder import Final, decode_finals, judge
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.recordings import Recording
@@ -41,6 +42,7 @@ from edge_app.spotting.stream_model import (
     SegmentVerifier,
     StreamModel,
     fit_pools,
+    keep_frames,
     verifier_feature_names,
 )
 from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
@@ -139,7 +141,10 @@ class StreamTraining:
     ``(("duration_weight", 0.0),)``: no duration model); whether a decoded-segment verifier is
     fitted (``edge_app.spotting.verifier``: kept only if its nested F1 beats the decoder's own
     on the real held-out recordings), with the decoder's eagerness tuned again for it
-    (``verifier_tune``); the number of subject groups."""
+    (``verifier_tune``); the number of subject groups; the internal frame rate (``rate_hz``:
+    pools, tuning and the deployed spotter see at most this many frames a second; 0: every
+    frame); the most seconds of held-out stream the tuner decodes per evaluation
+    (``tune_budget_s``: beyond it, an excerpt of each stream, :func:`within_budget`; 0: all)."""
 
     pools: PoolOptions = field(default_factory=PoolOptions)
     synthetic_per_subject: int = 0
@@ -153,13 +158,16 @@ class StreamTraining:
     verifier_tune: bool = False
     n_folds: int = 5
     seed: int = 0
+    rate_hz: float = 0.0
+    tune_budget_s: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         return {"pools": self.pools.to_json(), "synthetic_per_subject": self.synthetic_per_subject,
                 "synthetic_pools": self.synthetic_pools, "tune_synthetic": self.tune_synthetic,
                 "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
                 "verifier": self.verifier, "verifier_tune": self.verifier_tune,
-                "n_folds": self.n_folds}
+                "n_folds": self.n_folds, "rate_hz": self.rate_hz,
+                "tune_budget_s": self.tune_budget_s}
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
@@ -168,9 +176,10 @@ class StreamTraining:
 # CPU per frame on those pools (less as pools grow); the exact search stays its reference
 # (tests/test_decoding.py). The verifier, with the decoder's eagerness tuned again for it, is
 # fitted and kept only where it wins inside the training subjects (its nested F1 against the
-# decoder's own).
+# decoder's own). The internal rate (15 Hz) and the tuning budget (600 s of held-out stream per
+# evaluation) keep training's cost linear in recorded time (benchmarks/stream_scaling.py).
 CHOSEN = StreamTraining(PoolOptions(search="hnsw"), synthetic_per_subject=2, max_delay_s=0.5,
-                        verifier=True, verifier_tune=True)
+                        verifier=True, verifier_tune=True, rate_hz=15.0, tune_budget_s=600.0)
 
 # the decoder's settings the tuner searches, and the values of each
 GRID: dict[str, tuple[float, ...]] = {
@@ -226,6 +235,19 @@ class DescriptorCache:
             hit = (s.joints, frame_descriptors(s.joints, s.times_ns / 1e9, joint_set, cfg))
             self._d[key] = hit
         return hit[1]
+
+    def at_rate(self, s: LabelledStream, rate_hz: float, cfg: FrameFeatureConfig,
+                joint_set: str) -> LabelledStream:
+        """The frames of ``s`` a model at ``rate_hz`` scores (``stream_model.keep_frames``),
+        with the descriptors they have in the whole stream (the live spotter describes a
+        kept frame from every frame before it); the truth is unchanged (frame numbers, so
+        the boundaries stay exact in time). ``s`` itself when every frame is kept."""
+        keep = keep_frames(s.times_ns, rate_hz)
+        if keep.all():
+            return s
+        out = replace(s, joints=s.joints[keep], times_ns=s.times_ns[keep], seqs=s.seqs[keep])
+        self._d[(id(out.joints), cfg, joint_set)] = (out.joints, self.get(s, cfg, joint_set)[keep])
+        return out
 
 
 def durations_of(samples: Sequence[Sample], vocabulary: set[str]) -> dict[str, Duration]:
@@ -314,18 +336,49 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
     return dict(sorted(out.items()))
 
 
+class Decodings:
+    """The final segments of held-out streams per decoding, the last ``keep`` decodings kept.
+    Which segments become final depends only on ``tau``, ``duration_weight``, ``bias``,
+    ``rate_bias``, ``lag_s`` and the durations; the tuner's evaluations that differ only in
+    the reporting rules (``refractory_s``, ``min_confidence``, ``max_delay_s``, the verifier)
+    are judged on the kept decoding (``decoder.judge``) instead of decoding again."""
+
+    def __init__(self, keep: int = 16) -> None:
+        self.keep = keep
+        self._d: collections.OrderedDict[tuple[Any, ...], tuple[Validation, list[list[Final]]]] \
+            = collections.OrderedDict()
+
+    def finals(self, val: Validation, classes: Sequence[str], p: DecoderParams
+               ) -> list[list[Final]]:
+        """Every final segment of each stream of ``val`` decoded with ``p``'s cut."""
+        key = (id(val), len(val), p.tau, p.duration_weight, p.bias, p.rate_bias, p.lag_s,
+               tuple(sorted(p.durations.items())))
+        hit = self._d.get(key)
+        if hit is not None and hit[0] is val:
+            self._d.move_to_end(key)
+            return hit[1]
+        got = [decode_finals(s.times_ns, s.seqs, c, classes, p)[1] for s, c in val]
+        self._d[key] = (val, got)
+        while len(self._d) > self.keep:
+            self._d.popitem(last=False)
+        return got
+
+
 def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
-                features: list[npt.NDArray[np.float64]] | None = None) -> Results:
+                features: list[npt.NDArray[np.float64]] | None = None,
+                decodings: Decodings | None = None) -> Results:
     """Each held-out stream decoded: (detections, truth) per stream; features: if given, each
-    stream's detections' verifier features (n, F) are appended to it."""
+    stream's detections' verifier features (n, F) are appended to it; decodings: the cache
+    of earlier decodings to judge again (none: decode each stream)."""
     out: Results = []
     width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
-    for s, c in val:
-        x: list[npt.NDArray[np.float64]] | None = [] if features is not None else None
-        dets = decode(s.times_ns, s.seqs, c, classes, params, features=x)
-        if features is not None and x is not None:
-            features.append(np.stack(x) if x else np.zeros((0, width)))
-        out.append((dets, s.segments))
+    finals = (decodings or Decodings(keep=0)).finals(val, classes, params)
+    for (s, _), fs in zip(val, finals, strict=True):
+        kept = judge(fs, classes, params)
+        if features is not None:
+            features.append(np.stack([f.features for f in kept]) if kept
+                            else np.zeros((0, width)))
+        out.append(([f.action for f in kept], s.segments))
     return out
 
 
@@ -406,30 +459,70 @@ def tuning_set(folds: Folds, opt: StreamTraining) -> Validation:
     elif n and len(syn) > n:
         pick = np.random.default_rng(opt.seed).choice(len(syn), n, replace=False)
         syn = [syn[int(i)] for i in sorted(pick)]
-    return folds.real + syn
+    return within_budget(folds.real + syn, opt.tune_budget_s, opt.seed)
+
+
+def stream_seconds(s: LabelledStream) -> float:
+    return float(s.times_ns[-1] - s.times_ns[0]) / 1e9 if s.times_ns.size else 0.0
+
+
+def within_budget(val: Validation, budget_s: float, seed: int = 0) -> Validation:
+    """At most about ``budget_s`` seconds of held-out stream (0: all): when there is more, the
+    same share of each stream, one window at a seeded offset whose ends are moved out of any
+    action (no action is cut; the window keeps the actions wholly inside it)."""
+    total = sum(stream_seconds(s) for s, _ in val)
+    if budget_s <= 0 or total <= budget_s:
+        return val
+    share = budget_s / total
+    rng = np.random.default_rng(seed)
+    out: Validation = []
+    for s, c in val:
+        n = s.seqs.size
+        width = min(n, max(2, round(n * share)))
+        a = int(rng.integers(0, n - width + 1))
+        inside = s.frame_labels(set()) != BACKGROUND
+        b = a + width
+        while a < b and inside[a]:
+            a += 1
+        while b > a and inside[b - 1]:
+            b -= 1
+        if b - a >= 2:
+            out.append((excerpt(s, a, b), c[a:b]))
+    return out
+
+
+def excerpt(s: LabelledStream, a: int, b: int) -> LabelledStream:
+    """Frames a..b-1 of a stream, with the actions wholly inside them."""
+    first, last = int(s.seqs[a]), int(s.seqs[b - 1])
+    return replace(s, joints=s.joints[a:b], times_ns=s.times_ns[a:b], seqs=s.seqs[a:b],
+                   segments=[g for g in s.segments if g[1] >= first and g[2] <= last],
+                   name=f"{s.name}[{a}:{b}]")
 
 
 # -- the tuner's uses --------------------------------------------------------------------------
 def tune_decoder(val: Validation, classes: Sequence[str], start: DecoderParams, grid: Grid,
-                 show: bool = True, rounds: int = 2) -> tuple[DecoderParams, float, int]:
+                 show: bool = True, rounds: int = 2, decodings: Decodings | None = None
+                 ) -> tuple[DecoderParams, float, int]:
     """The decoder's settings of ``grid`` with the best pooled F1@0.5 over ``val``: (settings,
     F1, evaluations)."""
     with prog.bar(max_evaluations(grid, rounds), "stream training: tuning the decoder",
                   "setting", show) as b:
-        got = tune(start, grid, lambda p: score_actions(run_decoder(val, classes, p)).f1,
+        got = tune(start, grid,
+                   lambda p: score_actions(run_decoder(val, classes, p, None, decodings)).f1,
                    rounds=rounds, on_evaluation=lambda: b.update(1))
     return got.settings, got.score, got.evaluations
 
 
 def nested_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
-                    groups: Sequence[Sequence[str]]) -> tuple[NestedVerifier, list[Row]]:
+                    groups: Sequence[Sequence[str]], decodings: Decodings | None = None
+                    ) -> tuple[NestedVerifier, list[Row]]:
     """The verifier's feature set and threshold chosen on its nested F1 over the real held-out
     streams (each group's detections judged by one fitted on the other groups' real and
     synthetic detections), and the rows it was chosen on. The features are the decoder's own
     (what it computes at run time)."""
     group_of = {subject: k for k, g in enumerate(groups) for subject in g}
     feats: list[npt.NDArray[np.float64]] = []
-    res = run_decoder(val, classes, replace(params, verifier=None), feats)
+    res = run_decoder(val, classes, replace(params, verifier=None), feats, decodings)
     rows: list[Row] = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
                         len(truth)) for (s, _), (dets, truth), x in zip(val, res, feats,
                                                                         strict=True)]
@@ -446,15 +539,16 @@ def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
 
 
 def retune_for_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
-                        groups: Sequence[Sequence[str]], grid: Grid, show: bool = True
-                        ) -> tuple[DecoderParams, int]:
+                        groups: Sequence[Sequence[str]], grid: Grid, show: bool = True,
+                        decodings: Decodings | None = None) -> tuple[DecoderParams, int]:
     """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, one round (a
     second changed nothing on the everyday build, 19 against 36 evaluations, and costs
     evaluate-stream ~13 s): (settings, evaluations)."""
     with prog.bar(max_evaluations(grid, 1), "stream training: eagerness for the verifier",
                   "setting", show) as b:
         got = tune(params, grid,
-                   lambda p: nested_verifier(val, classes, p, groups)[0].score.f1, rounds=1,
+                   lambda p: nested_verifier(val, classes, p, groups, decodings)[0].score.f1,
+                   rounds=1,
                    on_evaluation=lambda: b.update(1))
     return got.settings, got.evaluations
 
@@ -490,8 +584,12 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     held: dict[str, Any] = dict(opt.held)
     start = replace(DecoderParams(durations_of(samples, vocabulary), lag_s=opt.lag_s,
                                   max_delay_s=opt.max_delay_s), **held)
-    source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start,
-                        cache or DescriptorCache(), opt.seed)
+    cache = cache or DescriptorCache()
+    with report.timed("descriptors"):
+        recordings, synth, pooled = at_rate([list(recordings), synth, pooled], opt.rate_hz,
+                                            cache, opt.pools.features, joint_set, progress)
+    source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start, cache,
+                        opt.seed)
     subjects = {s.subject for s in samples} | {r.subject for r in recordings}
     with report.timed("inner_folds"):
         folds = validation_folds(source, recordings, synth,
@@ -504,7 +602,25 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
         final = source.fit(subjects).with_decoder(params)
     info = {"n_frames": int(final.train.shape[0]), "inner": report.inner,
             "options": opt.to_json()}
-    return replace_info(final, info), report
+    return replace(final, info=info, rate_hz=opt.rate_hz), report
+
+
+def at_rate(groups: Sequence[Sequence[LabelledStream]], rate_hz: float, cache: DescriptorCache,
+            cfg: FrameFeatureConfig, joint_set: str, show: bool = True
+            ) -> list[list[LabelledStream]]:
+    """Each group of streams at the internal rate (``DescriptorCache.at_rate``; descriptors
+    computed here, once per stream, a stream in several groups decimated once)."""
+    done: dict[int, LabelledStream] = {}
+    n = len({id(s) for g in groups for s in g})
+    rate = f"{rate_hz:g} Hz" if rate_hz > 0 else "every frame"
+    with prog.bar(n, f"stream training: descriptors ({rate})", "stream", show) as b:
+        for g in groups:
+            for s in g:
+                if id(s) not in done:
+                    done[id(s)] = cache.at_rate(s, rate_hz, cfg, joint_set)
+                    cache.get(done[id(s)], cfg, joint_set)
+                    b.update(1)
+    return [[done[id(s)] for s in g] for g in groups]
 
 
 def _streams(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
@@ -543,32 +659,34 @@ def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTra
     if not val:
         return start
     grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)}
+    decodings = Decodings()
     params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
-        val, classes, start, grid, show)
+        val, classes, start, grid, show, decodings=decodings)
     for name, v in (("real", folds.real), ("synthetic", folds.synthetic)):
         if v:
-            res = run_decoder(v, classes, params)
+            res = run_decoder(v, classes, params, None, decodings)
             sc = score_actions(res)
             report.inner[name] = {"f1": round(sc.f1, 4), "precision": round(sc.precision, 4),
                                   "recall": round(sc.recall, 4), "streams": len(v),
                                   "actions": sum(len(s.segments) for s, _ in v),
                                   "per_class": per_class_counts(res)}
     if opt.verifier and folds.real and len(folds.groups) >= 2:
-        params = _with_verifier(val, classes, params, folds, opt, report, show)
+        params = _with_verifier(val, classes, params, folds, opt, report, show, decodings)
     return params
 
 
 def _with_verifier(val: Validation, classes: list[str], params: DecoderParams, folds: Folds,
-                   opt: StreamTraining, report: TrainingReport, show: bool) -> DecoderParams:
+                   opt: StreamTraining, report: TrainingReport, show: bool,
+                   decodings: Decodings) -> DecoderParams:
     """The decoder with the verifier if its nested F1 beats the decoder's own on the real
     held-out recordings, else as it was."""
     vparams = params
     if opt.verifier_tune:
         eager = {k: GRID[k] for k in EAGERNESS if k not in dict(opt.held)}
         vparams, report.inner["verifier_evaluations"] = retune_for_verifier(
-            val, classes, params, folds.groups, eager, show)
+            val, classes, params, folds.groups, eager, show, decodings)
     prog.stage("stream training: the verifier", show)
-    nested, rows = nested_verifier(val, classes, vparams, folds.groups)
+    nested, rows = nested_verifier(val, classes, vparams, folds.groups, decodings)
     verifier = fit_deployed_verifier(rows, nested, classes)
     kept = verifier is not None and nested.score.f1 > report.inner["real"]["f1"] + 1e-9
     report.inner.update(f1_verifier_nested=round(nested.score.f1, 4),
@@ -585,14 +703,9 @@ def _with_verifier(val: Validation, classes: list[str], params: DecoderParams, f
         report.inner["verifier_retuned"] = {k: getattr(vparams, k) for k in EAGERNESS}
     params = replace(vparams, verifier=verifier)
     report.inner["real_verified"] = round(score_actions(
-        run_decoder(folds.real, classes, params)).f1, 4)
+        run_decoder(folds.real, classes, params, None, decodings)).f1, 4)
     return params
 
 
 def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
     return tuple(sorted([*vocabulary, BACKGROUND]))
-
-
-def replace_info(m: StreamModel, info: dict[str, Any]) -> StreamModel:
-    return StreamModel(m.features, m.joint_set, m.classes, m.projection, m.offset, m.train,
-                       m.class_starts, m.decoder, m.search, dict(m.search_options), info)

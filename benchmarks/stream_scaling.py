@@ -1,0 +1,212 @@
+"""How stream training's cost grows with recorded time (issue 29).
+
+Four KARD subjects (1-4, 18 actions, 30 fps) each get one continuous recording of their own
+segments, chained in random orders (``synthetic_streams.chain``; still and return-to-rest
+joins) until it is ``--minutes`` × 1, 2, 4 long. For each length: the leave-one-subject-out
+``evaluate-stream`` computation (per held-out subject: ``train_stream_model`` on the other
+three subjects' recordings and segments with the shipped settings, ``stream_training.CHOSEN``,
+then the held-out recording decoded; ``commands/evaluate_stream._decoding``'s work) and a
+``train`` on all four, each in its own process, with the seconds of every stage and the peak
+memory (ru_maxrss). The growth exponent is log(t4 / t1) / log 4. ``--rate`` / ``--budget`` set the
+internal frame rate and the tuning budget (0 / 0: every frame, every held-out second: the
+full-rate reference the decimated rate is compared with).
+
+    python benchmarks/stream_scaling.py [--minutes 3] [--lengths 1,2,4] [--settings chosen,full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+
+from benchmarks.common import (
+    SHARED,
+    add_output_options,
+    load_average,
+    log,
+    render_section,
+    run_meta,
+    save_results,
+    stamp_md,
+    table,
+)
+
+NAME = "stream_scaling"
+JS = "canonical15"
+SUBJECTS = ("1", "2", "3", "4")
+SETTINGS = {"chosen": None, "full": (0.0, 0.0)}  # None: CHOSEN's own rate and budget
+
+
+def _kard(cache: Path) -> Path:
+    from edge_app.datasets.kard import import_kard
+
+    dest = cache / "kard"
+    if not (dest / "dataset.json").exists():
+        import_kard(SHARED / "KARD", dest, progress=False)
+    return dest
+
+
+def _data(root: Path, minutes: float) -> tuple[list[Any], list[Any]]:
+    """The four subjects' samples and one recording each of about ``minutes``."""
+    from drivers.joints import adapt
+    from drivers.skeleton_dataset import load
+    from edge_app.recognition.evaluation import Sample
+    from edge_app.spotting.stream_training import from_joints
+    from edge_app.spotting.synthetic_streams import ChainOptions, Piece, chain
+
+    ds = load(root)
+    samples, recs = [], []
+    for sub in SUBJECTS:
+        seqs = [s for s in ds.sequences if s.subject == sub]
+        own = [(s.label, adapt(ds.joints(s.id), ds.joint_set, JS)) for s in seqs]
+        samples += [Sample(f"{sub}/{i}", lab, sub, "1", j, fps=ds.fps)
+                    for i, (lab, j) in enumerate(own)]
+        rng = np.random.default_rng(int(sub))
+        per_pass = sum(j.shape[0] for _, j in own) / ds.fps * 1.6  # with its joins
+        pieces = [Piece(j, ds.fps, lab) for _ in range(max(1, math.ceil(minutes * 60 / per_pass)))
+                  for lab, j in own]
+        cs = chain(pieces, [], JS, rng, ChainOptions(n_actions=len(pieces), fps=ds.fps,
+                                                     joins=("still", "rest")))
+        n = min(cs.joints.shape[0], int(minutes * 60 * ds.fps))
+        segs = [g for g in cs.segments if g[2] < n]
+        recs.append(from_joints(sub, cs.joints[:n], ds.fps, segs, name=f"recording {sub}"))
+    return samples, recs
+
+
+def _options(rate: float | None, budget: float | None) -> Any:
+    from edge_app.spotting import stream_training as st
+
+    known = {f.name for f in fields(st.StreamTraining)}
+    given: dict[str, Any] = {k: v for k, v in (("rate_hz", rate), ("tune_budget_s", budget))
+             if v is not None and k in known}
+    return replace(st.CHOSEN, **given)
+
+
+def _row(root: Path, minutes: float, rate: float | None, budget: float | None, job: str
+         ) -> dict[str, Any]:
+    """One measurement (in this process): 'loso' or 'train'."""
+    from drivers.skeleton_dataset import Segment
+    from edge_app.spotting.decoder import decode
+    from edge_app.spotting.stream_eval import score
+    from edge_app.spotting.stream_training import DescriptorCache, train_stream_model
+
+    samples, recs = _data(root, minutes)
+    opt = _options(rate, budget)
+    cache = DescriptorCache()
+    stages: dict[str, float] = {}
+    results = []
+    t0 = time.perf_counter()
+    for held in SUBJECTS if job == "loso" else ("",):
+        model, report = train_stream_model(
+            [s for s in samples if s.subject != held], [r for r in recs if r.subject != held],
+            JS, opt, cache=cache, progress=False)
+        for k, v in report.seconds.items():
+            stages[k] = stages.get(k, 0.0) + v
+        t = time.perf_counter()
+        for r in (x for x in recs if x.subject == held):
+            s = cache.at_rate(r, model.rate_hz, model.features, JS) if model.rate_hz else r
+            costs = model.costs(cache.get(s, model.features, JS))
+            dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
+            results.append((dets, [Segment(r.name, *g) for g in r.segments]))
+        stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
+    out = {"minutes": minutes, "job": job, "frames": int(sum(r.seqs.size for r in recs)),
+           "rate_hz": opt.rate_hz if hasattr(opt, "rate_hz") else 0.0,
+           "tune_budget_s": getattr(opt, "tune_budget_s", 0.0),
+           "seconds": {k: round(v, 1) for k, v in stages.items()},
+           "total_s": round(time.perf_counter() - t0, 1),
+           "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
+    if job == "loso":
+        sc = score(results, 30.0, 0.5)
+        out.update(f1=round(sc.f1, 4), precision=round(sc.precision, 4),
+                   recall=round(sc.recall, 4))
+    return out
+
+
+def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, job: str
+           ) -> dict[str, Any]:
+    rb = SETTINGS[setting]
+    cmd = [sys.executable, __file__, "--row", f"{minutes},{job}", "--root", str(root)]
+    if rb is not None:
+        cmd += ["--rate", str(rb[0]), "--budget", str(rb[1])]
+    log(f"{setting} {minutes:g} min {job}: " + " ".join(cmd[1:]))
+    got = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    row = {"setting": setting, **json.loads(got.strip().splitlines()[-1])}
+    log(json.dumps(row))
+    return row
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    load0 = load_average()
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.root) if args.root else _kard(Path(tmp))
+        rows = [_child(args, root, args.minutes * float(k), setting, job)
+                for setting in args.settings.split(",")
+                for k in args.lengths.split(",") for job in ("loso", "train")]
+    return {"meta": run_meta(" ".join(sys.argv), load0), "rows": rows,
+            "subjects": list(SUBJECTS), "minutes": args.minutes}
+
+
+def exponent(rows: list[dict[str, Any]], setting: str, job: str, key: str) -> float | None:
+    got = sorted((r["minutes"], r["total_s"] if key == "total" else r["seconds"].get(key, 0.0))
+                 for r in rows if r["setting"] == setting and r["job"] == job)
+    if len(got) < 2 or got[0][1] <= 0 or got[-1][1] <= 0:
+        return None
+    return round(math.log(got[-1][1] / got[0][1]) / math.log(got[-1][0] / got[0][0]), 2)
+
+
+def render(res: dict[str, Any]) -> str:
+    rows = res["rows"]
+    stages = ["synthesise", "descriptors", "inner_folds", "tuning", "final", "test_decoding"]
+    body = table(["settings", "job", "minutes/subject", "frames (30 fps)", "rate Hz",
+                  "tuning budget s", *[f"{s} s" for s in stages], "total s", "peak MB", "F1@0.5"],
+                 [[r["setting"], r["job"], r["minutes"], r["frames"], r["rate_hz"],
+                   r["tune_budget_s"], *[r["seconds"].get(s, "—") for s in stages], r["total_s"],
+                   r["peak_mb"], r.get("f1", "—")] for r in rows])
+    exps = table(["settings", "job", "total", *stages],
+                 [[s, j, exponent(rows, s, j, "total"),
+                   *[exponent(rows, s, j, st) for st in stages]]
+                  for s in dict.fromkeys(r["setting"] for r in rows) for j in ("loso", "train")])
+    return ("## Stream training against recorded time (issue 29)\n\n"
+            f"{stamp_md(res['meta'])}\n\n{len(res['subjects'])} KARD subjects, one recording "
+            "each; LOSO = four trainings on three subjects + the held-out recording decoded; "
+            f"train = one on all four.\n\n{body}\n\nGrowth exponent (log(t_longest / "
+            f"t_shortest) / log of the length ratio), total and per stage:\n\n{exps}\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--minutes", type=float, default=3.0, help="the 1× length per subject")
+    p.add_argument("--lengths", default="1,2,4")
+    p.add_argument("--settings", default="chosen,full")
+    p.add_argument("--root", help="an imported KARD folder (default: imported from shared)")
+    p.add_argument("--row", help=argparse.SUPPRESS)
+    p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--budget", type=float, help=argparse.SUPPRESS)
+    add_output_options(p, NAME)
+    args = p.parse_args(argv)
+    if args.row:
+        minutes, job = args.row.split(",")
+        print(json.dumps(_row(Path(args.root), float(minutes), args.rate, args.budget, job)))
+        return 0
+    if not args.render:
+        args.out.mkdir(parents=True, exist_ok=True)
+        save_results(NAME, measure(args), args.out)
+    print(render_section(NAME, render, out_dir=args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
