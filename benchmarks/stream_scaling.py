@@ -8,8 +8,7 @@ three subjects' recordings and segments with the shipped settings, ``stream_trai
 then the held-out recording decoded; ``commands/evaluate_stream._decoding``'s work) and a
 ``train`` on all four, each in its own process, with the seconds of every stage and the peak
 memory (ru_maxrss). The growth exponent is log(t4 / t1) / log 4. ``--rate`` / ``--budget`` set the
-internal frame rate and the tuning budget (0 / 0: every frame, every held-out second: the
-full-rate reference the decimated rate is compared with).
+internal frame rate and the tuning budget (``SETTINGS``).
 
     python benchmarks/stream_scaling.py [--minutes 3] [--lengths 1,2,4] [--settings chosen,full]
 """
@@ -47,7 +46,9 @@ from benchmarks.common import (
 NAME = "stream_scaling"
 JS = "canonical15"
 SUBJECTS = ("1", "2", "3", "4")
-SETTINGS = {"chosen": None, "full": (0.0, 0.0)}  # None: CHOSEN's own rate and budget
+# None: CHOSEN's own rate and budget; "full-rate": every frame, CHOSEN's budget (the rate's
+# effect alone); "before": every frame, every held-out second (this issue's starting point)
+SETTINGS = {"chosen": None, "full-rate": (0.0, 600.0), "before": (0.0, 0.0)}
 
 
 def _kard(cache: Path) -> Path:
@@ -154,7 +155,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         root = Path(args.root) if args.root else _kard(Path(tmp))
         rows = [_child(args, root, args.minutes * float(k), setting, job)
                 for setting in args.settings.split(",")
-                for k in args.lengths.split(",") for job in ("loso", "train")]
+                for k in (args.lengths if setting == "chosen" else args.full_lengths).split(",")
+                for job in ("loso", "train")]
     return {"meta": run_meta(" ".join(sys.argv), load0), "rows": rows,
             "subjects": list(SUBJECTS), "minutes": args.minutes}
 
@@ -190,7 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=3.0, help="the 1× length per subject")
     p.add_argument("--lengths", default="1,2,4")
-    p.add_argument("--settings", default="chosen,full")
+    p.add_argument("--settings", default="chosen,full-rate",
+                   help=f"comma-separated, of {', '.join(SETTINGS)}")
+    p.add_argument("--full-lengths", default="1",
+                   help="the lengths the settings other than 'chosen' run at (they cost more)")
     p.add_argument("--root", help="an imported KARD folder (default: imported from shared)")
     p.add_argument("--row", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
