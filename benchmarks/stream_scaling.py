@@ -46,9 +46,10 @@ from benchmarks.common import (
 NAME = "stream_scaling"
 JS = "canonical15"
 SUBJECTS = ("1", "2", "3", "4")
-# None: CHOSEN's own rate and budget; "full-rate": every frame, CHOSEN's budget (the rate's
+# (rate, budget), None: CHOSEN's own; "full-rate": every frame, CHOSEN's budget (the rate's
 # effect alone); "before": every frame, every held-out second (this starting point)
-SETTINGS = {"chosen": None, "full-rate": (0.0, 600.0), "before": (0.0, 0.0)}
+SETTINGS: dict[str, tuple[float | None, float | None]] = {
+    "chosen": (None, None), "full-rate": (0.0, None), "before": (0.0, 0.0)}
 
 
 def _kard(cache: Path) -> Path:
@@ -138,10 +139,10 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
 
 def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, job: str
            ) -> dict[str, Any]:
-    rb = SETTINGS[setting]
+    rate, budget = SETTINGS[setting]
     cmd = [sys.executable, __file__, "--row", f"{minutes},{job}", "--root", str(root)]
-    if rb is not None:
-        cmd += ["--rate", str(rb[0]), "--budget", str(rb[1])]
+    cmd += ["--rate", str(rate)] if rate is not None else []
+    cmd += ["--budget", str(budget)] if budget is not None else []
     log(f"{setting} {minutes:g} min {job}: " + " ".join(cmd[1:]))
     got = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     row = {"setting": setting, **json.loads(got.strip().splitlines()[-1])}
