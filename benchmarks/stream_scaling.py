@@ -10,7 +10,7 @@ then the held-out recording decoded; ``commands/evaluate_stream._decoding``'s wo
 memory (ru_maxrss). The growth exponent is log(t4 / t1) / log 4. ``--rate`` / ``--budget`` set the
 internal frame rate and the tuning budget (``SETTINGS``).
 
-    python benchmarks/stream_scaling.py [--minutes 3] [--lengths 1,2,4] [--settings chosen,full]
+    python benchmarks/stream_scaling.py [--minutes 3] [--plan chosen:train:1,chosen:loso:1,...]
 """
 
 from __future__ import annotations
@@ -151,15 +151,16 @@ def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, j
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
+    """Every row (``--plan``: setting:job:length, in order), the JSON saved after each."""
     load0 = load_average()
+    res: dict[str, Any] = {"rows": [], "subjects": list(SUBJECTS), "minutes": args.minutes}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.root) if args.root else _kard(Path(tmp))
-        rows = [_child(args, root, args.minutes * float(k), setting, job)
-                for setting in args.settings.split(",")
-                for k in (args.lengths if setting == "chosen" else args.full_lengths).split(",")
-                for job in ("loso", "train")]
-    return {"meta": run_meta(" ".join(sys.argv), load0), "rows": rows,
-            "subjects": list(SUBJECTS), "minutes": args.minutes}
+        for item in args.plan.split(","):
+            setting, job, k = item.split(":")
+            res["rows"].append(_child(args, root, args.minutes * float(k), setting, job))
+            save_results(NAME, {"meta": run_meta(" ".join(sys.argv), load0), **res}, args.out)
+    return {"meta": run_meta(" ".join(sys.argv), load0), **res}
 
 
 def exponent(rows: list[dict[str, Any]], setting: str, job: str, key: str) -> float | None:
@@ -192,11 +193,11 @@ def render(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=3.0, help="the 1× length per subject")
-    p.add_argument("--lengths", default="1,2,4")
-    p.add_argument("--settings", default="chosen,full-rate",
-                   help=f"comma-separated, of {', '.join(SETTINGS)}")
-    p.add_argument("--full-lengths", default="1",
-                   help="the lengths the settings other than 'chosen' run at (they cost more)")
+    p.add_argument("--plan", default=",".join(
+        [f"chosen:{j}:{k}" for j in ("train", "loso") for k in (1, 2, 4)]
+        + ["full-rate:loso:1"]),
+                   help="rows, in order: SETTING:JOB:LENGTH,... (settings "
+                   f"{', '.join(SETTINGS)}; jobs loso, train; length × --minutes)")
     p.add_argument("--root", help="an imported KARD folder (default: imported from shared)")
     p.add_argument("--row", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
@@ -209,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not args.render:
         args.out.mkdir(parents=True, exist_ok=True)
-        save_results(NAME, measure(args), args.out)
+        measure(args)
     print(render_section(NAME, render, out_dir=args.out))
     return 0
 
