@@ -103,7 +103,11 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     from drivers.skeleton_dataset import Segment
     from edge_app.spotting.decoder import decode
     from edge_app.spotting.stream_eval import score
-    from edge_app.spotting.stream_training import DescriptorCache, train_stream_model
+    from edge_app.spotting.stream_training import (
+        DescriptorCache,
+        deployed_f1,
+        train_stream_model,
+    )
 
     samples, recs = _data(root, minutes)
     opt = _options(rate, budget)
@@ -130,6 +134,9 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
            "seconds": {k: round(v, 1) for k, v in stages.items()},
            "total_s": round(time.perf_counter() - t0, 1),
            "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)}
+    if job == "train":
+        out["inner_f1"] = round(deployed_f1(report), 4)
+        out["inner_f1_decoder"] = report.inner["real"]["f1"]
     if job == "loso":
         sc = score(results, 30.0, 0.5)
         out.update(f1=round(sc.f1, 4), precision=round(sc.precision, 4),
@@ -175,10 +182,13 @@ def render(res: dict[str, Any]) -> str:
     rows = res["rows"]
     stages = ["synthesise", "descriptors", "inner_folds", "tuning", "final", "test_decoding"]
     body = table(["settings", "job", "minutes/subject", "frames (30 fps)", "rate Hz",
-                  "tuning budget s", *[f"{s} s" for s in stages], "total s", "peak MB", "F1@0.5"],
+                  "tuning budget s", *[f"{s} s" for s in stages], "total s", "peak MB",
+                  "test F1@0.5", "inner F1 (deployed / decoder)"],
                  [[r["setting"], r["job"], r["minutes"], r["frames"], r["rate_hz"],
                    r["tune_budget_s"], *[r["seconds"].get(s, "—") for s in stages], r["total_s"],
-                   r["peak_mb"], r.get("f1", "—")] for r in rows])
+                   r["peak_mb"], r.get("f1", "—"),
+                   f"{r['inner_f1']} / {r['inner_f1_decoder']}" if "inner_f1" in r else "—"]
+                  for r in rows])
     exps = table(["settings", "job", "total", *stages],
                  [[s, j, exponent(rows, s, j, "total"),
                    *[exponent(rows, s, j, st) for st in stages]]
@@ -193,9 +203,8 @@ def render(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=3.0, help="the 1× length per subject")
-    p.add_argument("--plan", default=",".join(
-        [f"chosen:{j}:{k}" for j in ("train", "loso") for k in (1, 2, 4)]
-        + ["full-rate:loso:1"]),
+    p.add_argument("--plan", default="chosen:train:1,chosen:train:4,full-rate:train:1,"
+                   "chosen:train:2,chosen:loso:1,chosen:loso:4",
                    help="rows, in order: SETTING:JOB:LENGTH,... (settings "
                    f"{', '.join(SETTINGS)}; jobs loso, train; length × --minutes)")
     p.add_argument("--root", help="an imported KARD folder (default: imported from shared)")
