@@ -13,10 +13,9 @@ from edge_app.errors import ImportFormatError
 
 @dataclass(frozen=True)
 class ArchiveLayout:
-    """Where a dataset's files may be: ``archive`` (a file name) in the given folder, or
-    files matching ``pattern`` (a glob) in it or in its ``subfolder``; ``files``: the glob of
-    the folder's files to read (default ``pattern``); ``expect``/``names``: what the error
-    says it wanted (e.g. "aAA_sSS_eEE_vVV.json")."""
+    """``archive`` in the given folder, or files matching ``pattern`` in it or its
+    ``subfolder``; ``files``: the glob to read (default ``pattern``); ``expect``/``names``: what
+    an error says was wanted."""
 
     archive: str
     subfolder: str

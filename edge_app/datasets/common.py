@@ -14,13 +14,13 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
-from drivers.skeleton_dataset import FORMAT, DatasetWriter
+from drivers.skeleton_dataset import FORMAT, DatasetWriter, SequenceInfo
+from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
 
 T = TypeVar("T")
 
-# What a skeleton-dataset/1 folder holds (plus the importers' extras); removed before a re-import
-# so that no stale file (e.g. an old segments.csv) survives.
+# What a skeleton-dataset/1 folder holds, removed before a re-import (no stale segments.csv)
 _DATASET_FILES = ("dataset.json", "sequences.csv", "segments.csv", "objects.csv",
                   "sequences.csv.tmp", "segments.csv.tmp", "objects.csv.tmp")
 _DATASET_DIRS = ("joints", "frame_numbers", "splits")
@@ -74,6 +74,30 @@ def zero_frames(xyz: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]:
     return np.asarray((xyz == 0).all(axis=(1, 2)))
 
 
+def drop_zero_frames(seq_id: str, xyz: npt.NDArray[np.float64], report: ImportReport
+                     ) -> npt.NDArray[np.float64] | None:
+    """(T', J, C) ``xyz`` without its all-zero frames, or None when fewer than 2 are left (each
+    drop noted in ``report``)."""
+    zero = zero_frames(xyz[..., :3])
+    n_zero = int(zero.sum())
+    if len(xyz) - n_zero < 2:
+        report.note(f"{seq_id}: dropped the sequence: {n_zero} of its {len(xyz)} frames are all "
+                    "zeros (fewer than 2 frames left)")
+        return None
+    if n_zero:
+        report.note(f"{seq_id}: dropped {n_zero} all-zero frames of {len(xyz)} "
+                    f"({len(xyz) - n_zero} left)")
+    return xyz[~zero]
+
+
+def add_sequence(writer: DatasetWriter, report: ImportReport, info: SequenceInfo,
+                 joints: npt.NDArray[np.float32]) -> None:
+    """Write one sequence and count it in ``report``."""
+    writer.add(info, joints)
+    report.sequences += 1
+    report.frames += len(joints)
+
+
 def track(items: Iterable[T], desc: str, enabled: bool, total: int | None = None
              ) -> Iterator[T]:
     """A tqdm bar on stderr around ``items`` (silent when not ``enabled``)."""
@@ -82,12 +106,8 @@ def track(items: Iterable[T], desc: str, enabled: bool, total: int | None = None
 
 
 def clear_dataset(dest: Path) -> None:
-    """Remove the files of a previous import from ``dest``, and nothing else.
-
-    Cleared: a folder with a skeleton-dataset/1 dataset.json, or one holding only dataset files
-    (what a crashed import leaves). A folder mixing dataset file names with other files is
-    refused rather than guessed at.
-    """
+    """Remove a previous import's files from ``dest`` (a skeleton-dataset/1 folder, or one holding
+    only dataset files); a folder mixing them with other files is refused."""
     if not dest.is_dir():
         return
     ours = set(_DATASET_FILES) | set(_DATASET_DIRS)

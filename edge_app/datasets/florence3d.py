@@ -1,8 +1,7 @@
 """Florence 3D Actions (Seidenari et al. 2013) to skeleton-dataset/1 (florence15).
 
-Files ``aAA_sS_idN.txt`` (one per video, split from the official single file by a third party):
-15 rows of ``x y z`` per frame in millimetres, camera frame with y up and x mirrored, so the
-optical frame is (-x, -y, z) / 1000.
+``aAA_sS_idN.txt`` (one per video, split from the official file by a third party): 15 rows of
+``x y z`` a frame, millimetres, y up, x mirrored, so the optical frame is (-x, -y, z) / 1000.
 """
 
 from __future__ import annotations
@@ -13,13 +12,14 @@ from pathlib import Path
 
 from drivers.skeleton_dataset import SequenceInfo
 from edge_app.datasets.common import (
+    add_sequence,
+    drop_zero_frames,
     find_folder,
     load_frames,
     open_writer,
     to_optical,
     track,
     unpadded,
-    zero_frames,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
@@ -51,20 +51,13 @@ def import_florence3d(src: Path, dest: Path, progress: bool = True) -> ImportRep
     with open_writer(dest, "Florence 3D Actions", "florence15", FPS,
                      source=f"Florence 3D Actions ({folder})") as writer:
         for _video, action, actor, path in track(files, "florence3d", progress):
-            mm = load_frames(path, str(path), 15, 3)
-            zero = zero_frames(mm)
-            if zero.any():
-                report.note(f"{path.stem}: dropped {int(zero.sum())} all-zero frames of "
-                            f"{len(mm)}")
-            if len(mm) - int(zero.sum()) < 2:
-                report.note(f"{path.stem}: dropped the sequence: fewer than 2 frames")
+            kept = drop_zero_frames(path.stem, load_frames(path, str(path), 15, 3), report)
+            if kept is None:
                 continue
             repetition[action, actor] += 1
-            joints = to_optical(mm[~zero], flip_x=True, scale=1e-3)
-            writer.add(SequenceInfo(path.stem, ACTIONS[action - 1], unpadded(str(actor)),
-                                    str(repetition[action, actor])), joints)
-            report.sequences += 1
-            report.frames += len(joints)
+            add_sequence(writer, report, SequenceInfo(
+                path.stem, ACTIONS[action - 1], unpadded(str(actor)),
+                str(repetition[action, actor])), to_optical(kept, flip_x=True, scale=1e-3))
         writer.add_objects(object_spans("Florence 3D Actions", writer.sequences, writer.segments))
         writer.meta["notes"] = [
             f"imported from {folder} by edge-app dataset import --format florence3d",

@@ -1,9 +1,7 @@
 """KARD (Gaglio et al. 2014) to skeleton-dataset/1 (kard15).
 
-``kard_realworld/aAA_sSS_eEE_realworld.txt``, read straight from ``kard_realworld.tar.xz`` or from
-an unpacked folder: 15 rows of ``x y z`` per frame in millimetres, camera frame with y up. KARD is
-not mirrored (the right shoulder already has the smaller x), so the optical frame is
-(x, -y, z) / 1000.
+``aAA_sSS_eEE_realworld.txt`` (from ``kard_realworld.tar.xz`` or unpacked): 15 rows of ``x y z``
+a frame, millimetres, y up, not mirrored, so the optical frame is (x, -y, z) / 1000.
 """
 
 from __future__ import annotations
@@ -14,12 +12,13 @@ from pathlib import Path
 from drivers.skeleton_dataset import SequenceInfo
 from edge_app.datasets.archive import ArchiveLayout, open_source
 from edge_app.datasets.common import (
+    add_sequence,
+    drop_zero_frames,
     load_frames,
     open_writer,
     to_optical,
     track,
     unpadded,
-    zero_frames,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
@@ -63,17 +62,11 @@ def import_kard(src: Path, dest: Path, progress: bool = True) -> ImportReport:
     with open_writer(dest, "KARD", "kard15", FPS, source=f"KARD ({where})") as writer:
         for seq_id in sorted(parsed):
             m, mm = parsed[seq_id]
-            zero = zero_frames(mm)
-            if zero.any():
-                report.note(f"{seq_id}: dropped {int(zero.sum())} all-zero frames of {len(mm)}")
-            if len(mm) - int(zero.sum()) < 2:
-                report.note(f"{seq_id}: dropped the sequence: fewer than 2 frames")
+            if (kept := drop_zero_frames(seq_id, mm, report)) is None:
                 continue
-            joints = to_optical(mm[~zero], flip_x=False, scale=1e-3)
-            writer.add(SequenceInfo(seq_id, ACTIONS[int(m.group(2)) - 1], unpadded(m.group(3)),
-                                    unpadded(m.group(4))), joints)
-            report.sequences += 1
-            report.frames += len(joints)
+            add_sequence(writer, report, SequenceInfo(
+                seq_id, ACTIONS[int(m.group(2)) - 1], unpadded(m.group(3)), unpadded(m.group(4))),
+                to_optical(kept, flip_x=False, scale=1e-3))
         if report.sequences != N_FILES:
             report.note(f"{report.sequences} sequences, KARD has {N_FILES}: is {where} complete?")
         writer.add_objects(object_spans("KARD", writer.sequences, writer.segments))

@@ -1,13 +1,9 @@
-"""One table for cross-dataset work: dataset name → its label → a shared action name.
+"""Cross-dataset labels: dataset name (dataset.json's ``name``) → its label → a shared action.
 
-Only labels that name the same action in both datasets share a name; a label left out of its
-dataset's row takes no part in cross-dataset training or testing (UTKinect ``push`` has no
-counterpart). Several labels may share one name where the other datasets do not make their
-distinction (NW-UCLA picks up with one or two hands; UTKinect's ``pickUp`` is either).
-Arm gestures without an object (KARD/MSR "high throw") are kept apart from throwing a thing
-(UTKinect, NW-UCLA ``throw``). Dataset names are the ``name`` of dataset.json, as the importers
-write them. A dataset not in the table takes part with the labels that already are shared
-action names (e.g. a home recording labelled ``sit_down``).
+Only labels naming the same action share a name (a label left out takes no part: UTKinect
+``push``); several may share one where other datasets do not distinguish them (NW-UCLA's one- and
+two-hand pick-ups); "high throw" gestures stay apart from throwing a thing. A dataset not in the
+table takes part with the labels that are shared names already (a home recording's ``sit_down``).
 """
 
 from __future__ import annotations
@@ -57,9 +53,5 @@ def shared_action(dataset: str, label: str) -> str | None:
 
 def label_map(dataset: str, labels: Iterable[str]) -> dict[str, str]:
     """{label: shared action} for the labels of ``dataset`` that have one."""
-    out = {}
-    for label in labels:
-        shared = shared_action(dataset, label)
-        if shared is not None:
-            out[label] = shared
-    return out
+    return {label: shared for label in labels
+            if (shared := shared_action(dataset, label)) is not None}

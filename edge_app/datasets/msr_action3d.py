@@ -1,9 +1,8 @@
 """MSR Action3D (Li et al. 2010), Real3D and screen skeletons, to skeleton-dataset/1 (msr20).
 
-Real3D rows are ``x y z c`` in metres, camera frame with y up and x mirrored (the subject's right
-shoulder has the larger x), so the optical frame is (-x, -y, z). Screen rows are ``u v d c`` in the
-320x240 depth image with d = millimetres / 4; they are unprojected with the Kinect v1 depth
-intrinsics and mirrored the same way, which reproduces the Real3D values.
+Real3D rows are ``x y z c``: metres, y up, x mirrored, so the optical frame is (-x, -y, z).
+Screen rows are ``u v d c`` in the 320x240 depth image (d = mm / 4), unprojected with the Kinect
+v1 depth intrinsics and mirrored the same way (which reproduces the Real3D values).
 """
 
 from __future__ import annotations
@@ -18,13 +17,14 @@ import numpy.typing as npt
 
 from drivers.skeleton_dataset import SequenceInfo
 from edge_app.datasets.common import (
+    add_sequence,
+    drop_zero_frames,
     find_folder,
     load_frames,
     open_writer,
     to_optical,
     track,
     unpadded,
-    zero_frames,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
@@ -138,23 +138,14 @@ def _import(folder: Path, dest: Path, fmt: str, pattern: str,
     with open_writer(dest, name, "msr20", FPS, source=f"MSR Action3D ({folder.name})",
                      subset=subset) as writer:
         for seq_id, (path, m) in track(files.items(), fmt, show):
-            raw = load_frames(path, str(path), 20, 4)
-            zero = zero_frames(raw[..., :3])
-            n_zero = int(zero.sum())
-            if len(raw) - n_zero < 2:
-                report.note(f"{seq_id}: dropped the sequence: {n_zero} of its {len(raw)} frames "
-                            "are all zeros (fewer than 2 frames left)")
+            raw = drop_zero_frames(seq_id, load_frames(path, str(path), 20, 4), report)
+            if raw is None:
                 continue
-            if n_zero:
-                report.note(f"{seq_id}: dropped {n_zero} all-zero frames of {len(raw)} "
-                            f"({len(raw) - n_zero} left)")
-            joints, n_bad = convert(raw[~zero])
+            joints, n_bad = convert(raw)
             if n_bad:
                 sentinels[seq_id] = n_bad
-            writer.add(SequenceInfo(seq_id, f"a{m.group(2)}", unpadded(m.group(3)),
-                                    unpadded(m.group(4))), joints)
-            report.sequences += 1
-            report.frames += len(joints)
+            add_sequence(writer, report, SequenceInfo(
+                seq_id, f"a{m.group(2)}", unpadded(m.group(3)), unpadded(m.group(4))), joints)
         if sentinels:
             listing = ", ".join(f"{k} ({n})" for k, n in sentinels.items())
             report.note(f"set {sum(sentinels.values())} joints to NaN where v = 2147480000 "

@@ -1,17 +1,12 @@
 """Northwestern-UCLA Multiview Action3D (Wang et al. 2014) to skeleton-dataset/1 (kinect_v1).
 
-``nw_ucla_skeletons/aAA_sSS_eEE_vVV.json`` (the "all_sqe" release), read straight from
-``nw_ucla_skeletons.tar.xz`` or from an unpacked folder: ``{"file_name", "label": 1..10,
-"skeletons": [T][20][3]}``, metres, Kinect camera space (y up, x to the sensor's left), so the
-optical frame is (-x, -y, z) as for UTKinect (checked: the left shoulder then has the larger x in
-every view). Each take was filmed by three cameras at once; the camera is the ``view`` column.
+``aAA_sSS_eEE_vVV.json`` (the "all_sqe" release, from ``nw_ucla_skeletons.tar.xz`` or unpacked):
+``{"file_name", "label": 1..10, "skeletons": [T][20][3]}``, metres, Kinect camera space, so the
+optical frame is (-x, -y, z); the camera (1-3) of each take is the ``view`` column.
 
-Defects handled (each is reported): clips that are an exact copy of another clip (the release's
-view-3 files of a02 and a03 repeat the view-2 skeletons: kept once, under the lower view, since
-a copy is not a recording from another camera and would leak a training clip into a cross-view
-test), frames repeating the previous frame exactly, joints at exactly (0, 0, 0) inside tracked
-frames (made NaN: missing), all-zero frames, clips left with fewer than 2 frames, and a ``label``
-or ``file_name`` field that disagrees with the file name.
+Defects, each reported: exact copies of another clip (view 3 of a02/a03 repeats view 2: kept once,
+under the lower view, so no training clip leaks into a cross-view test), repeated frames,
+(0, 0, 0) joints (made NaN), all-zero frames, clips under 2 frames, disagreeing label fields.
 """
 
 from __future__ import annotations
@@ -28,7 +23,14 @@ import numpy.typing as npt
 
 from drivers.skeleton_dataset import SequenceInfo
 from edge_app.datasets.archive import ArchiveLayout, open_source
-from edge_app.datasets.common import open_writer, to_optical, track, unpadded, zero_frames
+from edge_app.datasets.common import (
+    add_sequence,
+    open_writer,
+    to_optical,
+    track,
+    unpadded,
+    zero_frames,
+)
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
@@ -177,11 +179,9 @@ def import_nw_ucla(src: Path, dest: Path, progress: bool = True) -> ImportReport
             xyz = clean(clip, report)
             if xyz is None:
                 continue
-            joints = to_optical(xyz, flip_x=True)
-            writer.add(SequenceInfo(clip.id, ACTIONS[clip.action], clip.subject, clip.episode,
-                                    clip.view), joints)
-            report.sequences += 1
-            report.frames += len(joints)
+            add_sequence(writer, report, SequenceInfo(
+                clip.id, ACTIONS[clip.action], clip.subject, clip.episode, clip.view),
+                to_optical(xyz, flip_x=True))
         writer.add_objects(object_spans(NAME, writer.sequences, writer.segments))
         writer.meta["notes"] = [
             f"imported from {where} by edge-app dataset import --format nw-ucla",

@@ -1,9 +1,7 @@
 """Object annotations (``objects.csv``) for the public datasets, from what each action implies.
 
-None of the datasets ships object labels; these are the objects the actions are defined with
-(Florence3D's "drink from a bottle", KARD's "phone call", ...), named in the detector's COCO
-vocabulary. Actions whose object COCO lacks, or that handle no object, are annotated ``none``
-(written explicitly, so "no object" is a fact the recogniser can learn, not a gap).
+No dataset ships object labels; these are the objects the actions are defined with, in the
+detector's COCO names; actions with no (COCO) object are written ``none``, a fact to learn.
 """
 
 from __future__ import annotations

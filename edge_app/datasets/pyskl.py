@@ -1,9 +1,8 @@
 """PySKL-style 3D annotation pickles (e.g. ``ntu60_3danno.pkl``) to skeleton-dataset/1.
 
-``{"split": {name: [frame_dir, ...]}, "annotations": [{"frame_dir", "label", "keypoint",
-"total_frames", ...}]}`` or a plain list of annotations; ``keypoint`` is (M persons, T, V, C)
-metres in Kinect camera space (x to the sensor's left, y up, z forward), so the optical frame is
-(-x, -y, z). Only person 0 is kept. Loaded with a restricted unpickler: no code in the file runs.
+``{"split": {name: [frame_dir, ...]}, "annotations": [{"frame_dir", "label", "keypoint", ...}]}``
+or a list of annotations; ``keypoint``: (M persons, T, V, C) metres, Kinect camera space, so the
+optical frame is (-x, -y, z); person 0 is kept. A restricted unpickler: no code in the file runs.
 """
 
 from __future__ import annotations
@@ -18,7 +17,14 @@ import numpy as np
 from drivers.errors import JointSetError
 from drivers.joints import JOINT_SETS, joint_names
 from drivers.skeleton_dataset import SequenceInfo
-from edge_app.datasets.common import open_writer, to_optical, track, unpadded, zero_frames
+from edge_app.datasets.common import (
+    add_sequence,
+    open_writer,
+    to_optical,
+    track,
+    unpadded,
+    zero_frames,
+)
 from edge_app.datasets.report import ImportReport
 from edge_app.datasets.safe_pickle import safe_load
 from edge_app.errors import ImportFormatError
@@ -147,13 +153,11 @@ def import_pyskl(src: Path, dest: Path, progress: bool = True, joints: str | Non
             if zero.any():
                 report.note(f"{frame_dir}: dropped {int(zero.sum())} empty frames of "
                             f"{len(person)} (person 0 all zeros)")
-            w.add(SequenceInfo(seq_id, _label_name(label, names, labels, frame_dir),
-                               *_subject_episode(frame_dir)),
-                  to_optical(person[~zero], flip_x=True))
+            add_sequence(w, report, SequenceInfo(
+                seq_id, _label_name(label, names, labels, frame_dir),
+                *_subject_episode(frame_dir)), to_optical(person[~zero], flip_x=True))
             ids[frame_dir] = seq_id
             stored.add(seq_id)
-            report.sequences += 1
-            report.frames += int((~zero).sum())
         if n_renamed:
             report.note(f"{n_renamed} frame_dir values had characters other than A-Z a-z 0-9 "
                         "_ . - and were stored with '_' instead")

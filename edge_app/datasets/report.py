@@ -8,8 +8,8 @@ from pathlib import Path
 
 @dataclass
 class ImportReport:
-    """Counts of one import (``source``: the format name) plus human-readable lines, one per
-    defect dropped or fixed and per choice made (e.g. which label file was used)."""
+    """Counts of one import (``source``: the format) and a line per defect dropped or fixed and
+    per choice made."""
 
     source: str
     dest: Path

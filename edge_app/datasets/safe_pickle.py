@@ -1,8 +1,7 @@
 """Load a pickle that may hold only plain containers, numbers, strings and numpy arrays.
 
-A pickle can name any importable callable and have it called while loading (``os.system`` in a
-``__reduce__``); this unpickler resolves only the few globals numpy arrays need and refuses the
-rest before anything runs.
+A pickle can call any importable callable while loading; this unpickler resolves only the
+globals numpy arrays need and refuses the rest before anything runs.
 """
 
 from __future__ import annotations

@@ -1,9 +1,8 @@
 """UTKinect-Action3D (Xia et al. 2012) to skeleton-dataset/1 (kinect_v1).
 
-Each ``joints_sSS_eEE.txt`` is one continuous recording (empty label); the actions are segments
-from ``actionLabel_modified.txt`` (corrected) or ``actionLabel.txt``, whose start/end are source
-frame numbers, mapped here to indices of the stored array. Coordinates are metres, Kinect camera
-frame with y up and x mirrored, so the optical frame is (-x, -y, z).
+Each ``joints_sSS_eEE.txt`` is one continuous recording (empty label); its actions are segments
+of ``actionLabel_modified.txt`` (corrected) or ``actionLabel.txt``, source frame numbers mapped to
+stored indices. Metres, y up, x mirrored, so the optical frame is (-x, -y, z).
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ import numpy.typing as npt
 
 from drivers.skeleton_dataset import Segment, SequenceInfo
 from edge_app.datasets.common import (
+    add_sequence,
     find_folder,
     load_table,
     open_writer,
@@ -82,8 +82,8 @@ def dedup_frames(frame_no: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
 
 
 def map_segment(frame_no: npt.NDArray[np.int64], start: int, end: int) -> tuple[int, int] | None:
-    """Source frame range [start, end] to stored indices: first index with frame_no >= start,
-    last with frame_no <= end (frame_no sorted). None when no stored frame falls inside."""
+    """Source frame range [start, end] to stored indices [first >= start, last <= end] of the
+    sorted ``frame_no``; None when no stored frame falls inside."""
     first = int(np.searchsorted(frame_no, start, side="left"))
     last = int(np.searchsorted(frame_no, end, side="right")) - 1
     return (first, last) if first <= last else None
@@ -115,10 +115,9 @@ def import_utkinect(src: Path, dest: Path, progress: bool = True) -> ImportRepor
                      source=f"UTKinect-Action3D ({folder})", label_file=label_path.name) as w:
         (dest / "frame_numbers").mkdir(parents=True, exist_ok=True)
         for rec, _path, m in files:
-            w.add(SequenceInfo(rec, "", unpadded(m.group(2)), unpadded(m.group(3))), arrays[rec])
+            add_sequence(w, report, SequenceInfo(rec, "", unpadded(m.group(2)),
+                                                 unpadded(m.group(3))), arrays[rec])
             np.save(dest / "frame_numbers" / f"{rec}.npy", frames[rec].astype(np.int32))
-            report.sequences += 1
-            report.frames += len(arrays[rec])
         w.add_segments(segments)
         report.segments = len(segments)
         w.add_objects(object_spans("UTKinect-Action3D", w.sequences, w.segments))
