@@ -1,11 +1,8 @@
 """The app's one YAML config file, validated at start.
 
-Every section is a frozen dataclass; :func:`load` checks key names, types and allowed values and
-raises :class:`ConfigError` naming the key (``events.mqtt.port``), what is allowed and what came
-in. Every number must be finite; a field's range is declared on the field itself
-(``positive(4)``, ``tcp_port(1883)``, ...: a :class:`Limit` in the field's metadata), and checked
-for every section alike. ``edge-app config check FILE`` runs the same validation and then loads
-what ``run`` would load (edge_app/commands/config.py). The documented example is
+Every section is a frozen dataclass; :func:`load` checks key names, types, allowed values and
+each field's range (``positive(4)``: a :class:`Limit` in its metadata), and raises
+:class:`ConfigError` naming the key, what is allowed and what came in. The documented example is
 ``config/edge-app.example.yaml``.
 """
 
@@ -31,8 +28,7 @@ log = logging.getLogger(__name__)
 
 
 class ConfigError(EdgeAppError, ValueError):
-    """The config file is missing, not YAML, or has keys or values that are not allowed (one
-    problem per line of the message)."""
+    """The config file is missing, not YAML, or has keys or values not allowed (one a line)."""
 
 
 Toggle = Literal["auto", "on", "off"]
@@ -41,8 +37,7 @@ T = TypeVar("T")
 
 @dataclass(frozen=True)
 class Limit:
-    """The range a number field must lie in (it must also be finite): above ``low`` (strictly
-    when ``low_open``), at most ``high``; None: no bound on that side."""
+    """A number field's range: ≥ ``low`` (> when ``low_open``), ≤ ``high``; None: unbounded."""
 
     low: float | None = None
     high: float | None = None
@@ -108,12 +103,8 @@ class ModelsConfig:
 
 @dataclass(frozen=True)
 class ThreadsConfig:
-    """The process's one thread budget (see :func:`thread_budget`): how many threads each
-    library's pool may run, checked together against the cores.
-
-    The loop has four threads of its own that compute (capture, processing = tracking, the
-    detection worker, recognition); a pool of n threads adds n - 1 beside the thread that calls
-    it. Pool threads beyond those four are allowed only where ``cores`` leaves room for them."""
+    """Threads each library's pool may run, checked together against the cores by
+    :func:`thread_budget` (a pool of n adds n - 1 to the loop's four computing threads)."""
 
     cores: int | None = positive(None)  # CPU cores the process may keep busy (None: its CPUs)
     pose: int = positive(1)  # ONNX Runtime intra-op threads of the pose model
@@ -126,8 +117,7 @@ class ThreadsConfig:
 class TrackingConfig:
     enabled: Toggle = "auto"  # auto: only when the source delivers no skeletons
     threads: int | None = positive(None)  # older name of threads.pose (still read)
-    # reuse the pose model's keypoints while the image is still: grey levels a cell of its
-    # input may change by (0: run the model on every frame), and how long at most
+    # reuse the keypoints while the image is still: grey levels a cell may change by (0: never)
     still_change: float = non_negative(3.0)
     still_max_age_s: float = positive(0.5)
 
@@ -141,11 +131,9 @@ class DetectionConfig:
     threads: int | None = positive(None)  # older name of threads.detector (still read)
     regions: Literal["hands", "full"] = "hands"  # crops around the hands (small held objects)
     hand_min_score: float = unit(0.15)  # threshold inside a hand crop: the hand is a strong prior
-    # network input side for a hand crop (a multiple of 32; None: the model's own, 416): the
-    # crops are ~100-200 px, so a smaller input costs less and finds the held objects as well
+    # network input side for the ~100-200 px hand crops (a multiple of 32; None: the model's 416)
     hand_input_px: int | None = positive(256)
-    # away from the objects (no wrist within near_m of one the detector found) run at this
-    # rate instead of rate_hz (None: always rate_hz)
+    # the rate while no wrist is within near_m of a detected object (None: always rate_hz)
     idle_rate_hz: float | None = positive(None)
     near_m: float = positive(0.3)
 
@@ -159,17 +147,13 @@ class ContactConfig:
 
 @dataclass(frozen=True)
 class DecodingConfig:
-    # seconds after an action's decoded end before it is final (None: the model's, chosen in
-    # training; 0.4 s for the shipped one)
+    # seconds after an action's decoded end before it is final (None: the model's own)
     lag_s: float | None = non_negative(None)
 
 
 @dataclass(frozen=True)
 class VotingConfig:
-    # the voting spotter (rolling windows of the recogniser, edge_app.spotting.voting): each
-    # window length every stride_s; a window votes when its confidence reaches min_confidence
-    # (chosen by LOSO inside UTKinect's training subjects); a frame leaves the background at
-    # min_votes summed confidence
+    # rolling windows every stride_s vote at min_confidence; a frame is an action at min_votes
     stride_s: float = positive(0.5)
     min_confidence: float = unit(0.3)
     min_votes: float = non_negative(1.2)
@@ -177,17 +161,15 @@ class VotingConfig:
 
 @dataclass(frozen=True)
 class RecognitionConfig:
-    # which spotter finds object-free actions (edge_app.spotting.registry): auto = the one the
-    # model file carries (a file with none: voting); each spotter's settings in the block of
-    # its name
+    # the spotter of object-free actions (auto: the model file's, else voting), each with its
+    # settings block
     spotter: Literal["auto", "decoding", "voting"] = "auto"
     decoding: DecodingConfig = field(default_factory=DecodingConfig)
     voting: VotingConfig = field(default_factory=VotingConfig)
     blas_threads: int | None = positive(None)  # older name of threads.blas (still read)
 
 
-# recognition keys of the spotters retired by issue 24 (refused, naming the way out), and the
-# flat keys that moved into a spotter's block (read, with a deprecation note)
+# keys of retired spotters (refused), and flat keys moved into a spotter's block (still read)
 _RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal"}
 _MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s"),
                       "stride_s": ("voting", "stride_s"),
@@ -196,9 +178,8 @@ _MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s"),
 
 
 def _migrate_recognition(obj: Any) -> Any:
-    """The ``recognition`` section of ``obj`` with the older flat keys moved into their
-    spotter's block (each with a deprecation note in the log); keys and names of retired
-    spotters are a :class:`ConfigError` naming the key."""
+    """``obj`` with the older flat recognition keys moved into their spotter's block (logged);
+    a retired spotter's key or name is a :class:`ConfigError`."""
     sec = obj.get("recognition") if isinstance(obj, dict) else None
     if not isinstance(sec, dict):
         return obj
@@ -262,7 +243,7 @@ _TOPIC_LEVEL_BAD = re.compile(r"[/+#\x00]")
 
 
 def _check_mqtt(m: MqttConfig | None) -> None:
-    """What one key cannot say: password vs password_file; ids usable as one topic level."""
+    """Password vs password_file; ids usable as one topic level."""
     if m is None:
         return
     if m.password is not None and m.password_file is not None:
@@ -298,8 +279,7 @@ class RuleConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    # rule state kept across restarts of a live source (relative: to the working folder; null:
-    # none); a replay keeps none unless given --monitor-state FILE (edge_app/commands/run.py)
+    # rule state kept across restarts of a live source (null: none; a replay: --monitor-state)
     state_file: str | None = "monitor-state.json"
     rules: tuple[RuleConfig, ...] = ()
 
@@ -345,13 +325,11 @@ def _type_name(tp: Any) -> str:
 
 
 class _Reported(ConfigError):
-    """A mapping that cannot be built (a required key missing or wrong): its problems are
-    already in the list; the list or key that holds it leaves it out."""
+    """A mapping that cannot be built; its problems are already in the list."""
 
 
 def _convert(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
-    """``value`` as type ``tp``; a wrong scalar raises ConfigError, while a mapping's problems
-    are appended to ``problems`` (so that every problem of the file is reported)."""
+    """``value`` as type ``tp``; a wrong scalar raises, a mapping's problems go to ``problems``."""
     origin = get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = get_args(tp)
@@ -389,35 +367,31 @@ def _convert(value: Any, tp: Any, key: str, problems: list[str]) -> Any:
     return _scalar(value, tp, key)
 
 
-def _scalar(value: Any, tp: Any, key: str) -> Any:
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+# a scalar type -> what a value must be an instance of, and what the error says is expected
+_SCALARS: dict[type, tuple[type | types.UnionType, str]] = {
+    bool: (bool, "true or false"), int: (int, "an integer"), float: (int | float, "a number"),
+    str: (str, "a string")}
+
+
+def _scalar(value: Any, tp: type, key: str) -> Any:
+    accepted, expected = _SCALARS[tp]
+    wrong = not isinstance(value, accepted) or (tp is not bool and isinstance(value, bool))
+    if wrong:
+        raise ConfigError(f"{key}: expected {expected}, got {value!r}")
+    if tp is not float:
         return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        try:
-            number = float(value)
-        except OverflowError:  # an integer too big for a float
-            number = math.inf
-        if not math.isfinite(number):  # YAML's .nan / .inf
-            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
-        return number
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported type {tp}")  # pragma: no cover
+    try:
+        number = float(value)
+    except OverflowError:  # an integer too big for a float
+        number = math.inf
+    if not math.isfinite(number):  # YAML's .nan / .inf
+        raise ConfigError(f"{key}: must be a finite number, got {value!r}")
+    return number
 
 
 def _build(cls: type[Any], obj: Any, prefix: str, problems: list[str]) -> Any:
-    """``cls`` from the mapping ``obj``; every bad key is appended to ``problems`` and left at
-    its default; a mapping that cannot be built at all raises _Reported."""
+    """``cls`` from the mapping ``obj``; a bad key goes to ``problems`` (left at its default), a
+    mapping that cannot be built raises _Reported."""
     where = prefix or "the top level"
     if obj is None:
         obj = {}
@@ -461,8 +435,7 @@ def _build(cls: type[Any], obj: Any, prefix: str, problems: list[str]) -> Any:
 
 
 def _file_positions(obj: Any) -> list[int]:
-    """Where in the file's monitor.rules list each built rule stands (a rule that could not be
-    built is left out of the config, so the config's positions shift)."""
+    """The file's monitor.rules position of each rule that could be built."""
     monitor = obj.get("monitor") if isinstance(obj, dict) else None
     raw = monitor.get("rules") if isinstance(monitor, dict) else None
     out = []
@@ -496,7 +469,7 @@ def _rule_problems(cfg: Config, positions: list[int]) -> list[str]:
     return out
 
 
-# (section, key) spelled before the threads section existed -> its threads key
+# (section, key) of before the threads section -> its threads key
 _OLD_THREAD_KEYS = (("tracking", "threads", "pose"), ("detection", "threads", "detector"),
                     ("recognition", "blas_threads", "blas"))
 # the loop's own threads that compute: capture, processing (tracking), detection, recognition
@@ -504,15 +477,13 @@ LOOP_THREADS = 4
 
 
 def old_thread_keys(cfg: Config) -> list[str]:
-    """The older thread keys ``cfg`` sets (read as their ``threads.`` key), e.g.
-    ``['tracking.threads -> threads.pose']``."""
+    """The older thread keys ``cfg`` sets, e.g. ``['tracking.threads -> threads.pose']``."""
     return [f"{sec}.{key} -> threads.{new}" for sec, key, new in _OLD_THREAD_KEYS
             if getattr(getattr(cfg, sec), key) is not None]
 
 
 def _migrate_threads(cfg: Config, obj: Any) -> Config:
-    """The older keys (tracking.threads, detection.threads, recognition.blas_threads) still set
-    their ``threads.`` key; both given with different values is an error naming both."""
+    """``cfg`` with the older thread keys set as their ``threads.`` key (two values: an error)."""
     raw = obj.get("threads") if isinstance(obj, dict) else None
     given = raw if isinstance(raw, dict) else {}
     t = cfg.threads
@@ -536,9 +507,8 @@ def available_cores() -> int:
 
 
 def thread_budget(t: ThreadsConfig) -> ThreadsConfig:
-    """``t`` with ``cores`` resolved, after checking that no pool is larger than the cores and
-    that the pools' extra threads fit in what the loop's own four threads leave
-    (``cores - LOOP_THREADS``; none on the robot's two cores)."""
+    """``t`` with ``cores`` resolved, checked: no pool over the cores, the pools' extra threads
+    within ``cores - LOOP_THREADS`` (none on the robot's two cores)."""
     cores = t.cores if t.cores is not None else available_cores()
     pools = {"pose": t.pose, "detector": t.detector, "blas": t.blas, "opencv": t.opencv}
     for name, n in pools.items():
@@ -557,8 +527,8 @@ def thread_budget(t: ThreadsConfig) -> ThreadsConfig:
 
 
 def validate(obj: Any) -> tuple[Config, list[str]]:
-    """The config in ``obj`` (a parsed YAML document) and every problem found in it, one line
-    each (``source.queue_size: must be > 0, got 0``); a key with a problem keeps its default."""
+    """The config in the parsed YAML ``obj`` and every problem in it, one line each; a key with
+    a problem keeps its default."""
     problems: list[str] = []
     try:
         obj = _migrate_recognition(obj)
@@ -613,8 +583,7 @@ def read(path: str | Path) -> Any:
 
 
 def load(path: str | Path) -> Config:
-    """Read and validate ``path``; a :class:`ConfigError` names the file and the key of every
-    problem, one per line."""
+    """Read and validate ``path``; a ConfigError names the file and key of each problem."""
     cfg, problems = validate(read(path))
     if problems:
         raise ConfigError("\n".join(f"{path}: {p}" for p in problems))
