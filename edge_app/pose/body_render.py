@@ -1,11 +1,6 @@
-"""The body as depth and color: capsules along a skeleton's bones over a floor and a back wall,
-drawn with real intrinsics (depth registered to color). Used by the semi-synthetic capture
-generator (``tools/synthetic_capture.py``) and the camera-path tool
-(:mod:`edge_app.pose.camera_path`), so both see the same body.
-
-A capsule of radius r is drawn as discs whose depth is its centre's z − r/2: the body's front
-surface is up to r in front of the joint centres (head 0.10 m, torso 0.14 m, neck 0.07 m, limbs
-0.05 m), which is what a keypoint lifted with this depth reads.
+"""The body as registered depth and color: capsules along the bones over a floor and a back wall
+(for ``tools/synthetic_capture.py`` and the camera path). A capsule of radius r is drawn at its
+centre's z − r/2: what a keypoint lifted with this depth reads.
 """
 
 from __future__ import annotations

@@ -1,19 +1,12 @@
-"""The camera path as data: a sensor skeleton turned into the skeleton the robot's runtime would
-make of the same motion, frame by frame.
+"""The camera path: a sensor skeleton turned into what the robot's runtime would make of it.
 
-1. The joints (metres, optical frame) become MoveNet's COCO-17 points: limbs and hips at the
-   joint centres (a COCO hip marks the hip joint in the image; its depth then comes from the
-   pelvis surface), nose, eyes and ears on a head of adult size (:func:`face_points`).
-2. They are projected with real intrinsics (pinhole, as the lift reads them).
-3. 2D error per keypoint (:class:`KeypointNoise`): COCO's per-keypoint OKS sigma times the
-   person's size (a slow error, AR(1)), plus MoveNet's frame-to-frame jitter measured on
-   scikit-image's astronaut (``tools/movenet_jitter.py``: 0.13 sigma of the shoulder breadth).
-4. Keypoints MoveNet loses are dropped (NaN, low confidence): outside the image, a face point
-   turned away from the camera, a wrist in front of the face.
-5. The body is rendered to registered depth and color (:mod:`edge_app.pose.body_render`) and
-   the frame goes through the runtime's own :class:`SkeletonTracker` with these keypoints in
-   place of the pose model's: its crop, its reuse of keypoints while the image is still, the
-   depth lifting, One Euro smoothing, and finally ``adapt(…, "coco17")`` to canonical15.
+1. Joints (metres, optical frame) → MoveNet's COCO-17 points, face points on an adult head.
+2. Projected with real intrinsics (pinhole).
+3. 2D error (:class:`KeypointNoise`): OKS sigma × the person's size (slow, AR(1)) plus MoveNet's
+   jitter measured on scikit-image's astronaut (``tools/movenet_jitter.py``).
+4. Keypoints MoveNet loses are NaN: outside the image, face turned away, wrist before the face.
+5. The body is rendered to depth and color and tracked by the runtime's own
+   :class:`SkeletonTracker` with these keypoints in place of the model's, then to canonical15.
 """
 
 from __future__ import annotations
@@ -39,22 +32,17 @@ F64 = npt.NDArray[np.float64]
 C15 = {n: i for i, n in enumerate(joint_names("canonical15"))}
 K17 = {n: i for i, n in enumerate(COCO17)}
 
-# COCO keypoint OKS sigmas (cocoapi, COCOeval.kpt_oks_sigmas): the std of the annotators' 2D
-# error over the object scale s = sqrt(segment area), in COCO-17 order.
+# COCO keypoint OKS sigmas (cocoapi): annotators' 2D error std over sqrt(segment area)
 OKS_SIGMAS = np.array([.26, .25, .25, .35, .35, .79, .79, .72, .72, .62, .62, 1.07, 1.07, .87,
                        .87, .89, .89]) / 10.0
-# MoveNet lightning on the astronaut, 40 copies shifted ±2 px, scaled ±3 %, grey noise σ 2
-# (tools/movenet_jitter.py): the per-axis std of each keypoint it sees confidently (nose, eyes,
-# right ear, shoulders) over the shoulder breadth in pixels is 0.11 to 0.16 times its OKS sigma,
-# median 0.134: the harder a keypoint is for annotators, the more the model jitters on it.
+# MoveNet's per-axis jitter over the shoulder breadth, in OKS sigmas (0.11-0.16, median 0.134
+# over its confident keypoints on 40 perturbed astronauts: tools/movenet_jitter.py)
 JITTER_PER_SIGMA = 0.13
 SLOW_ERROR_TAU_S = 0.5  # assumption: the model's own error follows the pose, not the frame
 CONF_SEEN = 0.7  # median confidence of the keypoints MoveNet saw on the astronaut
 CONF_LOST = 0.05
-# Head of adult size around the sensor's head joint (the head's centre, at ear height), metres
-# (forward, left, up): pupils 63 mm apart (Dodgson 2004), tragion 0.14 m apart (ANSUR II
-# bitragion breadth), pupils 8 cm and the nose tip 10 cm ahead of the ears (half the 0.195 m
-# head length, plus the nose), the nose tip 3 cm below the pupils.
+# nose, eyes, ears around the head joint, metres (forward, left, up): pupils 63 mm apart
+# (Dodgson 2004), ears 0.14 m (ANSUR II), pupils 8 cm and nose 10 cm ahead, nose 3 cm lower
 FACE_OFFSETS_M = np.array([(0.10, 0.0, -0.02), (0.08, 0.0315, 0.01), (0.08, -0.0315, 0.01),
                            (0.0, 0.07, 0.0), (0.0, -0.07, 0.0)])
 FACE_SEEN_COS = -0.25  # a face point is seen up to ~105° between its outward normal and the eye
@@ -62,10 +50,8 @@ FACE_SEEN_COS = -0.25  # a face point is seen up to ~105° between its outward n
 
 @dataclass(frozen=True)
 class CameraPathOptions:
-    """seed: of the 2D error (each sequence draws from (seed, its id)); noise: 2D error on or
-    off (drops, reuse and the depth are the same either way); intrinsics: the camera's; still:
-    the tracker's reuse rule (the runtime's default; None: the model runs on every frame);
-    wall_behind_m: the back wall's distance behind the body's farthest joint."""
+    """seed: of the 2D error (per sequence: (seed, id)); noise: 2D error on/off; still: the
+    tracker's reuse rule (None: none); wall_behind_m: behind the body's farthest joint."""
 
     seed: int = 0
     noise: bool = True
@@ -76,10 +62,9 @@ class CameraPathOptions:
 
 @dataclass(frozen=True, eq=False)
 class CameraPathSequence:
-    """One sequence on the camera path. joints_m: float32 (T, 15, 3) canonical15 (NaN: not
-    tracked); coco_m: (T, 17, 3) the tracker's lifted, smoothed keypoints; keypoints_px:
-    (T, 17, 2) what the pose model gave (NaN: lost); lost: (T, 17) bool; reused: frames whose
-    keypoints were reused (still image)."""
+    """joints_m: float32 (T, 15, 3) canonical15 (NaN: not tracked); coco_m: (T, 17, 3) the
+    tracker's output; keypoints_px: (T, 17, 2) the model's (NaN: lost); lost: (T, 17);
+    reused: frames whose keypoints were reused."""
 
     joints_m: F32
     coco_m: F32
@@ -89,8 +74,8 @@ class CameraPathSequence:
 
 
 def head_frame(c15: F64) -> tuple[F64, F64, F64]:
-    """(forward, left, up) unit vectors (..., 3) of the head: up along neck → head, left along
-    right → left shoulder made square to it, forward = left × up (towards what the face sees)."""
+    """(forward, left, up) unit vectors (..., 3) of the head: neck → head, the shoulders made
+    square to it, their cross product."""
     up = c15[..., C15["head"], :] - c15[..., C15["neck"], :]
     up = up / np.linalg.norm(up, axis=-1, keepdims=True)
     side = c15[..., C15["left_shoulder"], :] - c15[..., C15["right_shoulder"], :]
@@ -126,8 +111,7 @@ def project(points_m: npt.ArrayLike, k: Intrinsics) -> F64:
 
 def lost_keypoints(coco_m: F64, xy: F64, k: Intrinsics) -> npt.NDArray[np.bool_]:
     """(..., 17) keypoints MoveNet would not give: unknown, outside the image, a face point
-    turned away from the camera, a wrist in front of the face (within the head's disc in the
-    image and nearer than the head)."""
+    turned away, a wrist in front of the face."""
     lost = ~np.isfinite(xy).all(axis=-1)
     lost |= (xy[..., 0] < -0.5) | (xy[..., 0] > k.width - 0.5)
     lost |= (xy[..., 1] < -0.5) | (xy[..., 1] > k.height - 0.5)
@@ -163,16 +147,14 @@ class KeypointNoise:
         return cls(slow, rng.standard_normal((n_frames, 17, 2)))
 
     def pixels(self, t: int, scale_px: float, shoulder_px: float) -> F64:
-        """(17, 2) error of frame t: per axis sigma·s/√2 (s: the person's scale, the square root
-        of their area in the image) slow, and JITTER_PER_SIGMA·sigma·shoulder breadth white."""
+        """(17, 2) error of frame t: slow sigma·scale/√2 plus white jitter."""
         sig = OKS_SIGMAS[:, None]
         return (self.slow[t] * sig * scale_px / math.sqrt(2.0)
                 + self.white[t] * sig * JITTER_PER_SIGMA * shoulder_px)
 
 
 class SimulatedPoseModel(PoseEstimator2D):
-    """The shipped MoveNet's interface (input size, crop and warp) giving ``person`` instead of
-    running the network: the tracker around it does everything else as it does live."""
+    """MoveNet's interface (input size, crop, warp) giving ``person`` instead of running it."""
 
     person: Person2D | None = None
 
@@ -242,8 +224,7 @@ def sequence_rng(seed: int, seq_id: str) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class CameraPathReport:
-    """What a dataset conversion did: counts of sequences and frames, frames without a person,
-    keypoints lost (of all seen frames × 17) and frames whose keypoints were reused."""
+    """What a conversion did; keypoints_lost: fraction of frames × 17."""
 
     dest: str
     sequences: int
@@ -293,7 +274,7 @@ def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
     old_notes = [str(n) for n in old] if isinstance(old, list) else []
     frames = empty = reused = 0
     lost = 0.0
-    # the same name: label maps and benchmarks key on it (the camera path is in source, notes)
+    # the same name: label maps and benchmarks key on it
     with DatasetWriter(dest, ds.name, "canonical15", ds.fps, **keep,
                        source=f"{ds.meta.get('source', ds.name)}, on the camera path",
                        notes=old_notes + notes(opts, str(src))) as w:
@@ -312,8 +293,7 @@ def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
 
 
 def load_intrinsics(path: str | os.PathLike[str]) -> Intrinsics:
-    """The camera of a calibration file (``edge-calibrate``'s JSON) or of a capture (.mcap:
-    its first frame with intrinsics, e.g. the shipped sample's)."""
+    """The camera of a calibration file or of a capture's first frame with intrinsics."""
     p = Path(path)
     if not p.is_file():
         raise PoseInputError(f"--intrinsics {p}: no such file; give a calibration file or a "

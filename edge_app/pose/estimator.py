@@ -20,11 +20,8 @@ Square = tuple[float, float, float]  # x0, y0, side of a square region in image 
 
 @dataclass(frozen=True, eq=False)
 class Person2D:
-    """One person in one image.
-
-    score: mean keypoint confidence; xy: float32 (17, 2) pixels (x right, y down, pixel centres
-    at integers); confidence: float32 (17,) in [0, 1]; order: COCO-17 (``JOINT_SETS["coco17"]``).
-    """
+    """score: mean confidence; xy: float32 (17, 2) pixels (centres at integers); confidence:
+    float32 (17,) in [0, 1]; COCO-17 order."""
 
     score: float
     xy: npt.NDArray[np.float32]
@@ -56,11 +53,8 @@ def full_frame_region(width: int, height: int) -> Square:
 
 
 class PoseEstimator2D:
-    """MoveNet on ONNX Runtime. ``load()`` (or the first ``estimate``) opens the verified model.
-
-    model: manifest name; min_score: a person is reported when the mean keypoint confidence
-    reaches it; threads: ONNX Runtime intra-op threads.
-    """
+    """MoveNet on ONNX Runtime (``load()`` opens the verified model); min_score: of a person's
+    mean keypoint confidence."""
 
     def __init__(self, model: str = "movenet_lightning", *, min_score: float = 0.2,
                  threads: int = 2) -> None:
@@ -115,11 +109,8 @@ class PoseEstimator2D:
 
     def estimate(self, bgr: npt.NDArray[np.uint8], region: Square | None = None
                  ) -> list[Person2D]:
-        """People (at most one: single-pose model) in a BGR uint8 (H, W, 3) image.
-
-        region: the square (x0, y0, side) in pixels to look at, which may reach outside the
-        image (zero padding); default the whole image, letterboxed.
-        """
+        """People (at most one) in a BGR uint8 (H, W, 3) image, seen through ``region`` (x0, y0,
+        side in pixels, zero-padded; default the whole image, letterboxed)."""
         return self.estimate_input(*self.model_input(bgr, region))
 
     def estimate_input(self, img: npt.NDArray[np.uint8], m: npt.NDArray[np.float64]

@@ -1,12 +1,9 @@
 """Lift 2D keypoints to 3D with registered depth: metres in the camera optical frame.
 
-Per keypoint, the valid depths (non-zero) in a small square window are taken; where the window
-straddles a depth edge the **nearest** surface is kept (a keypoint sits on the body, which is in
-front of what is behind it): the median of the depths within ``edge_mm`` of the window's 10th
-percentile. Then keypoints whose depth lies more than ``max_behind_m`` behind the median of the
-confident keypoints fell off the body (onto the wall behind an arm) and are dropped. A dropped or
-depth-less keypoint is NaN with confidence 0; a partial window lowers confidence in proportion
-(full confidence from ``full_valid_fraction`` valid pixels up).
+Per keypoint, the nearest surface of a small depth window (the median within ``edge_mm`` of its
+10th percentile: a keypoint is on the body, in front of the wall); keypoints more than
+``max_behind_m`` behind the body's median fell off it and are NaN, confidence 0. A partial window
+lowers the confidence.
 """
 
 from __future__ import annotations
@@ -23,10 +20,8 @@ F32 = npt.NDArray[np.float32]
 
 @dataclass(frozen=True)
 class LiftOptions:
-    """window_px: half side of the depth window (a (2k+1)² square); edge_mm: depth band of the
-    nearest surface in a window; max_behind_m: how far behind the body's median depth a keypoint
-    may be; min_confidence: 2D confidence of the keypoints that set the body's median;
-    full_valid_fraction: valid-pixel fraction from which a window keeps full confidence."""
+    """window_px: half side of the window; min_confidence: of the keypoints setting the body's
+    median; full_valid_fraction: valid pixels from which a window keeps full confidence."""
 
     window_px: int = 4
     edge_mm: float = 150.0
@@ -37,11 +32,8 @@ class LiftOptions:
 
 def keypoint_depths_m(xy: F32, depth_mm: npt.NDArray[np.uint16], opts: LiftOptions
                       ) -> tuple[F32, F32]:
-    """(J,) depth in metres (NaN: none) and (J,) fraction of valid pixels in each window.
-
-    All windows at once: each (2k+1)² window's depths sorted (invalid ones last), the 10th
-    percentile interpolated as numpy's "linear" method does, and the median of the nearest
-    surface taken from the sorted prefix within ``edge_mm`` of it."""
+    """(J,) depth in metres (NaN: none) and (J,) fraction of valid pixels in each window; all
+    windows at once, sorted (the 10th percentile as numpy's "linear")."""
     h, w = depth_mm.shape
     k = opts.window_px
     side = 2 * k + 1

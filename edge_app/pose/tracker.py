@@ -1,9 +1,6 @@
-"""Skeleton tracking from RGB-D when the source gives none: 2D pose → depth lifting → One Euro
-smoothing → a stable track id. Output joints are COCO-17 in metres in the optical frame; adapt
-them to canonical15 with ``drivers.joints.adapt(joints, "coco17")``.
-
-While the person is still, the model's 2D keypoints are reused (:class:`StillOptions`): every
-frame is still lifted with its own depth and smoothed, only the pose model's run is skipped."""
+"""Skeleton tracking from RGB-D: 2D pose → depth lifting → One Euro → a stable track id.
+Joints are COCO-17, metres, optical frame. While the image is still the model's keypoints are
+reused (:class:`StillOptions`); every frame is still lifted with its own depth."""
 
 from __future__ import annotations
 
@@ -24,8 +21,7 @@ JOINT_SET = "coco17"
 
 
 class TrackId:
-    """Single-person track ids: the id stays while the person is seen; after more than
-    ``lost_timeout_ns`` without them, the next sighting gets a new id."""
+    """Single-person track ids: a new id after more than ``lost_timeout_ns`` unseen."""
 
     def __init__(self, lost_timeout_ns: int = 1_000_000_000, first_id: int = 1) -> None:
         self.lost_timeout_ns = lost_timeout_ns
@@ -51,13 +47,9 @@ class TrackId:
 
 @dataclass(frozen=True)
 class StillOptions:
-    """When the pose model's previous result is reused instead of running it again.
-
-    change: grey levels (0-255); the model runs again as soon as any ``cell_px`` × ``cell_px``
-    cell of its input (the square it looks at, at its input size) has changed its mean colour
-    by more than this in any channel since the model last ran (cell means average the camera's
-    pixel noise away; a moving hand changes its cells). 0: the model runs on every frame.
-    max_age_s: the model runs at least this often, still or not (stream time)."""
+    """When the model's previous result is reused: while no ``cell_px`` cell of its input has
+    changed its mean colour by more than ``change`` grey levels (0: never), for at most
+    ``max_age_s`` of stream time."""
 
     change: float = 3.0
     max_age_s: float = 0.5
@@ -65,9 +57,7 @@ class StillOptions:
 
 
 def _near(a: Square | None, b: Square | None, tolerance: float = 0.1) -> bool:
-    """Whether two model squares (None: the whole frame) are the same up to ``tolerance`` of
-    the side in position and size: a still person's crop, which moves with the keypoints'
-    jitter, is the same crop; the first full-frame look and the crop after it are not."""
+    """Whether two model squares (None: the whole frame) agree within ``tolerance`` × side."""
     if a is None or b is None:
         return a is b
     side = max(a[2], b[2])
@@ -81,15 +71,8 @@ def cell_means(img: npt.NDArray[np.uint8], cell_px: int) -> npt.NDArray[np.int16
 
 
 class SkeletonTracker:
-    """One person's 3D skeleton per RGB-D frame.
-
-    estimator: the 2D pose model (default MoveNet lightning); lift: depth-window options;
-    lost_timeout_ns: gap after which a new track id starts; min_cutoff_hz/beta: One Euro
-    parameters (per joint coordinate, metres); crop: follow the person with a square crop
-    around the previous keypoints (MoveNet's recommended cropping), else the whole frame;
-    still: when the model's previous keypoints are reused (None: run it on every frame).
-    ``model_runs`` and ``reused`` count the frames of each kind.
-    """
+    """One person's 3D skeleton per RGB-D frame; min_cutoff_hz/beta: One Euro's; crop: a square
+    around the previous keypoints (MoveNet's cropping); still: reuse (None: run every frame)."""
 
     def __init__(self, estimator: PoseEstimator2D | None = None, *,
                  lift_options: LiftOptions | None = None, lost_timeout_ns: int = 1_000_000_000,
@@ -110,9 +93,8 @@ class SkeletonTracker:
         self.reused = 0
 
     def _people(self, color: npt.NDArray[np.uint8], t_ns: int) -> list[Person2D]:
-        """The model's people for this frame, or its last result while the image is still:
-        the frame seen through the last run's square (not the one the keypoints would move
-        the crop to) against that run's input."""
+        """The model's people, or its last result while the image through its last square is
+        still."""
         st = self.still
         key = self._key
         want = self._region if self.crop else None
@@ -170,8 +152,7 @@ class SkeletonTracker:
         return dataclasses.replace(frame, skeletons=self.track_frame(frame))
 
 
-# MoveNet's published cropping: a square around the hips' midpoint, big enough for the torso
-# (×1.9) and the whole confident body (×1.2), so the next frame sees the person larger.
+# MoveNet's cropping: around the hips, holding the torso ×1.9 and the confident body ×1.2
 _TORSO = (5, 6, 11, 12)  # shoulders, hips (COCO-17 indices)
 _MIN_CONF = 0.2
 
