@@ -22,7 +22,7 @@ from edge_app.events.schema import Sink
 from edge_app.modelfile import TrainedModel
 from edge_app.notify import Notifier
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.runtime.checks import check_loadable, load_model
+from edge_app.runtime.checks import check_loadable, load_calibration, load_model
 from edge_app.runtime.loop import Runtime
 from edge_app.runtime.stages import MonitorStage, SegmentationStage, Stage
 from edge_app.spotting import ContactSegmenter, Spotter, SpottingError
@@ -45,8 +45,7 @@ class Overrides:
     max_frames: int | None = None
     model: str | None = None
     console: bool | None = None
-    # a file-backed source played like a live camera (latest-wins queue, detection on its own
-    # thread): what benchmarks/runtime.py measures of a camera with --realtime
+    # a file-backed source played like a live camera (benchmarks/runtime.py --realtime)
     as_live: bool = False
 
 
@@ -61,8 +60,7 @@ class Built:
 
 
 def check_model_fits(model: NBNNClassifier, model_name: str, frame: Frame) -> None:
-    """Refuse to start (before the recognition thread sees a frame) when the source's skeletons
-    cannot be given to the model: their joints do not map onto the model's joint set."""
+    """Refuse to start when the source's joints do not map onto the model's joint set."""
     if not frame.skeletons:
         return
     s = frame.skeletons[0]
@@ -86,8 +84,7 @@ def model_version(name: str) -> str:
 
 def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0,
             depth_registered: str = "auto") -> FrameSource:
-    """The source of ``uri`` with the options its backend declares it takes; a live camera is
-    supervised (it survives stalls and unplugs: drivers/supervisor.py)."""
+    """The source of ``uri`` with the options its backend takes; a camera is supervised."""
     caps = capabilities(uri)
     given: dict[str, object] = {"realtime": realtime, "loop": loop, "speed": speed,
                                 "depth_registered": depth_registered}
@@ -105,11 +102,9 @@ def _source(uri: str, realtime: bool, loop: bool, speed: float = 1.0,
 
 def _optional_stages(cfg: Config, notes: list[str], calibration: Calibration | None = None,
                      lockstep: bool = False) -> list[Stage]:
-    """Tracking, detection, contact (edge_app.pose, .detection, .contact) are built here, so a
-    model that fails is reported before any frame: 'on' refuses to start, 'auto' leaves the stage
-    out with a health note. Contact uses the detections and the calibration zones; detection and
-    contact share one held-object service. ``lockstep``: detection on the frames of a
-    file-backed source, in the loop."""
+    """Tracking, detection, contact, built before any frame: a model that fails refuses to start
+    ('on') or leaves the stage out with a health note ('auto'); ``lockstep``: detection in the
+    loop (a file-backed source)."""
     from edge_app.contact import ContactDetector, HeldObjects
 
     c = cfg.contact
@@ -174,8 +169,7 @@ def _make_stage(name: str, cfg: Config, calibration: Calibration | None = None,
 
 
 def _sinks(cfg: Config, ov: Overrides) -> tuple[list[Sink], ConsoleSink | None]:
-    """The event sinks (console, JSONL, MQTT; the live view is added by build), and the
-    console's."""
+    """The event sinks (console, JSONL, MQTT) and the console's."""
     sinks: list[Sink] = []
     console: ConsoleSink | None = None
     events_path = ov.events or (cfg.events.jsonl.path if cfg.events.jsonl else None)
@@ -203,8 +197,7 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     notes.extend(f"config: {k} (older key, still read)" for k in old_thread_keys(cfg))
     cal = _calibration(cfg.calibration, notes) if cfg.calibration is not None else None
     zones = cal.zones if cal is not None else ()
-    # a file-backed source at any pace: no frame lost, detection in step with its frames (the
-    # same events every run); a camera's frames are taken as they come, detection beside them
+    # a file-backed source: no frame lost, detection in step (the same events every run)
     caps = capabilities(uri)
     lossless = caps.lossless and not ov.as_live
     stages = _optional_stages(cfg, notes, cal, lockstep=caps.file_backed and not ov.as_live)
@@ -248,9 +241,8 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
 
 
 def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:
-    """The spotter of object-free actions ``recognition.spotter`` names (``spotting.registry``;
-    ``auto``: the one the model file carries, voting for a file with none), with its settings
-    block (``recognition.<name>``), on the recogniser and the file's part for it."""
+    """The spotter ``recognition.spotter`` names (auto: the model file's, else voting), with its
+    settings block, on the recogniser and the file's part for it."""
     r = cfg.recognition
     name: str = r.spotter
     if name == "auto":
@@ -267,8 +259,7 @@ def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spot
 
 
 def source_uri(uri: str) -> str:
-    """The URI a source is opened with: ``replay:`` alone is the shipped sample, and a bare
-    ``PATH.mcap`` is ``replay:PATH.mcap`` (the same frames, the same lossless replay)."""
+    """The URI to open: ``replay:`` alone is the shipped sample, ``PATH.mcap`` a replay of it."""
     if uri == "replay:":
         return f"replay:{sample_capture()}"
     if ":" not in uri.split("/", 1)[0] and uri.lower().endswith(".mcap"):
@@ -278,13 +269,7 @@ def source_uri(uri: str) -> str:
 
 def _calibration(path: str, notes: list[str]) -> Calibration:
     """Read the calibration file (a bad one refuses to start)."""
-    from calibration import schema
-    from calibration.errors import CalibrationError
-
-    try:
-        cal = schema.load(path)
-    except CalibrationError as exc:  # its own error root; here it is a config problem
-        raise ConfigError(f"calibration: {exc}") from None
+    cal = load_calibration(path)
     notes.append(f"calibration: {path} for device {cal.device_serial} "
                  f"({len(cal.zones)} zones, {len(cal.tagged_objects)} tagged objects)")
     return cal

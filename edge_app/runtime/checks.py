@@ -1,7 +1,5 @@
-"""The checks ``edge-app run`` and ``edge-app config check`` share: what the config names must
-load (the recogniser, the calibration file, the MQTT password and TLS files), the detector
-classes must be the detector's, and every monitor rule's ``match``/``then`` something the
-configured app can emit."""
+"""The checks ``run`` and ``config check`` share: what the config names loads (model, calibration,
+MQTT files), the detector classes exist, every monitor rule matches something the app emits."""
 
 from __future__ import annotations
 
@@ -10,6 +8,7 @@ from pathlib import Path
 from typing import TypeVar
 
 import models
+from calibration.schema import Calibration
 from edge_app.config import Config, ConfigError
 from edge_app.errors import EdgeAppError, ModelFormatError
 from edge_app.modelfile import TrainedModel
@@ -21,8 +20,7 @@ T = TypeVar("T")
 
 
 def load_model(name: str) -> TrainedModel:
-    """A model file (recogniser, spotter part, provenance) by manifest name (checksum
-    verified) or by path to a ``.npz`` file."""
+    """A model file by manifest name (checksum verified) or ``.npz`` path."""
     if name.endswith(".npz") or "/" in name:
         if not Path(name).is_file():
             raise ModelFormatError(f"model file {name} does not exist; check models.recogniser "
@@ -35,9 +33,8 @@ def load_model(name: str) -> TrainedModel:
 
 
 def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
-    """Load what ``run`` loads at start (``model``: the recogniser when already loaded) and
-    check the names that refer to it; raises ConfigError naming the key of every problem (one
-    per line). Returns the number of actions the model recognises."""
+    """Load what ``run`` loads (``model``: already loaded) and check what refers to it; a
+    ConfigError lists every problem. Returns the number of actions the model recognises."""
     n_actions, problems = loadable_problems(cfg, model)
     if problems:
         raise ConfigError("\n".join(problems))
@@ -46,8 +43,7 @@ def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
 
 def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
                       ) -> tuple[int, list[str]]:
-    """What :func:`check_loadable` checks, every problem listed (not only the first): the
-    number of actions (0 when the model does not load) and the problems, one line each."""
+    """The number of actions (0: no model) and every problem :func:`check_loadable` finds."""
     problems: list[str] = []
 
     def attempt(check: Callable[[], T], default: T) -> T:
@@ -68,10 +64,8 @@ def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
     attempt(lambda: _check_mqtt_files(cfg), None)
     if cfg.monitor is None or model is None:
         return len(actions), problems
-    # A rule on a label the configured app can never emit is an error, not a warning: the
-    # model, the detector classes and the calibration are all named by this file, so "never"
-    # is certain, and such a rule is silently wrong at run time (an 'absent' rule alerts the
-    # carers every day, a 'counterpart' or 'trend' rule never alerts at all).
+    # a rule on a label this app can never emit is an error: it would be silently wrong at run
+    # time (an 'absent' rule alerting the carers every day)
     can = Producible(model=cfg.models.recogniser, actions=actions,
                      contact_objects=frozenset(detected | places
                                                if cfg.contact.enabled != "off" else ()),
@@ -94,15 +88,20 @@ def _model(name: str) -> NBNNClassifier:
                           else f"models.recogniser: {text}") from None
 
 
-def _calibration_objects(path: str) -> set[str]:
-    """The names of the calibration file's zones and tagged objects (the file must load)."""
+def load_calibration(path: str) -> Calibration:
+    """The calibration file; a bad one is a ConfigError (a config problem here)."""
     from calibration import schema
     from calibration.errors import CalibrationError
 
     try:
-        cal = schema.load(path)
-    except CalibrationError as exc:  # its own error root; here it is a config problem
+        return schema.load(path)
+    except CalibrationError as exc:
         raise ConfigError(f"calibration: {exc}") from None
+
+
+def _calibration_objects(path: str) -> set[str]:
+    """The names of the calibration file's zones and tagged objects."""
+    cal = load_calibration(path)
     return {z.name for z in cal.zones} | {t.name for t in cal.tagged_objects}
 
 

@@ -1,11 +1,7 @@
-"""The stages that only need skeletons and events (segmentation + recognition, the activity
-monitor) on a thread of their own, so that a slow window search never makes tracking miss a
-camera frame. Frames reach it in order and none is skipped (its inbox blocks when full: the
-processing thread then waits, and the capture queue drops, as it would without this thread).
-Each frame's events (those of the processing thread's stages, then its own) go back to the
-processing thread together, in frame order, which alone talks to the sinks: a run's events come
-out in the same order whatever the two threads' timing. A stage that raises anything but an
-:class:`EdgeAppError` (a bug) ends the thread; the loop then ends the run with exit 1."""
+"""The stages that need only skeletons and events (recognition, the monitor) on their own thread,
+so a slow search never makes tracking miss a frame. Every frame reaches it in order (a full inbox
+blocks); each frame's events go back together, in frame order, to the thread that talks to the
+sinks. A stage raising anything but an :class:`EdgeAppError` ends the thread (exit 1)."""
 
 from __future__ import annotations
 
@@ -26,8 +22,7 @@ log = logging.getLogger(__name__)
 
 @dataclasses.dataclass
 class Done:
-    """One frame's results: all its events (the processing thread's stages', then the
-    deferred ones'), (stage, ms) timings and (stage, error) for stage errors to count."""
+    """One frame's events (all stages'), (stage, ms) timings and (stage, error) errors."""
 
     seq: int
     capture_ns: int  # host monotonic time the frame was captured
@@ -37,10 +32,8 @@ class Done:
 
 
 class DeferredStages(threading.Thread):
-    """``submit(ctx)`` after the processing thread's own stages; ``results()`` returns what is
-    done (call it from the processing thread); ``close()`` finishes the backlog and stops.
-
-    maxsize: frames waiting at most (~2 s at 30 fps); wake: called when results are ready."""
+    """``submit(ctx)``, ``results()`` (from the processing thread), ``close()``; maxsize: frames
+    waiting at most (~2 s at 30 fps); wake: called when results are ready."""
 
     def __init__(self, stages: Sequence[Stage], maxsize: int = 64,
                  wake: Callable[[], None] | None = None) -> None:
@@ -55,8 +48,7 @@ class DeferredStages(threading.Thread):
 
     @staticmethod
     def slim(ctx: FrameContext) -> FrameContext:
-        """What the deferred stages see: the frame without its images (the backlog must not
-        hold megabytes per frame), the skeletons, objects and events so far."""
+        """The context without its images (the backlog must not hold megabytes a frame)."""
         frame = dataclasses.replace(ctx.frame, color_bgr=None, depth_mm=None,
                                     skeletons=ctx.skeletons)
         return dataclasses.replace(ctx, frame=frame)
@@ -106,9 +98,8 @@ class DeferredStages(threading.Thread):
         return Done(ctx.frame.seq, ctx.capture_ns, list(ctx.events), timings, errors)
 
     def close(self, timeout_s: float | None) -> bool:
-        """Process the backlog, then stop; False when it did not finish within ``timeout_s``
-        (the thread is then told to give up and its late results are lost to the caller).
-        None: wait for the whole backlog (a lossless replay that reached its end)."""
+        """Process the backlog (within ``timeout_s``; None: all of it), then stop; False when it
+        did not finish (the thread gives up)."""
         if not self.is_alive():
             return self.error is None
         deadline = None if timeout_s is None else time.monotonic() + timeout_s

@@ -1,9 +1,6 @@
-"""Object detection in the loop, in three parts: :class:`Schedule` (when the detector runs and on
-what crop), :class:`DetectionWorker` (the detector, on a thread of its own beside a live camera,
-or in the loop in lockstep with a file-backed source's frames) and :class:`ObjectSeenEmitter`
-(``object_seen`` events, once per class per ``repeat_s``); :class:`DetectionStage` joins them.
-What the hands hold comes from the :class:`~edge_app.contact.HeldObjects` service that the
-contact stage shares."""
+"""Object detection in the loop: :class:`Schedule` (when, on what crop), :class:`DetectionWorker`
+(the detector, on its own thread or in lockstep with a file's frames), :class:`ObjectSeenEmitter`,
+joined by :class:`DetectionStage`; what is held comes from the shared :class:`HeldObjects`."""
 
 from __future__ import annotations
 
@@ -30,10 +27,8 @@ Result = tuple[int, int, tuple[Detection2D, ...]]  # t_ns, seq, detections
 
 
 class Schedule:
-    """Slots at most ``rate_hz`` a second of stream time; with ``idle_rate_hz``, ``rate_hz``
-    holds only while a wrist is near an object (the caller says) and ``idle_rate_hz``
-    otherwise. With ``regions="hands"`` a slot takes one hand's crop, the hands in turn (each
-    hand is seen at rate_hz / 2 instead of the detector halving its rate on two cores)."""
+    """Slots at most ``rate_hz`` a second of stream time (``idle_rate_hz`` while no wrist is near
+    an object); with ``regions="hands"`` each slot takes one hand's crop, in turn."""
 
     def __init__(self, rate_hz: float, idle_rate_hz: float | None = None,
                  regions: str = "full") -> None:
@@ -46,8 +41,7 @@ class Schedule:
         self._turn = -1
 
     def due(self, t_ns: int, near: bool) -> bool:
-        """A slot at rate_hz is due, and (with idle_rate_hz) ``near`` or the idle period has
-        passed since the last slot."""
+        """Whether a slot is due (``near``: at rate_hz, else at idle_rate_hz)."""
         if self._next_ns is not None and t_ns < self._next_ns:
             return False
         if self.idle_ns is not None and self._slot_ns is not None and not near:
@@ -58,8 +52,8 @@ class Schedule:
         return True
 
     def take(self, t_ns: int, lockstep: bool) -> None:
-        """A slot was taken at ``t_ns``: the next counts from this one, not from this frame (a
-        free-running worker that was busy waits half a period)."""
+        """A slot was taken at ``t_ns``; the next counts from the last (a busy worker: half a
+        period from now)."""
         nxt = (self._next_ns or t_ns) + self.period_ns
         self._next_ns = nxt if nxt > t_ns else t_ns + (
             self.period_ns if lockstep else self.period_ns // 2)
@@ -81,11 +75,10 @@ class Schedule:
 
 
 class DetectionWorker:
-    """Runs the detector: ``run(job)`` in the caller's thread, or ``submit(job)`` / ``take()``
-    on a worker thread. An :class:`EdgeAppError` of the detector counts as a failed run (no
-    objects); any other exception ends the worker thread, is counted in ``crashes`` and named
-    in ``last_crash``, and the next ``submit`` starts a new thread; after ``max_restarts`` it
-    raises :class:`WorkerFailed` instead (the loop ends with exit 1)."""
+    """The detector: ``run(job)`` in the caller's thread, or ``submit(job)`` / ``take()`` on a
+    worker thread. An :class:`EdgeAppError` is a failed run; any other exception ends the thread
+    (counted in ``crashes``), restarted by the next ``submit`` up to ``max_restarts``, then
+    :class:`WorkerFailed` (exit 1)."""
 
     def __init__(self, detector: Detector, crop_detector: Detector, full_min_score: float,
                  hand_min_score: float, join_timeout_s: float = 3.0,
@@ -187,9 +180,8 @@ class DetectionWorker:
 
 
 class ObjectSeenEmitter:
-    """``object_seen`` when a class appears that was not seen in the last ``repeat_s`` seconds
-    (stream time); a detection taken for the held object under another name (the held cup
-    called a bowl) neither is reported nor counts as seeing its class."""
+    """``object_seen`` for a class not seen in the last ``repeat_s`` of stream time; a detection
+    taken for the held object (the held cup called a bowl) does not count."""
 
     def __init__(self, model_name: str, repeat_s: float = 30.0) -> None:
         self.model_name = model_name
@@ -201,8 +193,8 @@ class ObjectSeenEmitter:
     def publish(self, ctx: FrameContext | None, t_ns: int, seq: int,
                 dets: tuple[Detection2D, ...], held: set[int],
                 previous_held: set[int]) -> list[Event]:
-        """Events for the result ``dets`` found at (``t_ns``, ``seq``): ``held`` its
-        detections taken for a held object, ``previous_held`` those of the previous result."""
+        """Events for ``dets`` at (``t_ns``, ``seq``); ``held``/``previous_held``: indices of
+        those (and the previous result's) taken for a held object."""
         for k, d in enumerate(self._last):
             if k not in previous_held:
                 self._seen[d.label] = self._last_t_ns
@@ -225,13 +217,9 @@ class ObjectSeenEmitter:
 
 
 class DetectionStage:
-    """Object detection at most ``rate_hz`` times a second of stream time. ``lockstep``: in
-    the loop, on the frame a slot falls on (a file-backed source: the same objects on the same
-    frames at any pace); otherwise on the worker thread, handed the frame when it is idle, its
-    result picked up by a later frame (the loop keeps a camera's pace on two cores). Every
-    frame carries the latest result. Hand crops go to ``crop_detector`` (default ``detector``).
-    ``held``: the service shared with the contact stage (where objects were found, for
-    ``idle_rate_hz``: see :class:`Schedule`, ``near_m``, ``hold_s``; and what is held)."""
+    """Object detection at most ``rate_hz`` a second of stream time: ``lockstep`` in the loop
+    (a file: the same objects at any pace), else on the worker, its result picked up by a later
+    frame. Every frame carries the latest result; ``held`` is shared with the contact stage."""
 
     name = "detection"
 

@@ -1,13 +1,8 @@
-"""A live view for the technician: the Foxglove WebSocket protocol (``foxglove-sdk``), so the
-Foxglove app shows what the robot sees, in 3D, in the camera optical frame.
+"""A live view for the technician over the Foxglove WebSocket protocol, in the optical frame.
 
-Channels: ``/skeletons`` (foxglove.SceneUpdate: joints as spheres, bones as lines, made by
-drivers.capture_scene as in capture files, so one layout serves both), ``/detections``
-(edge_app.Detections JSON: the last detector result), ``/zones`` (SceneUpdate cubes, when a
-calibration with zones is loaded), ``/events`` (edge_app.Event JSON: every event); the JSON
-channels register the capture files' JSON schemas, by name. Camera images
-(``/camera/color``, JPEG) only when ``live.images: true`` — it is someone's home. Bound to
-127.0.0.1 unless ``live.host`` says otherwise.
+Channels as in capture files: ``/skeletons`` and ``/zones`` (SceneUpdate), ``/detections`` and
+``/events`` (JSON); camera images (``/camera/color``) only with ``live.images: true`` (it is
+someone's home). Bound to 127.0.0.1 unless ``live.host`` says otherwise.
 """
 
 from __future__ import annotations

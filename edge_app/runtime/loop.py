@@ -1,13 +1,7 @@
 """The runtime loop. Capture runs on its own thread into a :class:`LatestQueue` (latest-wins for
-live and paced sources, so capture is never blocked; lossless back-pressure for as-fast-as-possible
-replay); the calling thread processes frames through the stages in order, sends events to every
-sink, emits heartbeats and pings the systemd watchdog (so a stuck loop is restarted). Stages
-marked ``deferred`` (recognition, the monitor) run in order on their own thread
-(:mod:`edge_app.runtime.deferred`); each frame's events reach the sinks together, in frame order.
-
-The loop stamps every event with the run's id (``RUN-PID-N``, N = 1, 2, 3… in emission order),
-source and device. An exception of any other type than :class:`EdgeAppError` in a stage or a
-thread of the loop (capture, recognition, a stage's worker that gave up its restarts) is counted
+a camera, lossless for a replay); the calling thread runs the stages, sends events to the sinks
+(stamped ``RUN-PID-N``), emits heartbeats and pings the systemd watchdog; ``deferred`` stages run
+on their own thread. An exception other than :class:`EdgeAppError` in a stage or thread is counted
 in ``thread_errors``, named in the health notes, and ends the run with exit status 1."""
 
 from __future__ import annotations
@@ -117,8 +111,7 @@ class Runtime:
         self.join_timeout_s = join_timeout_s
         self.stall_s = stall_s
         self.stats = RunStats()
-        # CPU time of the processing thread per inline stage (wall time is in self.stats): on
-        # a busy machine the two differ by what the stage waited for a core or the GIL
+        # CPU time per inline stage (wall time: self.stats): they differ by waits for a core
         self.stage_cpu_ms: dict[str, Series] = collections.defaultdict(Series)
         self.stop_event = threading.Event()
         self.sink_errors: collections.Counter[str] = collections.Counter()
@@ -177,26 +170,22 @@ class Runtime:
 
     # -- the loop -----------------------------------------------------------------------------
     def run(self, *, final: bool = False) -> int:
-        """Run until the source ends or stop(); SIGTERM/SIGINT stop it (main thread only).
-        After the run the previous handlers are back, unless ``final`` (the process exits
-        next: the command line), where they stay ignored."""
+        """Run until the source ends or stop(); SIGTERM/SIGINT stop it (main thread only), their
+        handlers restored after (``final``: ignored, the process exits next)."""
         handlers: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
                 handlers[sig] = signal.signal(sig, self._on_signal)
         try:
-            # The thread budget (config section threads): OpenBLAS's and OpenCV's pools are
-            # process-wide, so they are set for the run and restored after it (None: left as
-            # they are). ONNX Runtime's are per session, set when the models load.
+            # OpenBLAS's and OpenCV's pools are process-wide: set for the run (None: as they are)
             from threadpoolctl import threadpool_limits
 
             with threadpool_limits(self.blas_threads, user_api="blas"), \
                     _opencv_threads(self.opencv_threads):
                 return self._run()
         finally:
-            # final: every event is flushed by now and the process is about to exit, so a late
-            # SIGTERM (systemd stopping us as we finish) must not turn a clean end into
-            # "killed". Otherwise (a library caller, tests) its own handlers come back.
+            # final: a late SIGTERM (systemd stopping us as we finish) must not turn a clean end
+            # into "killed"
             for sig, h in handlers.items():
                 signal.signal(sig, signal.SIG_IGN if final and h is signal.SIG_DFL else h)
 
@@ -334,8 +323,7 @@ class Runtime:
         with contextlib.suppress(Exception):
             self.source.close()
         if self.deferred is not None:  # the backlog becomes events before the sinks close
-            # a lossless replay that reached its end owes every frame its result; a stop
-            # request (SIGTERM: systemd waits TimeoutStopSec) gets drain_timeout_s
+            # a replay that reached its end gets every result; a stop request drain_timeout_s
             ended = self.lossless and not self.stop_event.is_set() and not self.failed
             finished = self.deferred.close(None if ended else self.drain_timeout_s)
             if not finished and self.deferred.error is None:
@@ -389,8 +377,7 @@ class Runtime:
         summary["stage_errors"] = dict(self.stage_errors)
         summary["thread_errors"] = dict(self.thread_errors)
         summary["stage_info"] = {s.name: s.info() for s in self.stages}
-        # how far the recognition thread fell behind at worst (frames; 64 = the processing
-        # thread had to wait for it)
+        # frames the recognition thread fell behind at worst (64: the loop waited for it)
         summary["recognition_backlog_max"] = self.deferred.backlog_max if self.deferred else 0
         text = json.dumps(summary, indent=2) + "\n"
         if path == "-":

@@ -1,6 +1,4 @@
-"""Stages wrapping the perception modules: skeleton tracking (edge_app.pose) for sources without
-their own skeletons, and hand-object contact (edge_app.contact). Object detection is in
-:mod:`edge_app.runtime.detection`."""
+"""The skeleton-tracking and hand-object contact stages (detection: edge_app.runtime.detection)."""
 
 from __future__ import annotations
 
@@ -22,9 +20,8 @@ from edge_app.runtime.stages import NOTHING, Added, FrameContext
 
 
 class TrackingStage:
-    """Skeletons from color + registered depth when the frame carries none (a source's own
-    skeletons, e.g. NiTE or a replayed capture, are kept). Frames without color/depth are
-    counted, not fatal."""
+    """Skeletons from color + registered depth for frames that carry none (frames without
+    color/depth are counted)."""
 
     name = "tracking"
 
@@ -55,7 +52,6 @@ class TrackingStage:
         return []
 
     def info(self) -> dict[str, Any]:
-        # frames the pose model ran on, and those that reused its keypoints (still image)
         runs = getattr(self.tracker, "model_runs", None)
         return {"model": self.model_name, "tracked": self.tracked, "skipped": self.skipped,
                 "model_runs": runs, "reused": getattr(self.tracker, "reused", None),
@@ -63,16 +59,9 @@ class TrackingStage:
 
 
 class ContactStage:
-    """Hand-object contact (edge_app.contact) between the first person's wrists and the objects
-    of this frame: detector boxes placed in 3D by the held-object service (``held``, shared with
-    the detection stage: a held cup the detector calls a bowl for a moment stays the cup),
-    ArUco-tagged objects of the calibration file (posed from the marker alone, looked for every
-    ``marker_every_s`` on the color image and kept until the next look) and its static zones.
-    Emits ``contact_start`` / ``contact_end`` per object (one pair for a cup in both hands, the
-    hands listed in its data), each with the track of the person whose hands they are.
-
-    tags: marker id → (object name, marker side in metres); dictionary: the ArUco dictionary.
-    """
+    """``contact_start``/``contact_end`` per object between the first person's wrists and the
+    frame's objects: detections placed by ``held`` (shared with detection), ArUco-tagged objects
+    (looked for every ``marker_every_s``; tags: id → (name, side in metres)) and static zones."""
 
     name = "contact"
 

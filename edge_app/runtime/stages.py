@@ -17,8 +17,7 @@ from edge_app.spotting.arbitration import Arbiter
 
 @dataclass(frozen=True)
 class Added:
-    """What one stage adds to a frame: ``skeletons`` (a tracker; None: unchanged), ``objects``
-    (the detector's latest result; None: unchanged), ``events`` (in order)."""
+    """What one stage adds to a frame (``skeletons``, ``objects``: None: unchanged)."""
 
     events: tuple[Event, ...] = ()
     skeletons: tuple[Skeleton, ...] | None = None
@@ -30,9 +29,8 @@ NOTHING = Added()
 
 @dataclass(frozen=True)
 class FrameContext:
-    """What flows between stages for one frame. ``capture_ns``: host monotonic time the capture
-    thread received the frame (latency is measured from it). ``events``: those the stages
-    before this one added for this frame."""
+    """What flows between stages for one frame; ``capture_ns``: host monotonic time of capture;
+    ``events``: those the earlier stages added."""
 
     frame: Frame
     capture_ns: int
@@ -55,9 +53,8 @@ class FrameContext:
 
 
 class Stage(Protocol):
-    """One step of the loop. ``process`` runs per frame and returns what the stage adds;
-    ``finish`` once at the end (or on SIGTERM) so pending results become events; ``info`` goes
-    into heartbeats (model versions, counters)."""
+    """One step of the loop: ``process`` per frame, ``finish`` once at the end (pending results
+    become events), ``info`` for heartbeats."""
 
     name: str
 
@@ -69,11 +66,9 @@ class Stage(Protocol):
 
 
 class SegmentationStage:
-    """Segmentation + recognition: a :class:`Spotter` for object-free actions and, optionally, a
-    :class:`ContactSegmenter` for the object actions of contact spans: a spotted action that is
-    an action of the object of a contact it overlaps is reported with the object; the contact's
-    own segment only when the spotter found nothing compatible in the span. The
-    :class:`Arbiter` decides which other spotted actions are reported (one report per action)."""
+    """A :class:`Spotter` for object-free actions, a :class:`ContactSegmenter` for the actions of
+    contact spans (a spotted action of the contact's object takes the object; the contact's own
+    segment only when none did); the :class:`Arbiter` decides which others are reported."""
 
     name = "recognition"
     deferred = True  # runs on the loop's recognition thread (edge_app.runtime.deferred)
@@ -120,8 +115,7 @@ class SegmentationStage:
 
     def _spotted_event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None
                        ) -> Event | None:
-        """The event of a spotted action: with the object of the contact span it is an action
-        of, or as it is if the arbiter reports it, or none."""
+        """A spotted action's event: with its contact's object, as it is, or none."""
         cs = self.contact_segmenter
         if cs is not None:
             claimed, obj = cs.claim(d)
@@ -156,8 +150,7 @@ class SegmentationStage:
 
 
 class MonitorStage:
-    """Feeds the events produced so far for this frame to the activity monitor; its alerts are
-    events too. Clock checks (absent actions, overdue counterparts) run about once a second."""
+    """The frame's events so far to the activity monitor; its alerts are events too."""
 
     name = "monitor"
     deferred = True  # after recognition, on its thread: it must see the actions
