@@ -1,5 +1,4 @@
-"""A dataset given as its archive, the folder holding the archive, or the unpacked folder:
-every file as (name, bytes), read in archive order (xz cannot seek cheaply)."""
+"""A dataset's files as (name, bytes) from its archive, or the unpacked folder, in archive order."""
 
 from __future__ import annotations
 

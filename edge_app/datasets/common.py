@@ -1,24 +1,19 @@
-"""Helpers shared by the importers: finding the source files, parsing text rows, axis conversion,
-dropping empty frames and opening a clean destination."""
+"""Helpers shared by the importers."""
 
 from __future__ import annotations
 
 import io
 import json
 import shutil
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
-from tqdm import tqdm
 
 from drivers.skeleton_dataset import FORMAT, DatasetWriter, SequenceInfo
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
-
-T = TypeVar("T")
 
 # What a skeleton-dataset/1 folder holds, removed before a re-import (no stale segments.csv)
 _DATASET_FILES = ("dataset.json", "sequences.csv", "segments.csv", "objects.csv",
@@ -76,8 +71,7 @@ def zero_frames(xyz: npt.NDArray[np.floating]) -> npt.NDArray[np.bool_]:
 
 def drop_zero_frames(seq_id: str, xyz: npt.NDArray[np.float64], report: ImportReport
                      ) -> npt.NDArray[np.float64] | None:
-    """(T', J, C) ``xyz`` without its all-zero frames, or None when fewer than 2 are left (each
-    drop noted in ``report``)."""
+    """(T', J, C) ``xyz`` without all-zero frames (noted); None with fewer than 2 left."""
     zero = zero_frames(xyz[..., :3])
     n_zero = int(zero.sum())
     if len(xyz) - n_zero < 2:
@@ -96,13 +90,6 @@ def add_sequence(writer: DatasetWriter, report: ImportReport, info: SequenceInfo
     writer.add(info, joints)
     report.sequences += 1
     report.frames += len(joints)
-
-
-def track(items: Iterable[T], desc: str, enabled: bool, total: int | None = None
-             ) -> Iterator[T]:
-    """A tqdm bar on stderr around ``items`` (silent when not ``enabled``)."""
-    yield from tqdm(items, desc=desc, total=total, disable=not enabled, unit="seq",
-                    leave=False)
 
 
 def clear_dataset(dest: Path) -> None:

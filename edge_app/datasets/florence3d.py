@@ -18,11 +18,11 @@ from edge_app.datasets.common import (
     load_frames,
     open_writer,
     to_optical,
-    track,
     unpadded,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
+from edge_app.progress import track
 
 ACTIONS: tuple[str, ...] = ("wave", "drink", "answer_phone", "clap", "tight_lace", "sit_down",
                             "stand_up", "read_watch", "bow")
@@ -50,7 +50,7 @@ def import_florence3d(src: Path, dest: Path, progress: bool = True) -> ImportRep
     repetition: dict[tuple[int, int], int] = defaultdict(int)
     with open_writer(dest, "Florence 3D Actions", "florence15", FPS,
                      source=f"Florence 3D Actions ({folder})") as writer:
-        for _video, action, actor, path in track(files, "florence3d", progress):
+        for _video, action, actor, path in track(files, len(files), "florence3d", "seq", progress):
             kept = drop_zero_frames(path.stem, load_frames(path, str(path), 15, 3), report)
             if kept is None:
                 continue

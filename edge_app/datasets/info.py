@@ -1,5 +1,4 @@
-"""Summary of a skeleton-dataset/1 folder: counts per label and subject, lengths, joint set (the
-known set its joint names were identified as, or ``custom (N joints)``)."""
+"""Summary of a skeleton-dataset/1 folder: counts per label and subject, lengths, joint set."""
 
 from __future__ import annotations
 
@@ -12,9 +11,7 @@ from drivers.skeleton_dataset import SkeletonDataset
 
 
 def summarize(ds: SkeletonDataset) -> dict[str, Any]:
-    """Plain-data summary (JSON-ready). Lengths are in stored frames. Every sequence's joints
-    are read and validated (drivers.skeleton_dataset: a missing or broken .npy, a dtype or
-    shape that does not fit, raise naming the file); ±inf coordinates are counted."""
+    """JSON-ready summary (lengths in frames); every sequence is read and validated."""
     lengths = [int(ds.joints(s.id).shape[0]) for s in ds.sequences]
     seg_lengths = [g.end - g.start + 1 for g in ds.segments]
     labelled = Counter(s.label for s in ds.sequences if s.label)

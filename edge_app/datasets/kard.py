@@ -17,12 +17,12 @@ from edge_app.datasets.common import (
     load_frames,
     open_writer,
     to_optical,
-    track,
     unpadded,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
+from edge_app.progress import track
 
 ACTIONS: tuple[str, ...] = (
     "horizontal_arm_wave", "high_arm_wave", "two_hand_wave", "catch_cap", "high_throw", "draw_x",
@@ -47,7 +47,7 @@ def import_kard(src: Path, dest: Path, progress: bool = True) -> ImportReport:
     where, members = open_source(Path(src), _LAYOUT)
     report = ImportReport("kard", dest)
     parsed = {}
-    for name, data in track(members, "kard", progress, total=N_FILES):
+    for name, data in track(members, N_FILES, "kard", "seq", progress):
         m = _NAME.match(name)
         if m is None:
             continue

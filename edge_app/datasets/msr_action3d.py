@@ -23,12 +23,12 @@ from edge_app.datasets.common import (
     load_frames,
     open_writer,
     to_optical,
-    track,
     unpadded,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError, UsageError
+from edge_app.progress import track
 
 Subset = Literal["all", "cvpr12"]
 SUBSETS: tuple[str, ...] = ("all", "cvpr12")
@@ -137,7 +137,7 @@ def _import(folder: Path, dest: Path, fmt: str, pattern: str,
     name = "MSR Action3D" + (" (screen)" if fmt.endswith("screen") else "")
     with open_writer(dest, name, "msr20", FPS, source=f"MSR Action3D ({folder.name})",
                      subset=subset) as writer:
-        for seq_id, (path, m) in track(files.items(), fmt, show):
+        for seq_id, (path, m) in track(files.items(), len(files), fmt, "seq", show):
             raw = drop_zero_frames(seq_id, load_frames(path, str(path), 20, 4), report)
             if raw is None:
                 continue

@@ -27,13 +27,13 @@ from edge_app.datasets.common import (
     add_sequence,
     open_writer,
     to_optical,
-    track,
     unpadded,
     zero_frames,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
+from edge_app.progress import track
 
 NAME = "NW-UCLA"
 # Action code in the file name -> label; the JSON "label" field numbers them 1..10 in this order.
@@ -104,8 +104,7 @@ def _parse(where: str, name: str, data: bytes, report: ImportReport) -> Clip | N
 
 
 def drop_copies(clips: list[Clip], report: ImportReport) -> tuple[list[Clip], dict[str, str]]:
-    """Clips whose skeletons equal an earlier clip's (by id: same take, lower view first) are
-    dropped; returns the rest and {dropped id: kept id}."""
+    """Clips without exact copies (the lower view kept) and {dropped id: kept id}."""
     first: dict[bytes, str] = {}
     kept: list[Clip] = []
     copies: dict[str, str] = {}
@@ -160,7 +159,7 @@ def import_nw_ucla(src: Path, dest: Path, progress: bool = True) -> ImportReport
     report = ImportReport("nw-ucla", dest)
     clips = []
     n_json = 0
-    for name, data in track(members, "nw-ucla", progress, total=N_OFFICIAL):
+    for name, data in track(members, N_OFFICIAL, "nw-ucla", "seq", progress):
         if not name.endswith(".json"):
             continue
         n_json += 1

@@ -21,13 +21,13 @@ from edge_app.datasets.common import (
     add_sequence,
     open_writer,
     to_optical,
-    track,
     unpadded,
     zero_frames,
 )
 from edge_app.datasets.report import ImportReport
 from edge_app.datasets.safe_pickle import safe_load
 from edge_app.errors import ImportFormatError
+from edge_app.progress import track
 
 FPS = 30.0  # nominal (NTU RGB+D / Kinect v2); the pickle gives none
 _NTU = re.compile(r"^S(\d{3})C(\d{3})P(\d{3})R(\d{3})A(\d{3})$")
@@ -132,7 +132,7 @@ def import_pyskl(src: Path, dest: Path, progress: bool = True, joints: str | Non
     stored: set[str] = set()
     n_multi = n_renamed = n_mismatch = 0
     with open_writer(dest, src.stem, joint_set, FPS, source=f"PySKL annotations ({src})") as w:
-        for n, ann in enumerate(track(annotations, "pyskl", progress)):
+        for n, ann in enumerate(track(annotations, len(annotations), "pyskl", "seq", progress)):
             frame_dir, label, kp = _keypoints(ann, src, n)
             if kp.shape[2] != len(JOINT_SETS[joint_set]):
                 raise ImportFormatError(f"{src}: annotation {frame_dir!r} has V={kp.shape[2]}, "

@@ -8,8 +8,7 @@ from pathlib import Path
 
 @dataclass
 class ImportReport:
-    """Counts of one import (``source``: the format) and a line per defect dropped or fixed and
-    per choice made."""
+    """Counts of one import and a line per defect dropped or fixed and per choice made."""
 
     source: str
     dest: Path

@@ -22,13 +22,13 @@ from edge_app.datasets.common import (
     load_table,
     open_writer,
     to_optical,
-    track,
     unpadded,
     zero_frames,
 )
 from edge_app.datasets.objects import object_spans
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import ImportFormatError
+from edge_app.progress import track
 
 LABEL_FILES = ("actionLabel_modified.txt", "actionLabel.txt")
 SOURCE_FPS = 30.0  # Kinect v1 frame rate; frame_no counts these frames
@@ -137,12 +137,11 @@ def import_utkinect(src: Path, dest: Path, progress: bool = True) -> ImportRepor
 def _read_recordings(files: list[tuple[str, Path, re.Match[str]]], report: ImportReport,
                      progress: bool) -> tuple[dict[str, npt.NDArray[np.int64]],
                                               dict[str, npt.NDArray[np.float32]]]:
-    """Each recording's kept frame numbers and joints (optical frame): all-zero lines and lines
-    repeating the previous line's frame number dropped (and counted in ``report``)."""
+    """Each recording's frame numbers and joints, all-zero and repeated lines dropped."""
     frames: dict[str, npt.NDArray[np.int64]] = {}
     arrays: dict[str, npt.NDArray[np.float32]] = {}
     n_dup = n_dup_frames = 0
-    for rec, path, _ in track(files, "utkinect", progress):
+    for rec, path, _ in track(files, len(files), "utkinect", "seq", progress):
         rows = load_table(path, str(path))
         if rows.shape[1] != 61:
             raise ImportFormatError(f"{path}: {rows.shape[1]} numbers per line, expected 61 "
