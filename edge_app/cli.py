@@ -39,8 +39,7 @@ _VALUED = ("--config", "--events", "--stats", "--model", "--monitor-state")
 
 
 def plain(text: str | None) -> str | None:
-    """Help text without reStructuredText markup (module docstrings are reused as help):
-    ``x`` becomes 'x'."""
+    """Help text without reStructuredText markup: ``x`` becomes 'x'."""
     return _LITERAL.sub(r"'\1'", text) if text else text
 
 
@@ -54,9 +53,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def replay_path_first(argv: Sequence[str], commands: Sequence[str]) -> list[str]:
-    """``--replay --realtime x.mcap`` as ``--replay x.mcap --realtime``: the capture of a
-    bare ``--replay`` may stand anywhere on the line (argparse takes an optional value only
-    right after its option). A first bare word that is a subcommand is left alone."""
+    """``--replay --realtime x.mcap`` as ``--replay x.mcap --realtime`` (argparse takes an
+    optional value only right after its option); a subcommand is left alone."""
     args = list(argv)
     if "--replay" not in args:
         return args
@@ -82,6 +80,8 @@ def replay_path_first(argv: Sequence[str], commands: Sequence[str]) -> list[str]
 def build_parser() -> argparse.ArgumentParser:
     import importlib
 
+    from edge_app.commands.run import add_runtime_flags
+
     parser = _Parser(prog="edge-app", description="On-device action recognition for an "
                      "assistive home robot: record, replay, import datasets, train, evaluate.")
     parser.add_argument("--version", action="version", version=f"edge-app {__version__}")
@@ -90,16 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--realtime", action="store_true",
                         help="with --replay: pace frames to their recorded timestamps")
     parser.add_argument("--loop", action="store_true", help="with --replay: loop forever")
-    parser.add_argument("--config", metavar="FILE", help="YAML config file")
-    parser.add_argument("--events", metavar="PATH", help="write events as JSONL ('-': stdout)")
-    parser.add_argument("--stats", metavar="FILE", help="write run statistics JSON at the end")
-    parser.add_argument("--live", action="store_true", help="serve the Foxglove live view")
-    parser.add_argument("--model", metavar="MODEL",
-                        help="with --replay: recogniser model file (from 'edge-app train') or "
-                             "shipped model name")
-    parser.add_argument("--monitor-state", metavar="FILE",
-                        help="with --replay: monitor rule state to continue from and keep "
-                             "(default: none, a replay starts with fresh rule state)")
+    add_runtime_flags(parser, top_level=True)
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
     for name in _SUBCOMMANDS:

@@ -1,9 +1,6 @@
-"""``edge-app config check FILE``: validate a config file the way the service does at start, then
-check what ``edge-app run`` would use: the source's backend (its SDK imports; a capture or dataset
-opens), the recogniser model, the calibration file, the MQTT password and TLS files, the folders
-it writes to; the detector classes must be the detector's, and every monitor rule's
-``match``/``then`` something the configured app can emit. Every problem is listed, one line each,
-not only the first."""
+"""``edge-app config check FILE``: validate a config as the service does, then check what ``run``
+would use (the source's backend, the model, calibration, MQTT files, the folders it writes, the
+detector classes, the monitor rules); every problem is listed, one line each."""
 
 from __future__ import annotations
 
@@ -57,9 +54,8 @@ def check(args: argparse.Namespace) -> int:
 
 
 def source_problems(uri: str) -> list[str]:
-    """What keeps ``uri`` from opening, without taking a camera from a running service: the
-    backend and its SDK must import (depthai for oak:, the OpenNI2 bindings and library for
-    openni2:); a capture, an .oni recording or a dataset is opened and closed."""
+    """What keeps ``uri`` from opening, without taking a running service's camera: its SDK must
+    import; a capture, an .oni recording or a dataset is opened and closed."""
     from drivers import openni2_lib
     from drivers.oak import import_depthai
     from drivers.registry import create_source, split_uri
@@ -97,8 +93,7 @@ def _written(cfg: Config) -> list[tuple[str, str]]:
 
 
 def path_problems(cfg: Config) -> list[str]:
-    """Each file the service writes must be writable by this user, or creatable: its nearest
-    existing folder writable (relative paths: from the working folder)."""
+    """Each file the service writes must be writable, or its nearest existing folder."""
     problems = []
     for key, path in _written(cfg):
         p = Path(path)

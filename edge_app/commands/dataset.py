@@ -1,5 +1,4 @@
-"""``edge-app dataset``: import public skeleton datasets into skeleton-dataset/1, and summarise
-an imported folder."""
+"""``edge-app dataset``: import public skeleton datasets, summarise an imported folder."""
 
 from __future__ import annotations
 
@@ -12,11 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from drivers.joints import JOINT_SETS
+from edge_app.datasets import IMPORTERS, importer
 from edge_app.datasets.report import ImportReport
 from edge_app.errors import UsageError
 
-FORMATS = ("msr-action3d", "msr-action3d-screen", "utkinect", "florence3d", "kard", "nw-ucla",
-           "pyskl")
+FORMATS = tuple(IMPORTERS)
 
 
 def add_parser(sub: Any) -> None:
@@ -39,9 +38,7 @@ def add_parser(sub: Any) -> None:
                      help="pyskl: joint set of the keypoints (default kinect_v2 for V=25)")
     imp.add_argument("--labels", type=Path, default=None, metavar="FILE",
                      help="pyskl: label names, one per line (line 1 = label 0)")
-    imp.add_argument("--force", action="store_true",
-                     help="replace the dataset already in DEST")
-    imp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _dest_options(imp)
     imp.set_defaults(handler=run_import)
 
     info = actions.add_parser("info", help="summarise a skeleton-dataset/1 folder")
@@ -62,9 +59,13 @@ def add_parser(sub: Any) -> None:
     cam.add_argument("--intrinsics", type=Path, default=None, metavar="FILE",
                      help="calibration file or capture (.mcap) whose camera to use "
                      "(default Kinect v1 640x480, fx = fy = 525, as the shipped sample)")
-    cam.add_argument("--force", action="store_true", help="replace the dataset already in DEST")
-    cam.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _dest_options(cam)
     cam.set_defaults(handler=run_camera_path)
+
+
+def _dest_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true", help="replace the dataset already in DEST")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _no_action(parser: argparse.ArgumentParser) -> int:
@@ -74,34 +75,16 @@ def _no_action(parser: argparse.ArgumentParser) -> int:
 
 def _importer(args: argparse.Namespace) -> Callable[[], ImportReport]:
     """The import call for ``args.fmt``, with only the options that format takes."""
-    show = not args.no_progress
-    for option, allowed in (("subset", ("msr-action3d", "msr-action3d-screen")),
-                            ("joints", ("pyskl",)), ("labels", ("pyskl",))):
+    options = IMPORTERS[args.fmt][2]
+    for option in ("subset", "joints", "labels"):
         value = getattr(args, option)
-        if value not in (None, "all") and args.fmt not in allowed:
+        if value not in (None, "all") and option not in options:
+            allowed = [f for f, (_, _, takes) in IMPORTERS.items() if option in takes]
             raise UsageError(f"--{option} {value} does not apply to --format {args.fmt}; "
                              f"it is for {', '.join(allowed)}")
-    if args.fmt == "msr-action3d":
-        from edge_app.datasets.msr_action3d import import_msr_action3d
-        return lambda: import_msr_action3d(args.src, args.dest, show, subset=args.subset)
-    if args.fmt == "msr-action3d-screen":
-        from edge_app.datasets.msr_action3d import import_msr_action3d_screen
-        return lambda: import_msr_action3d_screen(args.src, args.dest, show, subset=args.subset)
-    if args.fmt == "utkinect":
-        from edge_app.datasets.utkinect import import_utkinect
-        return lambda: import_utkinect(args.src, args.dest, show)
-    if args.fmt == "florence3d":
-        from edge_app.datasets.florence3d import import_florence3d
-        return lambda: import_florence3d(args.src, args.dest, show)
-    if args.fmt == "kard":
-        from edge_app.datasets.kard import import_kard
-        return lambda: import_kard(args.src, args.dest, show)
-    if args.fmt == "nw-ucla":
-        from edge_app.datasets.nw_ucla import import_nw_ucla
-        return lambda: import_nw_ucla(args.src, args.dest, show)
-    from edge_app.datasets.pyskl import import_pyskl
-    return lambda: import_pyskl(args.src, args.dest, show, joints=args.joints,
-                                labels=args.labels)
+    run = importer(args.fmt)
+    kwargs = {option: getattr(args, option) for option in options}
+    return lambda: run(args.src, args.dest, not args.no_progress, **kwargs)
 
 
 def run_import(args: argparse.Namespace) -> int:

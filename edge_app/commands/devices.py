@@ -25,8 +25,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """0 when the scan ran (an empty list is not an error; a camera's problem is reported with
-    it). No libusb raises BackendUnavailable, which the CLI prints as one line (exit 1)."""
+    """0 when the scan ran (no camera is no error); no libusb raises BackendUnavailable."""
     cams = find_cameras()
     if args.json:
         print(json.dumps([dataclasses.asdict(c) for c in cams]))

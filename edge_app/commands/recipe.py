@@ -1,8 +1,6 @@
-"""A training recipe (``edge-app train --recipe FILE``): which raw datasets a model is built
-from, how their labels map onto one vocabulary, the joint set, the variant, the spotter and its
-settings, and the subjects held out for the figures; plus :func:`load_inputs`, which imports
-the datasets and returns what training takes. ``models/recipes/recogniser_everyday.yaml`` is
-the shipped model's."""
+"""A training recipe (``edge-app train --recipe FILE``): the raw datasets, their label maps, the
+joint set, variant, spotter and held-out subjects; :func:`load_inputs` imports the datasets.
+``models/recipes/recogniser_everyday.yaml`` is the shipped model's."""
 
 from __future__ import annotations
 
@@ -16,6 +14,8 @@ from typing import Any
 import yaml
 
 from drivers.skeleton_dataset import load
+from edge_app import datasets
+from edge_app.datasets import IMPORTERS
 from edge_app.errors import UsageError
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample
@@ -28,20 +28,10 @@ KEYS = {"format", "name", "root", "joint_set", "variant", "held_out_subjects", "
         "background", "spotter"}
 
 
-def _importers() -> dict[str, Callable[..., Any]]:
-    from edge_app.datasets.florence3d import import_florence3d
-    from edge_app.datasets.kard import import_kard
-    from edge_app.datasets.msr_action3d import import_msr_action3d
-    from edge_app.datasets.utkinect import import_utkinect
-
-    return {"kard": import_kard, "florence3d": import_florence3d, "utkinect": import_utkinect,
-            "msr_action3d": import_msr_action3d}
-
-
 @dataclass(frozen=True)
 class DatasetRecipe:
-    """One dataset: its ``key`` (the model's name for it), ``importer``, ``source`` folder
-    (under the recipe's root) and label map (dataset label → the model's; others left out)."""
+    """One dataset: ``key`` (the model's name for it), ``importer`` (a format), ``source`` (under
+    the root), ``labels`` (dataset label → the model's; others left out)."""
 
     key: str
     importer: str
@@ -51,8 +41,7 @@ class DatasetRecipe:
 
 @dataclass(frozen=True)
 class Recipe:
-    """A whole recipe (see the module docstring); ``text``: the file as read (kept in the
-    model's provenance), ``root``: the dataset folder, resolved."""
+    """A whole recipe; ``text``: the file as read (kept in the model's provenance)."""
 
     name: str
     root: Path
@@ -77,9 +66,9 @@ def _need(d: dict[str, Any], key: str, kind: type, where: str) -> Any:
 def _dataset(d: Any, where: str, labels_kind: type = dict) -> DatasetRecipe:
     if not isinstance(d, dict):
         raise UsageError(f"{where}: expected a mapping, got {d!r}")
-    importer = _need(d, "importer", str, where)
-    if importer not in _importers():
-        raise UsageError(f"{where}: importer {importer!r}; allowed: {', '.join(_importers())}")
+    importer = _need(d, "importer", str, where).replace("_", "-")  # msr_action3d: msr-action3d
+    if importer not in IMPORTERS:
+        raise UsageError(f"{where}: importer {importer!r}; allowed: {', '.join(IMPORTERS)}")
     labels = _need(d, "labels", labels_kind, where)
     return DatasetRecipe(_need(d, "key", str, where), importer, _need(d, "source", str, where),
                          {str(k): str(v) for k, v in labels.items()} if isinstance(labels, dict)
@@ -117,10 +106,8 @@ def read_recipe(path: str | os.PathLike[str]) -> Recipe:
 
 @dataclass(frozen=True)
 class Inputs:
-    """What a recipe trains on: the samples of its datasets (subjects "KEY:subject", labels
-    mapped), each dataset's identity, the continuous recordings (labels mapped; an action
-    left out keeps its own name so it is never background), each dataset's frame rate and
-    the background movement pieces."""
+    """What a recipe trains on (subjects "KEY:subject"; an unmapped action in a recording keeps
+    its name: it is never background)."""
 
     samples: list[Sample]
     identity: list[dict[str, Any]]
@@ -163,7 +150,7 @@ def _import(recipe: Recipe, d: DatasetRecipe, tmp: Path) -> Path:
         raise UsageError(f"recipe {recipe.name}: dataset {d.key} not found at {src}; stage it "
                          "there or set EDGE_APP_SHARED_DATASETS to the folder that holds it")
     dest = tmp / d.key.replace(" ", "_")
-    _importers()[d.importer](src, dest, progress=False)
+    datasets.importer(d.importer)(src, dest, progress=False)
     return dest
 
 

@@ -1,5 +1,4 @@
-"""``edge-app record``: write any source to a capture file (MCAP; see drivers.capture). Ctrl-C
-or SIGTERM stops it with the capture complete (exit 0)."""
+"""``edge-app record``: any source to a capture file; Ctrl-C or SIGTERM ends it complete."""
 
 from __future__ import annotations
 

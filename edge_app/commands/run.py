@@ -22,8 +22,7 @@ DEFAULT_MODEL = "recogniser_everyday"
 
 
 def add_runtime_flags(p: argparse.ArgumentParser, top_level: bool = False) -> None:
-    """Flags shared by ``run`` and the ``--replay`` short form (SUPPRESS on the subcommand so it
-    does not overwrite a value given before it)."""
+    """Flags of ``run`` and ``--replay`` (SUPPRESS on the subcommand: no overwriting)."""
     d: Any = None if top_level else argparse.SUPPRESS
     p.add_argument("--config", metavar="FILE", default=d, help="YAML config (see "
                    "config/edge-app.example.yaml)")
@@ -136,9 +135,8 @@ def is_recording(uri: str) -> bool:
 
 
 def monitor_state_for(cfg: Config, uri: str, state_file: str | None) -> Config:
-    """``cfg`` with the monitor's state file for this source: ``state_file`` when given, else
-    the config's for a live source and none for a recording (a test replay must not inherit,
-    nor change, the service's open fridge door or its daily counts)."""
+    """``cfg`` with the monitor's state file: ``state_file``, else the config's for a live
+    source and none for a recording (a replay must not change the service's state)."""
     if cfg.monitor is None:
         return cfg
     if state_file is None and not is_recording(uri):
@@ -152,9 +150,7 @@ def summary_span(t0_ns: int | None, t1_ns: int | None) -> float:
 
 
 class _ReplayProgress:
-    """A progress bar on a terminal (stderr) for a replay longer than a minute of frames:
-    frames processed of the capture's frames, polled from the loop's stats by a thread that
-    owns its stop event."""
+    """A progress bar on a terminal for a replay of over a minute of frames, polled by a thread."""
 
     def __init__(self, rt: Runtime, uri: str, enabled: bool, min_frames: int = 1800) -> None:
         self.rt = rt

@@ -1,8 +1,5 @@
-"""``edge-app train --recipe FILE --out MODEL``: build a model from a recipe
-(``commands.recipe``): import its datasets, hold its subjects out, train the spotter's model
-part, choose the variant, fit the recogniser, measure both on the held-out subjects, write the
-model with the recipe in its provenance and, for a file in ``models/``, register it in the
-manifest with those figures."""
+"""``edge-app train --recipe FILE --out MODEL``: import, train the spotter part, choose the
+variant, fit, measure on the held-out subjects, write (a file in ``models/``: registered)."""
 
 from __future__ import annotations
 
@@ -88,8 +85,7 @@ def run_recipe(args: argparse.Namespace) -> int:
 
 def held_out_figures(model: NBNNClassifier, kind: SpotterKind, part: Any, test: list[Sample],
                      data: Inputs, recipe: Recipe) -> dict[str, Any]:
-    """Accuracy on the held-out segments (overall and per dataset; the movement alone, no
-    object cue) and the spotter's F1@0.5 on the held-out subjects' continuous recordings."""
+    """Held-out accuracy (no object cue; per dataset) and the spotter's F1@0.5 on recordings."""
     pred = model.predict([s.joints for s in test])
     acc = float(np.mean(pred == np.array([s.label for s in test])))
     per_ds = {d.key: round(float(np.mean([p == s.label for p, s in zip(pred, test, strict=True)
