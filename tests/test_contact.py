@@ -14,7 +14,6 @@ from edge_app.contact import (
     ObjectObservation,
     detect_markers,
     lift_box,
-    nearest,
 )
 from edge_app.errors import UsageError
 
@@ -71,7 +70,9 @@ def test_overlapping_contacts_with_two_objects_are_independent() -> None:
     got = [(e.kind, e.object) for e in det.update(0, _hand_at(0.05), "canonical15",
                                                   [CUP, bottle])]
     assert sorted(got) == [("start", "bottle"), ("start", "cup")]
-    assert nearest([CUP, bottle], [0.12, 0, 1.0])[0] is bottle
+    point = [0.12, 0, 1.0]  # beside the bottle, 8 cm past the cup's edge
+    assert float(bottle.distance_m(point)) == 0.0
+    assert float(CUP.distance_m(point)) == pytest.approx(0.08)
 
 
 def test_bad_contact_parameters() -> None:

@@ -1,7 +1,4 @@
-"""Objects the hands can touch and the contacts with them: detector boxes lifted to 3D with the
-registered depth, ArUco-tagged objects and the calibration's zones (``objects``), and hand-object
-contact with hysteresis (``detector``), and what the hands hold (``held``, shared by the
-detection and contact stages)."""
+"""Objects the hands can touch, contact with them, and what the hands hold."""
 
 from edge_app.contact.detector import HANDS, ContactDetector, ContactEvent, ObjectContacts
 from edge_app.contact.held import HeldObjects, Placement
@@ -12,11 +9,10 @@ from edge_app.contact.objects import (
     detect_markers,
     hand_regions,
     lift_box,
-    nearest,
     zone_observations,
 )
 
 __all__ = ["HANDS", "ContactDetector", "ContactEvent", "HeldObjects", "ObjectContacts",
            "ObjectError", "ObjectObservation", "Placement",
-           "detect_in_regions", "detect_markers", "hand_regions", "lift_box", "nearest",
+           "detect_in_regions", "detect_markers", "hand_regions", "lift_box",
            "zone_observations"]

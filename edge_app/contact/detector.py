@@ -1,12 +1,6 @@
-"""Hand–object contact with a distance threshold, a minimum duration and hysteresis.
-
-Per (hand, object) pair: contact starts once the hand has been within ``enter_m`` of the
-object's box for ``min_duration_s``; it ends once the hand has been farther than ``exit_m``
-(> enter_m: hysteresis, so tracker jitter at the boundary does not flicker) for
-``release_s``, or the object/hand has not been seen for ``lost_s``. A held object the detector
-loses (the cup at the mouth: occluded, or scored below the threshold for a few frames) moves with
-the hand: its contact survives ``hold_s`` without a sighting while that hand is tracked, and a
-sighting after such a gap continues the contact (counted in ``gaps_bridged``).
+"""Hand–object contact per (hand, object): it starts after ``min_duration_s`` within ``enter_m``
+of the box and ends after ``release_s`` beyond ``exit_m`` (hysteresis) or ``lost_s`` unseen; a
+detected object held by a tracked hand survives ``hold_s`` unseen (the cup at the mouth).
 """
 
 from __future__ import annotations
@@ -44,10 +38,7 @@ class _Open:
 
 
 class ObjectContacts:
-    """Per-hand contacts made per object: one contact is one object with the hands that touch
-    it. It starts when the first hand's contact with the object starts and ends when the last
-    one's ends (at the latest time a hand was near); ``hands`` lists every hand of it, in the
-    order they came, and ``hand`` is the first."""
+    """Per-hand contacts merged per object (first hand's start to last hand's end)."""
 
     def __init__(self) -> None:
         self._open: dict[str, _Open] = {}
@@ -118,11 +109,9 @@ class ContactDetector:
 
     def held_identity(self, joints_m: np.ndarray, joint_set: str,
                       observations: Iterable[ObjectObservation]) -> list[ObjectObservation]:
-        """Observations with the detector's name of a held object kept: a detection within
-        ``exit_m`` of a hand that is in contact with a detected object not seen under its own
-        name in this frame takes that object's name (the detector calling the held cup a bowl
-        for a few frames must not end one contact and start another). Markers and zones
-        keep their names."""
+        """Observations with a held object's name kept: a detection within ``exit_m`` of a hand
+        holding an object not seen by name in this frame takes that name (the held cup the
+        detector calls a bowl)."""
         obs = list(observations)
         held = [(h, o) for h, o in self.active if self._pairs[(h, o)].from_detector]
         if not held:

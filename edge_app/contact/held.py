@@ -1,7 +1,5 @@
-"""What the hands hold, as one service that the detection and contact stages share: the detector's
-latest result placed in 3D with the frame's registered depth, each detection named as the hands
-hold it (the tilted cup the detector calls a bowl at the mouth stays the cup), and where the
-objects were found (for the detector's schedule). Nothing travels back through a previous frame.
+"""What the hands hold, shared by the detection and contact stages: the detector's result placed
+in 3D, each detection named as held, and where objects were found (for the schedule).
 """
 
 from __future__ import annotations
@@ -21,11 +19,9 @@ from edge_app.errors import EdgeAppError
 
 @dataclass(frozen=True)
 class Placement:
-    """The detector's result on one frame. ``objects``: the result, each detection's
-    ``position_m`` (lifted box centre, metres, optical frame) and ``held_as`` filled in;
-    ``observations``: one per detection that could be lifted (named as held), ``index[i]`` its
-    detection's index; ``held``: index → the held object's name; ``unplaced``: detections
-    without valid depth in their box."""
+    """The detector's result on one frame, ``position_m`` and ``held_as`` filled in;
+    ``observations[i]``: of detection ``index[i]``; ``held``: index → held name; ``unplaced``:
+    detections without depth."""
 
     objects: tuple[Detection2D, ...]
     observations: tuple[ObjectObservation, ...] = ()
@@ -35,10 +31,7 @@ class Placement:
 
 
 class HeldObjects:
-    """``place(frame, skeleton, objects)`` once per frame (cached: the detection and the contact
-    stage of one frame share the answer); ``objects`` is the detector's result as found or as
-    first placed (what the detection stage passes on). ``contact`` is the contact stage's
-    detector: its active contacts with detected objects decide which detection is a held one."""
+    """``place(frame, skeleton, objects)``, cached per frame; ``contact`` decides what is held."""
 
     def __init__(self, contact: ContactDetector) -> None:
         self.contact = contact
@@ -52,8 +45,7 @@ class HeldObjects:
 
     def place(self, frame: Frame, skeleton: Skeleton | None,
               objects: tuple[Detection2D, ...]) -> Placement:
-        """The placement of ``objects`` on ``frame`` (the first person's hands decide what is
-        held). A result not placed before is a new one: where its objects are is noted."""
+        """The placement of ``objects`` on ``frame``; a new result notes where its objects are."""
         same = objects is self._result or objects is self._first
         if same and self._cached is not None and self._key == (frame.seq, frame.t_ns):
             return self._cached
@@ -102,8 +94,7 @@ class HeldObjects:
         return set(self._held_ever)
 
     def near(self, t_ns: int, skeleton: Skeleton | None, near_m: float, within_ns: int) -> bool:
-        """Whether a wrist of ``skeleton`` is within ``near_m`` of an object found in the last
-        ``within_ns`` of stream time."""
+        """Whether a wrist is within ``near_m`` of an object found in the last ``within_ns``."""
         placed = [xyz for t0, xyz in self._found.values() if t_ns - t0 <= within_ns]
         if not placed or skeleton is None:
             return False

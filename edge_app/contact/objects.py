@@ -1,13 +1,10 @@
-"""Objects the hands can touch, in 3D camera coordinates: detector boxes lifted with the
-registered depth, ArUco-tagged objects, and the calibration file's static interaction zones.
-
-Every source gives ``ObjectObservation``s: a name, a centre and half-extents in metres in the
-camera optical frame (an axis-aligned box around the object), so contact treats them alike.
+"""Objects the hands can touch, as ``ObjectObservation``s (name, centre and half-extents, metres,
+optical frame): detector boxes lifted with registered depth, ArUco-tagged objects, static zones.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -53,12 +50,8 @@ def _check_depth(depth_mm: npt.NDArray[Any]) -> None:
 def lift_box(name: str, box_xyxy: Sequence[float], depth_mm: npt.NDArray[np.uint16],
              k: Intrinsics, score: float = 1.0, shrink: float = 0.5,
              percentile: float = 30.0) -> ObjectObservation | None:
-    """A detector box in registered depth → a 3D observation, or None when no valid depth lies
-    in the box's central part (the object cannot be placed; callers count it, not guess).
-
-    Depth is a low percentile of the valid pixels in the box shrunk to its centre (``shrink``
-    of its width/height): a box also covers the wall behind a cup, and the object is in front.
-    """
+    """A detector box in registered depth → a 3D observation, or None without valid depth in its
+    centre (``shrink`` of its sides); depth: a low percentile (the object is before the wall)."""
     _check_depth(depth_mm)
     h, w = depth_mm.shape
     x1, y1, x2, y2 = (float(v) for v in box_xyxy)
@@ -82,9 +75,8 @@ def lift_box(name: str, box_xyxy: Sequence[float], depth_mm: npt.NDArray[np.uint
 def detect_markers(color_bgr: npt.NDArray[np.uint8], k: Intrinsics,
                    tags: dict[int, tuple[str, float]], dictionary: str = "DICT_4X4_50"
                    ) -> list[ObjectObservation]:
-    """ArUco-tagged objects: marker id → (object name, marker side in metres); the marker's pose
-    from its corners and size (solvePnP, IPPE_SQUARE), so no depth is needed. Unknown ids are
-    ignored (a marker of something else in the home)."""
+    """ArUco-tagged objects (``tags``: id → (name, side in metres)), posed from the marker's
+    corners (solvePnP, no depth); unknown ids are ignored."""
     import cv2
 
     if color_bgr.dtype != np.uint8 or color_bgr.ndim != 3:
@@ -118,8 +110,7 @@ def detect_markers(color_bgr: npt.NDArray[np.uint8], k: Intrinsics,
 
 
 def zone_observations(cal: Calibration) -> list[ObjectObservation]:
-    """The calibration file's zones as boxes in the camera frame (their 8 corners transformed,
-    then bounded): static objects such as the fridge door or a cupboard shelf."""
+    """The calibration's zones (fridge door, shelf) as boxes bounding their camera-frame corners."""
     out = []
     for zone in cal.zones:
         corners = np.asarray(cal.zone_corners_camera(zone), dtype=np.float64)
@@ -131,24 +122,11 @@ def zone_observations(cal: Calibration) -> list[ObjectObservation]:
     return out
 
 
-def nearest(observations: Iterable[ObjectObservation], point_m: npt.ArrayLike
-            ) -> tuple[ObjectObservation | None, float]:
-    """The observation closest to a point and its distance (inf when there is none)."""
-    best, best_d = None, float("inf")
-    for o in observations:
-        d = float(o.distance_m(point_m))
-        if d < best_d:
-            best, best_d = o, d
-    return best, best_d
-
-
 def hand_regions(joints_m: npt.ArrayLike, joint_set: str, k: Intrinsics, size_m: float = 0.5,
                  min_px: int = 96, hands: Sequence[str] = ("left_wrist", "right_wrist")
                  ) -> list[tuple[int, int, int, int]]:
     """Square pixel boxes (x0, y0, x1, y1) around the hands, ``size_m`` wide at the hand's depth
-    (at least ``min_px``), clipped to the image. Small objects in a hand are a few dozen pixels
-    in the full frame, below what a 416-input detector finds; a crop around the hand, scaled
-    up by the detector's resize, makes them large enough."""
+    (≥ ``min_px``), clipped to the image: a held object too small in the full frame."""
     from drivers.joints import joint_names
 
     names = joint_names(joint_set)
@@ -173,11 +151,8 @@ def detect_in_regions(detect: Callable[[npt.NDArray[np.uint8]], list[Detection2D
                       color_bgr: npt.NDArray[np.uint8],
                       regions: Sequence[tuple[int, int, int, int]], per_region: int = 1
                       ) -> list[Detection2D]:
-    """Run ``detect(image) -> [Detection2D]`` on each region; boxes back in full-frame pixels.
-    A hand holds one thing at a time: only the ``per_region`` best detections of a region are
-    kept. A box cut by the crop's edge (not the image's) is a partial view and is dropped: the
-    other hand's crop, or the next frame, sees it whole. Overlapping regions can report one
-    object twice; the best-scoring of same-label boxes that overlap by IoU > 0.5 is kept."""
+    """``detect`` on each region, boxes in full-frame pixels: the ``per_region`` best of each,
+    boxes cut by the crop's edge dropped, same-label boxes overlapping by IoU > 0.5 merged."""
     h, w = color_bgr.shape[:2]
     found = []
     for x0, y0, x1, y1 in regions:
