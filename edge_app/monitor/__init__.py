@@ -1,6 +1,6 @@
 """Activity monitoring: rules over recognised actions and contacts, with persisted state."""
 
-from edge_app.monitor.rules import ActivityMonitor, MonitorError
-from edge_app.monitor.state import StateFile
+from edge_app.monitor.rules import ActivityMonitor
+from edge_app.monitor.state import StateError, StateFile
 
-__all__ = ["ActivityMonitor", "MonitorError", "StateFile"]
+__all__ = ["ActivityMonitor", "StateError", "StateFile"]

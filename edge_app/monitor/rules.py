@@ -20,13 +20,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from edge_app.config import RuleConfig
-from edge_app.errors import EdgeAppError
 from edge_app.events.schema import EVENT_TYPES, Event
 from edge_app.monitor.state import StateFile
-
-
-class MonitorError(EdgeAppError, ValueError):
-    """A rule cannot be evaluated."""
 
 
 def matches(pattern: str, ev: Event) -> bool:
@@ -38,11 +33,8 @@ def matches(pattern: str, ev: Event) -> bool:
 
 @dataclass(frozen=True)
 class Producible:
-    """What a configured app can emit, to check rule patterns against: the model's action
-    labels, the objects of contact events (detector classes, calibration zones and tagged
-    objects; actions segmented by a contact carry them too), the objects of ``object_seen``
-    events (detector classes) and the alert labels (rule names). ``model``: its name, for
-    messages."""
+    """What a configured app can emit (action labels, contact and ``object_seen`` objects, alert
+    labels), to check rule patterns against; ``model``: its name, for messages."""
 
     model: str
     actions: frozenset[str]
@@ -56,8 +48,7 @@ def _listed(names: frozenset[str]) -> str:
 
 
 def unmatchable(pattern: str, can: Producible) -> str | None:
-    """Why ``pattern`` (as :func:`matches` reads it) can never match an event of an app that
-    emits ``can``, with the way out; None when it can."""
+    """Why ``pattern`` can never match what ``can`` lists, with the way out; None if it can."""
     if ":" not in pattern:
         if pattern in can.actions:
             return None
@@ -91,8 +82,7 @@ def _hhmm(day: dt.date, text: str) -> float:
 
 
 class ActivityMonitor:
-    """``observe(event)`` and ``tick()`` return alert field dicts (label, data) for the loop to
-    turn into ``alert`` events. State is saved after every change."""
+    """``observe(event)`` and ``tick()`` return alert fields; state saved on every change."""
 
     def __init__(self, rules: Sequence[RuleConfig], state_file: str | None = None,
                  clock: Callable[[], float] = time.time, tick_s: float = 1.0) -> None:

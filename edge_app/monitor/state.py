@@ -1,5 +1,4 @@
-"""Rule state on disk: JSON written atomically (temp file, fsync, rename), so a crash or a
-service restart leaves either the old or the new state, never half of one."""
+"""Rule state on disk, written atomically (temp file, fsync, rename)."""
 
 from __future__ import annotations
 
@@ -24,8 +23,7 @@ class StateFile:
         self.path = Path(path)
 
     def load(self) -> dict[str, Any]:
-        """The saved rule states, or {} when there is no file yet. A corrupt file is an error
-        that names it (delete it to start over) rather than silently forgetting alerts."""
+        """The saved rule states ({}: no file); a corrupt file is an error naming it."""
         try:
             text = self.path.read_text()
         except FileNotFoundError:
