@@ -15,12 +15,8 @@ from edge_app.recognition.evaluation import Sample, load_samples
 def load_training_samples(roots: Sequence[str | os.PathLike[str]], joints: str = "native",
                           prefix_subjects: bool | None = None) -> tuple[list[Sample], str,
                                                                         list[dict[str, object]]]:
-    """Samples of every labelled action, the joint set they are in, and each dataset's identity.
-
-    ``joints``: "native" keeps the dataset's own joint set (one dataset, or datasets sharing it);
-    a joint-set name adapts every sample to it. With several datasets subjects are prefixed by
-    the dataset name so that subject "1" of two datasets stays two people.
-    """
+    """Samples of every labelled action, their joint set, each dataset's identity; ``joints``:
+    "native" or a joint set to adapt to; several datasets prefix subjects with their name."""
     datasets = [load(r) for r in roots]
     sets = {d.joint_set for d in datasets}
     if joints == "native":

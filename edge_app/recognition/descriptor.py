@@ -28,16 +28,10 @@ FloatArray = npt.NDArray[np.float32]
 
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Every knob of the descriptor (recorded in model files and evaluation output).
-
-    channels: subset of fcc, fcp, fci, fcn, td. co: corresponding joints only in fcp/fci/fcn.
-    center: joint name to subtract (None: raw camera coordinates); center_per_frame: subtract it
-    in every frame (removes translation) instead of the first frame's. scale: "torso" divides by
-    the mean neck–hip distance. frames/n_frames: frame selection. td_relative: TD as per-joint
-    progress. weights: per-channel multipliers applied after block normalisation. body_frame:
-    rotate each segment into its gravity-aligned body frame first (``geometry.to_body_frame``:
-    the vertical estimated from the skeleton), so a tilted camera gives the same features.
-    """
+    """Every knob of the descriptor (recorded in model files). channels: of fcc, fcp, fci, fcn,
+    td; co: corresponding joints only; center: joint subtracted (None: none; per frame with
+    center_per_frame); scale "torso": by the neck–hip length; weights: per channel after block
+    normalisation; body_frame: each segment in its body frame first (``to_body_frame``)."""
 
     channels: tuple[str, ...] = ("fcc", "fcp", "fci")
     co: bool = False

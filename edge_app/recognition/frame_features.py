@@ -1,19 +1,10 @@
-"""Per-frame descriptors of a skeleton stream that do not depend on any window: each frame is
-described once, and every candidate segment that covers it reuses its description (and its
-nearest-neighbour distances).
+"""Per-frame descriptors of a stream that depend on no window (each frame described once):
 
-The segment descriptors of ``descriptor.py`` refer to the segment (its first frame, its length,
-its travelled distance), so a frame gets another description in every window. Here a frame at
-time t is described by its posture and by how far each joint moved over fixed time lags:
+- ``pose``: differences of all joint pairs within the frame (fcc), J(J-1)/2 × 3;
+- ``lag{L}``: each joint's displacement x(t) − x(t − L) for every lag L in seconds, J × 3 each;
 
-- ``pose``: differences of all joint pairs within the frame (EigenJoints' fcc), J(J-1)/2 × 3;
-- ``lag{L}``: each joint's displacement x(t) − x(t − L) for every lag L in seconds, J × 3 each
-  (the corresponding-joints form of fcp; the long lags stand in for fci);
-
-all divided by the body size (mean neck–hip length over the last ``scale_s`` seconds), so they
-are translation-free and comparable across people, and lags in seconds make them comparable
-across frame rates. A frame's descriptor needs only the frames of the last
-:attr:`FrameFeatureConfig.horizon_s` seconds: the live spotter computes it from a short buffer.
+divided by the body size (mean neck–hip length over ``scale_s``). A descriptor needs only the
+last :attr:`FrameFeatureConfig.horizon_s` seconds.
 """
 
 from __future__ import annotations
@@ -34,9 +25,7 @@ FloatArray = npt.NDArray[np.float32]
 
 @dataclass(frozen=True)
 class FrameFeatureConfig:
-    """lags_s: displacement lags (s); scale_s: the body size is averaged over this long;
-    pose_weight: weight of the posture block after block normalisation (the lag blocks have
-    weight 1)."""
+    """lags_s: displacement lags (s); pose_weight: the posture block's (lag blocks: 1)."""
 
     lags_s: tuple[float, ...] = (0.133, 0.5, 1.0)
     scale_s: float = 1.0
@@ -113,9 +102,8 @@ def _interp(x: FloatArray, times_s: npt.NDArray[np.float64], at_s: npt.NDArray[n
 
 def frame_descriptors(joints: npt.ArrayLike, times_s: npt.ArrayLike, joint_set: str,
                       config: FrameFeatureConfig, last: int | None = None) -> FloatArray:
-    """Descriptors (N, D) float32 of the frames of joints (T, J, 3) at times ``times_s`` (T,)
-    (increasing, seconds); ``last``: only the last N frames (the others are context). Rows of
-    frames with a joint never seen are NaN."""
+    """Descriptors (N, D) float32 of the last ``last`` frames of joints (T, J, 3) at
+    ``times_s`` (T,) seconds (NaN rows: a joint never seen)."""
     x = forward_fill(joints)
     t = np.asarray(times_s, dtype=np.float64)
     n_joints = len(joint_names(joint_set))

@@ -1,25 +1,15 @@
 """Whole-skeleton transforms: the left/right mirror and the gravity-aligned body frame.
 
-Joints are metres in the camera optical frame (x right, y down, z forward), shape (..., J, 3).
+Joints: metres, optical frame (x right, y down, z forward), (..., J, 3).
 
-**Mirror** (``mirror``): x negated and every ``left_*`` joint swapped with its ``right_*``
-namesake, for any joint set of ``drivers.joints``: a right-handed drink becomes a left-handed one.
-
-**Gravity frame** (``gravity_rotation``): a rotation whose rows are the frame's axes in camera
-coordinates, built from an up direction ``up_cam`` (gravity is −up) and a heading: y points down
-(−up) as a level camera's optical y does, x is the heading made horizontal (by default the
-camera's own x axis: the frame of a level camera at the same place and yaw), z = x × y. A level
-camera gets the identity.
-
-**On the robot** (calibrated): ``up_from_rotation(cal.T_base_camera)`` (or
-``up_from_attitude(pitch, roll)``, the ``calibration`` package's convention: pitch > 0 looks
-down, roll > 0 turns the image clockwise) gives ``up_cam``, and ``level(joints, up_cam)`` shows
-the skeletons as a level camera would: what models trained on level lab cameras expect.
-
-**Without calibration** (datasets, and models trained with ``FeatureConfig.body_frame``):
-``to_body_frame`` rotates each segment into its own frame, the vertical estimated from the
-skeleton (``body_up``) and the heading from the hips and shoulders (``body_heading``), so any
-camera tilt, roll or yaw gives the same features.
+- ``mirror``: x negated, ``left_*`` and ``right_*`` joints swapped (a right-handed drink becomes a
+  left-handed one).
+- ``gravity_rotation``: rows are the frame's axes in camera coordinates: y down (−``up_cam``), x
+  the heading made horizontal (default the camera's x), z = x × y; a level camera: identity.
+- Calibrated: ``up_from_rotation(cal.T_base_camera)`` or ``up_from_attitude(pitch, roll)`` gives
+  ``up_cam``; ``level(joints, up_cam)`` shows the skeletons as a level camera would.
+- Uncalibrated: ``to_body_frame`` rotates a segment into its own frame (``body_up``,
+  ``body_heading``), so any camera tilt, roll or yaw gives the same features.
 """
 
 from __future__ import annotations
@@ -79,12 +69,8 @@ def up_from_attitude(pitch_rad: float, roll_rad: float) -> F64:
 
 
 def gravity_rotation(up_cam: npt.ArrayLike, heading_cam: npt.ArrayLike | None = None) -> F64:
-    """Rotation (3, 3) from camera coordinates to the gravity frame: ``p_body = R @ p_cam``.
-
-    Rows are the frame's x (the heading's horizontal part), y (down = −up) and z (x × y) in
-    camera coordinates. ``heading_cam`` None: the camera's x axis made horizontal (equivalently
-    the optical axis projected on the floor plane). A heading (almost) parallel to up falls back
-    to the camera's x axis, then its z axis."""
+    """Rotation (3, 3) camera → gravity frame (``p_body = R @ p_cam``); ``heading_cam`` None (or
+    parallel to up): the camera's x axis made horizontal, then its z axis."""
     up = np.asarray(up_cam, dtype=np.float64)
     norm = float(np.linalg.norm(up))
     if up.shape != (3,) or not math.isfinite(norm) or norm < 1e-9:
@@ -128,16 +114,9 @@ def _track(joints: FloatArray, names: tuple[str, ...], *wanted: str) -> FloatArr
 
 
 def body_up(joints: FloatArray, joint_set: str) -> F64:
-    """The vertical estimated from a segment (T, J, 3): the mean hips-centre → neck vector.
-
-    Per-frame torso vectors are averaged (not their unit vectors: a median or a mean of
-    directions is not rotation-equivariant), so the estimate turns with the skeleton and a tilted
-    camera gives the tilted up exactly. It is the person's mean trunk axis, not gravity: a
-    segment's mean lean (a bow) is removed with the camera's tilt. Chosen by leave-one-subject-out
-    on MSR Action3D's training subjects 1, 3, 5, 7, 9 (canonical15), untilted / each subject
-    tilted 0-30°: eigenjoints 77.0 / 77.0 % (camera frame 73.2 / 58.1), nf+td+co/fcc0.5
-    88.7 / 88.7 % (89.0 / 84.9); the first quarter's torso gave 74.6 and 88.3, a per-axis median
-    74.2 and 87.3, and the camera's heading instead of the body's 76.3 / 74.9 and 88.0 / 87.6."""
+    """The vertical of a segment (T, J, 3): the mean hips-centre → neck vector (vectors, not
+    directions, are averaged: rotation-equivariant). The trunk axis, not gravity: a bow's mean
+    lean is removed too. Chosen by LOSO on MSR Action3D's training subjects (benchmarks)."""
     names = joint_names(joint_set)
     hips = _track(joints, names, "left_hip", "right_hip")
     if hips is None:
@@ -168,10 +147,8 @@ def body_heading(joints: FloatArray, joint_set: str) -> F64 | None:
 
 def to_body_frame(joints: FloatArray, joint_set: str, up_cam: npt.ArrayLike | None = None,
                   heading: str = "body") -> FloatArray:
-    """A segment (T, J, 3) rotated into its body frame: up from ``up_cam`` when known
-    (calibration), else ``body_up``; heading "body" (``body_heading``: the person's yaw to the
-    camera is removed too, so any rotation of the skeleton gives the same segment) or "camera"
-    (the camera's yaw is kept). This is what ``FeatureConfig.body_frame`` applies."""
+    """A segment (T, J, 3) in its body frame (``FeatureConfig.body_frame``): up ``up_cam`` or
+    ``body_up``; heading "body" (the person's yaw removed too) or "camera"."""
     if heading not in ("body", "camera"):
         raise SegmentError(f"heading={heading!r}; allowed: body, camera")
     up = body_up(joints, joint_set) if up_cam is None else np.asarray(up_cam, np.float64)

@@ -18,9 +18,8 @@ FrameSelection = Literal["all", "uniform", "energy"]
 
 
 def fill_missing(joints: npt.ArrayLike) -> FloatArray:
-    """Drop frames with no valid joint, then interpolate NaN joints linearly in time (held constant
-    beyond the first/last valid frame). A joint never valid in the segment is a SegmentError, and
-    fewer than 2 frames left is a SegmentError: motion features need two frames."""
+    """Drop frames with no valid joint, interpolate NaN joints in time (held at the ends); a
+    joint never valid, or fewer than 2 frames, is a SegmentError."""
     arr = np.asarray(joints, dtype=np.float32)
     if arr.ndim != 3 or arr.shape[-1] != 3:
         raise SegmentError(f"segment of shape {arr.shape}; expected (T, J, 3) joints in metres")
@@ -56,9 +55,8 @@ def fill_missing(joints: npt.ArrayLike) -> FloatArray:
 
 def normalise_body(joints: FloatArray, origin: FloatArray | None, size_m: float | None,
                    per_frame: bool = False) -> FloatArray:
-    """Subtract an origin track (T, 3) (its first frame, or every frame with ``per_frame``: that
-    removes translation) and divide by a body size in metres (cancels subject height and
-    distance); a size near 0 is ignored."""
+    """Subtract an origin track (T, 3) (its first frame; every frame with ``per_frame``) and
+    divide by a body size in metres (near 0: ignored)."""
     out = joints
     if origin is not None:
         out = out - (origin[:, None] if per_frame else origin[:1, None])
@@ -76,9 +74,8 @@ def resample(joints: FloatArray, positions: npt.NDArray[np.float64]) -> FloatArr
 
 
 def select_frames(joints: FloatArray, mode: FrameSelection, n_frames: int) -> FloatArray:
-    """``all`` keeps every frame; ``uniform`` resamples to ``n_frames`` evenly in time;
-    ``energy`` resamples to ``n_frames`` evenly in accumulated motion (more frames where the
-    body moves: a time warp that cancels speed differences between people)."""
+    """``all`` frames, or ``n_frames`` evenly in time (``uniform``) or in accumulated motion
+    (``energy``: cancels speed differences between people)."""
     t = joints.shape[0]
     if mode == "all":
         return joints

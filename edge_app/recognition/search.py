@@ -24,12 +24,8 @@ class ClassSearch(Protocol):
 
 
 class ExactSearch:
-    """Exact search over ``data`` (N, d) sorted by class; ``starts`` (C,) first row of each.
-
-    ‖q − x‖² = ‖q‖² + (‖x‖² − 2 q·x): the bracket is one product with the augmented, transposed
-    training matrix [−2X | ‖x‖²]ᵀ (d+1, N) and [q | 1], laid out so that both the product and
-    the per-class minimum run along contiguous rows (the fastest layout measured here).
-    """
+    """Exact search over ``data`` (N, d) sorted by class (``starts`` (C,): first rows):
+    ‖q − x‖² = ‖q‖² + [q | 1] @ [−2X | ‖x‖²]ᵀ, laid out for contiguous rows."""
 
     def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp],
                  max_elems: int = 1 << 24) -> None:
@@ -85,10 +81,8 @@ class FlannSearch:
 
 
 class HnswSearch:
-    """Approximate search: a hierarchical navigable small-world graph per class (hnswlib, L2).
-    ``m``: links per node, ``ef_construction``/``ef``: candidate lists when building/searching
-    (larger: closer to exact, slower). Built single-threaded and with a fixed seed, so the same
-    data gives the same index; queries run on one thread (the loop's other core tracks)."""
+    """An hnswlib graph per class (L2); ``m``: links per node, ``ef_construction``/``ef``:
+    candidate lists; built single-threaded with a fixed seed (the same data, the same index)."""
 
     def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp], m: int = 16,
                  ef_construction: int = 100, ef: int = 32) -> None:
@@ -133,7 +127,3 @@ def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
 # the 2-core target, measured by benchmarks/msr_action3d.py (see benchmarks/RESULTS.md).
 FLANN_MIN_ROWS = 200_000
 
-
-def choose_search(train_rows: int) -> str:
-    """The backend the app uses for a model with ``train_rows`` training descriptors."""
-    return "flann" if train_rows >= FLANN_MIN_ROWS else "exact"

@@ -1,7 +1,5 @@
-"""What a fitted recogniser is, as data: :class:`RecogniserState`, the recogniser section of a
-model file (``edge_app.modelfile`` writes and reads the file; ``NBNNClassifier.to_state`` and
-``from_state`` convert). Every field is validated when read: a missing or mistyped one is a
-:class:`~edge_app.errors.ModelFormatError` naming it."""
+"""A fitted recogniser as data (:class:`RecogniserState`: a model file's recogniser section); a
+missing or mistyped field is a :class:`~edge_app.errors.ModelFormatError` naming it."""
 
 from __future__ import annotations
 
@@ -43,9 +41,8 @@ def str_lists(v: Any) -> dict[str, list[str]]:
 
 @dataclass(frozen=True)
 class RecogniserState:
-    """A fitted NBNN recogniser: its arrays (:data:`ARRAYS`), its parameters (features as
-    JSON), joint set, classes, mean training length (frames) and duration (s) per class, the
-    number of training segments and of background ones, and the object → actions pairs."""
+    """A fitted NBNN recogniser: arrays (:data:`ARRAYS`), parameters, joint set, classes, mean
+    length (frames) and duration (s) per class, counts and object → actions pairs."""
 
     arrays: dict[str, npt.NDArray[Any]]
     params: dict[str, Any]

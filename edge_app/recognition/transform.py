@@ -1,10 +1,5 @@
-"""Block normalisation + PCA as one linear map (the classifier's segment descriptors, the
-stream model's frame descriptors, and the variant selection's per-fold projections).
-
-Block normalisation scales each block of a descriptor (a channel of ``descriptor``, a posture or
-lag block of ``frame_features``) to unit total variance, then by its weight, so a block's share
-of a distance does not depend on its size; PCA then keeps the leading ``n_components`` axes.
-Both fold into y = x @ projection − offset.
+"""Block normalisation + PCA as one linear map y = x @ projection − offset: each block of a
+descriptor scaled to unit total variance times its weight, then the leading PCA axes.
 """
 
 from __future__ import annotations
@@ -27,19 +22,13 @@ def block_scale(total_variance: float, weight: float) -> float:
 
 
 class BlockPCA:
-    """Block normalisation then PCA (scikit-learn's estimator contract: ``fit`` learns every
-    ``_`` attribute, ``transform`` before ``fit`` is an error).
+    """Block normalisation then PCA, an estimator (``fit`` learns the ``_`` attributes).
 
-    Parameters: ``blocks`` ((size, weight) of each block of the descriptor, in column order;
-    used by ``normalisation="block"``), ``normalisation`` ("block"; "zscore": each column to
-    unit variance; "minmax": each column to [0, 1]; "none"), ``n_components`` (0, or at least
-    the descriptor's size: no PCA), ``randomized_above`` (randomized SVD with 3 power
-    iterations when the descriptor has more columns than this, the full SVD otherwise),
-    ``max_fit_rows`` (the principal axes are estimated on every (N // max_fit_rows)-th row; 0:
-    every row), ``random_state``.
-
-    Learned: ``scale_``/``shift_`` (D,) (z = (x − shift) · scale), ``components_`` (k, D) and
-    ``mean_`` (D,) of z, and both folded into ``projection_`` (D, k) and ``offset_`` (k,).
+    ``blocks``: (size, weight) per block, in column order; ``normalisation``: "block", "zscore",
+    "minmax" or "none"; ``n_components``: 0 or ≥ D: no PCA; ``randomized_above``: randomized SVD
+    above this many columns; ``max_fit_rows``: axes fitted on every (N // it)-th row (0: all).
+    Learned: ``scale_``/``shift_`` (D,), ``components_`` (k, D), ``mean_`` (D,), folded into
+    ``projection_`` (D, k) and ``offset_`` (k,).
     """
 
     def __init__(self, blocks: Sequence[tuple[int, float]] = (), normalisation: str = "block",

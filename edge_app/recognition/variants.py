@@ -1,17 +1,8 @@
-"""Named recogniser variants: the original EigenJoints, each PETRA 2017 extension, their
-combination, and ``best``.
+"""Named recogniser variants: EigenJoints, each PETRA 2017 extension, their combination, ``best``
+(chosen by LOSO inside MSR Action3D's training subjects), all with the same pre-processing.
 
-All variants share the same pre-processing (hip-centred on the first frame, scaled by the mean
-neck–hip length, resampled to 20 frames, block normalisation, PCA 128) so that differences
-between them are due to the feature channels alone.
-
-``best`` was chosen without the test subjects: leave-one-subject-out inside the cross-subject
-training subjects (1, 3, 5, 7, 9) of MSR Action3D, all 20 classes, over the candidates in
-``BEST_CANDIDATES`` (``benchmarks/select_best.py``; its output is in benchmarks/RESULTS.md).
-
-A variant name is a base (``VARIANTS``) followed by ``/``-separated modifiers (``MODIFIERS``), e.g.
-``nf+td+co/fcc0.5/n30/body/mirror``; ``auto`` (choose per training set) is resolved by
-``edge_app.recognition.selection``, not here.
+A name is a base (``VARIANTS``) and ``/``-separated modifiers (``MODIFIERS``), e.g.
+``nf+td+co/fcc0.5/n30/body/mirror``; ``auto`` is resolved by ``recognition.selection``.
 """
 
 from __future__ import annotations
