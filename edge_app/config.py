@@ -390,8 +390,7 @@ def _scalar(value: Any, tp: type, key: str) -> Any:
 
 
 def _build(cls: type[Any], obj: Any, prefix: str, problems: list[str]) -> Any:
-    """``cls`` from the mapping ``obj``; a bad key goes to ``problems`` (left at its default), a
-    mapping that cannot be built raises _Reported."""
+    """``cls`` from the mapping ``obj``; bad keys go to ``problems``, defaults kept."""
     where = prefix or "the top level"
     if obj is None:
         obj = {}
@@ -527,8 +526,7 @@ def thread_budget(t: ThreadsConfig) -> ThreadsConfig:
 
 
 def validate(obj: Any) -> tuple[Config, list[str]]:
-    """The config in the parsed YAML ``obj`` and every problem in it, one line each; a key with
-    a problem keeps its default."""
+    """The config in the parsed YAML ``obj`` and every problem in it, one line each."""
     problems: list[str] = []
     try:
         obj = _migrate_recognition(obj)

@@ -24,9 +24,8 @@ class ModelFormatError(EdgeAppError, ValueError):
 
 
 class SegmentError(EdgeAppError, ValueError):
-    """A segment's joints cannot be turned into features (too few frames, a joint missing in
-    every frame, the wrong shape for the joint set). Bad feature options are a UsageError; a
-    spotter that cannot run is ``edge_app.spotting.SpottingError``."""
+    """A segment's joints cannot be turned into features (too few frames, a joint never seen,
+    the wrong shape)."""
 
 
 class UnsafePickleError(EdgeAppError, ValueError):

@@ -1,5 +1,4 @@
-"""Folders the app creates for the files its config names: never silently (a log line names
-each folder made), so nothing appears on the robot's disk unannounced."""
+"""Folders the app creates for its files, each logged: nothing appears on the disk unannounced."""
 
 from __future__ import annotations
 
@@ -11,8 +10,7 @@ log = logging.getLogger(__name__)
 
 
 def make_folder(folder: Path, what: str) -> None:
-    """Create ``folder`` (and its parents) unless it exists, logging its absolute path and
-    ``what`` it is for (``events file events.jsonl``); OSError as mkdir raises it."""
+    """Create ``folder`` and its parents unless it exists, logging it and ``what`` it is for."""
     if folder.is_dir():
         return
     folder.mkdir(parents=True, exist_ok=True)
@@ -20,8 +18,7 @@ def make_folder(folder: Path, what: str) -> None:
 
 
 def check_out_folder(out: str, option: str = "--out") -> None:
-    """Refuse, before any work, an output file whose folder does not exist or is not writable
-    (``--out /missing/m.npz`` names /missing), so a long run does not end on it."""
+    """Refuse, before any work, an output file whose folder is missing or not writable."""
     from edge_app.errors import UsageError
 
     folder = Path(out).absolute().parent

@@ -1,14 +1,9 @@
-"""The model file, ``edge-app-model/2``: one ``.npz`` of arrays plus a JSON metadata blob,
-loaded with ``allow_pickle=False`` (model files travel between robots; a pickle would be code).
-This module alone writes and reads it.
+"""The model file, ``edge-app-model/2``: one ``.npz`` of arrays plus JSON metadata, loaded with
+``allow_pickle=False`` (a pickle would be code); this module alone writes and reads it.
 
-Three sections: the recogniser (``recognition.state.RecogniserState``: arrays under
-``recogniser.*``), the spotter (``{kind, version, payload}``, arrays under ``spotter.*``; the kind
-is a name of ``spotting.registry``) and the provenance (package version, date, the training
-description, the recipe it was built from, a digest of the training data and of the recogniser's
-training descriptors). Every field is required: a missing one is an error naming it. Files of
-the older ``edge-app-nbnn/1`` format (the model before this one shipped as one) are read through
-:func:`migrate_v1`, the one place that knows them.
+Sections: the recogniser (arrays ``recogniser.*``), the spotter (``{kind, version, payload}``,
+arrays ``spotter.*``) and the provenance (versions, date, training, recipe, digests). Every field
+is required; ``edge-app-nbnn/1`` files are read through :func:`migrate_v1`.
 """
 
 from __future__ import annotations
@@ -42,8 +37,7 @@ Arrays = dict[str, npt.NDArray[Any]]
 
 @dataclass(frozen=True)
 class SpotterPart:
-    """The spotter section: the registry ``kind``, the ``version`` of its payload and the
-    model part itself (e.g. the decoding spotter's ``StreamModel``)."""
+    """The spotter section: registry ``kind``, payload ``version``, the model part itself."""
 
     kind: str
     version: int
@@ -52,10 +46,9 @@ class SpotterPart:
 
 @dataclass(frozen=True)
 class Provenance:
-    """Where a model comes from: ``training`` (datasets, held-out figures, …), the ``recipe``
-    it was built from (None: built from command-line options), ``data_sha256`` (digest of the
-    training samples, :func:`data_digest`; None in migrated files), ``train_sha256`` (digest of
-    the recogniser's training descriptors, checked on load), package version and date."""
+    """Where a model comes from: ``training``, ``recipe`` (None: command-line options),
+    ``data_sha256`` (:func:`data_digest`; None if migrated), ``train_sha256`` (the training
+    descriptors', checked on load)."""
 
     training: dict[str, Any]
     recipe: dict[str, Any] | None
@@ -68,16 +61,14 @@ class Provenance:
 
 @dataclass(frozen=True)
 class TrainedModel:
-    """What a model file holds: the recogniser, its spotter section (None: no object-free
-    spotter; the contact segmenter still runs) and its provenance."""
+    """A model file: recogniser, spotter section (None: none) and provenance."""
 
     recogniser: NBNNClassifier
     spotter: SpotterPart | None
     provenance: Provenance
 
     def spotter_part(self, kind: str, where: str = "the model") -> Any:
-        """The model part of spotter ``kind``; an error naming the rebuild if the file has
-        another or none."""
+        """The model part of spotter ``kind``; else an error naming the rebuild."""
         if self.spotter is None or self.spotter.kind != kind:
             has = "no spotter section" if self.spotter is None else \
                 f"a {self.spotter.kind!r} spotter"
@@ -150,11 +141,8 @@ def _open(path: Path) -> tuple[Arrays, dict[str, Any]]:
 
 
 def migrate_v1(arrays: Arrays, meta: dict[str, Any], where: str) -> tuple[Arrays, dict[str, Any]]:
-    """An ``edge-app-nbnn/1`` file as ``/2`` arrays and metadata: the recogniser fields from
-    the top level and ``extra`` (files from before durations, background or object pairs
-    were learned get none), the ``extra.stream_model`` payload with the ``stream_*`` arrays as
-    the decoding spotter's section; a retired proposal scorer is dropped (its spotter is
-    gone), and a file without a stream model gets no spotter section."""
+    """An ``edge-app-nbnn/1`` file as ``/2`` arrays and metadata: its stream model becomes the
+    decoding spotter's section (none without one); a retired proposal scorer is dropped."""
     extra = field_of(meta, "extra", dict, where)
     recogniser = {"params": field_of(meta, "params", dict, where),
                   "joint_set": field_of(meta, "joint_set", str, where),
@@ -204,9 +192,8 @@ def _spotter(arrays: Arrays, meta: dict[str, Any], where: str) -> SpotterPart | 
 
 def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
          samples: Sequence[Sample] | None = None) -> TrainedModel:
-    """Read a model file (``/2``, or ``/1`` through :func:`migrate_v1`); a model of another
-    joint set than ``expect_joint_set``, training descriptors that do not match their digest,
-    or — when the training ``samples`` are given — another training set is an error."""
+    """Read a model file (``/1`` migrated); another joint set than ``expect_joint_set``, a
+    training-descriptor digest mismatch or other training ``samples`` are errors."""
     where = str(path)
     arrays, meta = _open(Path(path))
     rec = field_of(meta, "recogniser", dict, where)
@@ -236,8 +223,7 @@ def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
 
 
 def check_data(prov: Provenance, samples: Sequence[Sample], where: str = "the model") -> None:
-    """That ``samples`` are the data the model was trained on (its recorded digest); a model
-    without one (a migrated file) cannot be checked, which is an error too."""
+    """That ``samples`` match the recorded training digest (a file without one: an error)."""
     if prov.data_sha256 is None:
         raise ModelFormatError(f"{where} records no training-data digest (migrated from "
                                f"{prov.migrated_from}); rebuild it with '{REBUILD}' to check it")

@@ -1,8 +1,7 @@
 """systemd's notify protocol (sd_notify) over ``$NOTIFY_SOCKET``, with no dependency.
 
-``READY=1`` once frames flow, ``WATCHDOG=1`` from the processing loop (rate-limited to half of
-``$WATCHDOG_USEC``), ``STATUS=...`` for ``systemctl status``, ``STOPPING=1`` on shutdown. Without
-``$NOTIFY_SOCKET`` (not under systemd) every call is a no-op.
+``READY=1``, ``WATCHDOG=1`` (at most every half ``$WATCHDOG_USEC``), ``STATUS=...``,
+``STOPPING=1``; without ``$NOTIFY_SOCKET`` every call is a no-op.
 """
 
 from __future__ import annotations
@@ -13,8 +12,7 @@ import time
 
 
 class Notifier:
-    """Sends datagrams to the socket named by ``NOTIFY_SOCKET`` (a path, or ``@name`` for the
-    abstract namespace)."""
+    """Datagrams to ``NOTIFY_SOCKET`` (a path, or ``@name``: the abstract namespace)."""
 
     def __init__(self, environ: dict[str, str] | None = None) -> None:
         env = os.environ if environ is None else environ

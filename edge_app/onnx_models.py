@@ -1,5 +1,4 @@
-"""Opening a shipped ONNX model: checksum-verified file, CPU session tuned for a shared 2-core
-machine, errors that name the file and the way to rebuild it."""
+"""Shipped ONNX models: checksum verified, CPU sessions for a shared 2-core machine."""
 
 from __future__ import annotations
 
@@ -12,8 +11,7 @@ from edge_app.errors import EdgeAppError
 
 def open_session(name: str, threads: int, error: type[EdgeAppError]
                  ) -> tuple[Any, dict[str, Any], Path]:
-    """(onnxruntime.InferenceSession, manifest entry, path) of the manifest model ``name``;
-    a missing, corrupted or unloadable file raises ``error``."""
+    """(session, manifest entry, path) of model ``name``; a bad file raises ``error``."""
     try:
         path = models.path(name)
         info = models.entry(name)
@@ -28,8 +26,7 @@ def open_session(name: str, threads: int, error: type[EdgeAppError]
 
 
 def make_session(path: Path, threads: int) -> Any:
-    """A CPU onnxruntime.InferenceSession of the file at ``path`` with the shared-machine
-    settings (no checksum check: ``open_session`` is the way for shipped models)."""
+    """A CPU session of ``path`` (no checksum: ``open_session`` is for shipped models)."""
     import onnxruntime as ort
 
     so = ort.SessionOptions()

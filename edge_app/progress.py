@@ -1,8 +1,5 @@
-"""Progress of long commands: a tqdm bar on a terminal, and a plain line every few seconds when
-stderr is not one (a log file, journald), so a long run always shows where it is.
-
-Use :func:`bar` for a counted stage (its total is fixed when it starts) and :func:`stage` to
-announce an uncounted one. Both write to stderr and never to stdout (stdout carries results).
+"""Progress of long commands on stderr: a tqdm bar on a terminal, else a plain line every few
+seconds; :func:`bar` for a counted stage, :func:`stage` to announce one.
 """
 
 from __future__ import annotations
@@ -20,9 +17,8 @@ LINE_EVERY_S = 5.0  # the period of the plain progress line when stderr is not a
 
 
 class PlainBar:
-    """The tqdm subset the commands use (``update``, ``set_postfix_str``, ``close``, a context
-    manager), printing ``desc: n/total unit (pct %) elapsed`` at most every ``every_s``
-    seconds, and once at the end."""
+    """The tqdm subset the commands use, printing ``desc: n/total unit (pct %) elapsed`` at most
+    every ``every_s`` seconds, and at the end."""
 
     def __init__(self, total: int | None, desc: str, unit: str, stream: TextIO,
                  every_s: float = LINE_EVERY_S) -> None:
@@ -65,8 +61,8 @@ class PlainBar:
 
 def bar(total: int | None, desc: str, unit: str = "it", enabled: bool = True,
         stream: TextIO | None = None) -> tqdm | PlainBar:
-    """A progress bar over ``total`` items: tqdm on a terminal, :class:`PlainBar` otherwise;
-    ``enabled=False`` (``--no-progress``) gives a tqdm that prints nothing."""
+    """A bar over ``total`` items: tqdm on a terminal, else :class:`PlainBar`; silent unless
+    ``enabled``."""
     out = stream if stream is not None else sys.stderr
     if not enabled:
         return tqdm(total=total, disable=True)

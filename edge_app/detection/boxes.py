@@ -1,7 +1,5 @@
-"""Axis-aligned box geometry in image pixels: IoU of two boxes and per-class NMS (OpenCV's).
-
-Boxes are ``(x1, y1, x2, y2)`` with x2 ≥ x1, y2 ≥ y1, area (x2 − x1)·(y2 − y1): continuous
-coordinates, no "+1 pixel" convention (as NanoDet upstream and OpenCV's ``Rect2d``).
+"""Box geometry in image pixels: IoU and per-class NMS. Boxes are ``(x1, y1, x2, y2)``,
+continuous coordinates (area (x2 − x1)·(y2 − y1), no "+1 pixel").
 """
 
 from __future__ import annotations
@@ -26,18 +24,10 @@ def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
 def batched_nms(boxes_xyxy: npt.NDArray[np.floating], scores: npt.NDArray[np.floating],
                 class_ids: npt.NDArray[np.integer], iou_threshold: float,
                 max_keep: int | None = None) -> npt.NDArray[np.intp]:
-    """Indices kept by greedy NMS within each class, best score first (ties: lower index
-    first); a box is dropped when its IoU with a kept box of its class is > ``iou_threshold``.
-
-    boxes_xyxy: (N, 4) pixels; scores: (N,); class_ids: (N,). ``max_keep``: the first that
-    many of the full result.
-
-    ``cv2.dnn.NMSBoxesBatched`` does the work. Its ``top_k`` keeps the top_k best candidates
-    *before* suppression, so it cannot stand for ``max_keep``; but greedy NMS decides each
-    candidate from the better ones only, so a run on the best M candidates decides those M as
-    the full run does: when it keeps at least ``max_keep`` of them, its first ``max_keep`` are
-    the answer, else M grows. (A full run on 10^5 low-score candidates takes a minute.)
-    """
+    """Indices kept by greedy per-class NMS (IoU > ``iou_threshold`` dropped), best first, at
+    most ``max_keep``; boxes_xyxy (N, 4), scores (N,), class_ids (N,). Run on the best M
+    candidates, M growing until ``max_keep`` are kept (greedy NMS decides each from the better
+    ones only; a full run on 10^5 candidates takes a minute)."""
     n = int(boxes_xyxy.shape[0])
     if n == 0:
         return np.zeros(0, np.intp)

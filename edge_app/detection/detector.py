@@ -30,11 +30,8 @@ HOUSEHOLD_CLASSES: tuple[str, ...] = (
 
 @dataclass(frozen=True)
 class Detection2D:
-    """One detected object: COCO label, score in [0, 1], box (x1, y1, x2, y2) in image pixels.
-
-    In the loop the contact stage adds what it learns: ``position_m``, the box lifted to 3D
-    (camera optical frame, metres), and ``held_as``, the name of the held object this detection
-    is taken for (the tilted cup the detector calls a bowl at the mouth)."""
+    """One detected object: COCO label, score in [0, 1], box (x1, y1, x2, y2) in pixels; in the
+    loop, ``position_m`` (lifted, optical frame) and ``held_as`` (the held object's name)."""
 
     label: str
     score: float
@@ -58,15 +55,9 @@ class Detection2D:
 
 
 class ObjectDetector:
-    """NanoDet on ONNX Runtime. ``load()`` (or the first ``detect``) opens the verified model once.
-
-    model: manifest name (default DEFAULT_MODEL);
-    classes: COCO names to report (default: HOUSEHOLD_CLASSES; None: all 80).
-    min_score: report threshold; iou_threshold: per-class NMS; threads: ONNX Runtime intra-op
-    threads; resize: "letterbox" (upstream NanoDet, keep_ratio) or "stretch"; input_size: the
-    network's input side in pixels (None: the model's own, 416), for a model whose manifest
-    entry leaves it open (``input_sizes``): a multiple of its largest stride (32).
-    """
+    """NanoDet on ONNX Runtime (``load()`` opens the verified model); classes: COCO names
+    (None: all 80); resize: "letterbox" (upstream) or "stretch"; input_size: pixels, a multiple
+    of 32 (None: the model's 416)."""
 
     def __init__(self, model: str = DEFAULT_MODEL, *,
                  classes: Sequence[str] | None = HOUSEHOLD_CLASSES, min_score: float = 0.25,
@@ -92,9 +83,7 @@ class ObjectDetector:
 
     @classmethod
     def from_file(cls, path: Path, info: dict[str, Any], **options: Any) -> ObjectDetector:
-        """A loaded detector on an ONNX file that is not (yet) in the manifest, described by the
-        manifest entry ``info`` of a model with the same interface (for the build scripts and
-        benchmarks; the checksum is not checked)."""
+        """A loaded detector on an ONNX file outside the manifest, described by ``info``."""
         det = cls(str(path), **options)
         det._check_options()
         return det._bind(make_session(path, det.threads), info, path)
@@ -144,8 +133,7 @@ class ObjectDetector:
         return int(size)
 
     def at_size(self, input_size: int | None) -> ObjectDetector:
-        """This loaded detector at another input size (the same ONNX Runtime session: a hand
-        crop needs fewer input pixels than a whole frame)."""
+        """This loaded detector at another input size (the same session), for hand crops."""
         self.load()
         out = copy.copy(self)
         out.input_size = input_size

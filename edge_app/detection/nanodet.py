@@ -1,14 +1,7 @@
-"""NanoDet pre- and post-processing, as its upstream definition (RangiLyu/nanodet v0.x) does it.
-
-Preprocessing: ``get_resize_matrix`` with ``keep_ratio=True`` — scale by the smaller ratio and
-centre in the square input with black borders (``cv2.warpPerspective``, bilinear), then
-per-channel (BGR − mean) / std, NCHW float32.
-
-Decode (``NanoDetHead.get_bboxes``): anchor points at ((col + 0.5)·s, (row + 0.5)·s) per stride s;
-a box is four distances (left, top, right, bottom), each the expectation of a softmax over
-reg_max + 1 bins times s (distribution focal loss); at most 1000 points per level by best score;
-every (point, class) with score above the threshold is a candidate; per-class NMS (IoU 0.6,
-OpenCV's ``NMSBoxesBatched``, see boxes.py); at most 100 boxes.
+"""NanoDet pre- and post-processing as upstream (RangiLyu/nanodet v0.x) does it: letterbox into
+the square input, (BGR − mean) / std, NCHW float32; decode: per stride s, points at cell centres,
+box sides the expectation of a softmax over reg_max + 1 bins × s, 1000 points a level, per-class
+NMS (IoU 0.6), at most 100 boxes.
 """
 
 from __future__ import annotations
@@ -73,8 +66,7 @@ def dfl_distances(reg: FloatArray, stride: int) -> FloatArray:
 
 @functools.lru_cache(maxsize=32)
 def anchor_points(size: int, stride: int) -> FloatArray:
-    """(N, 2) x, y of a level's anchor points, row-major as the head flattens them (computed
-    once per input size and stride; read-only)."""
+    """(N, 2) x, y of a level's anchor points, row-major (cached, read-only)."""
     cells = size // stride
     xs = (np.arange(cells, dtype=np.float32) + 0.5) * stride
     gx, gy = np.meshgrid(xs, xs)
@@ -86,11 +78,8 @@ def anchor_points(size: int, stride: int) -> FloatArray:
 def decode(levels: Sequence[tuple[int, FloatArray, FloatArray]], size: int,
            class_ids: npt.NDArray[np.intp], score_threshold: float, iou_threshold: float = 0.6
            ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.intp]]:
-    """Boxes (K, 4) xyxy in input pixels, scores (K,), class ids (K,), best first.
-
-    levels: (stride, scores (N, C), box logits (N, 4·(reg_max+1))) per output level;
-    class_ids: the classes to keep (the others are never candidates).
-    """
+    """Boxes (K, 4) xyxy in input pixels, scores (K,), class ids (K,), best first, of
+    ``levels`` (stride, scores (N, C), box logits (N, 4·(reg_max+1))); only ``class_ids``."""
     all_boxes, all_scores, all_cls = [], [], []
     for stride, cls, reg in levels:
         cls = cls[:, class_ids]

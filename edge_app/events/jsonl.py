@@ -12,8 +12,7 @@ from edge_app.files import make_folder
 
 
 class JsonlSink:
-    """Append events to ``path`` (``-``: stdout). When the file reaches ``max_bytes`` it is renamed
-    to ``path.1`` (older ones shift up to ``path.<keep>``) and a new file is started."""
+    """Append events to ``path`` (``-``: stdout), rotated at ``max_bytes`` to ``path.1..keep``."""
 
     name = "jsonl"
 

@@ -1,14 +1,9 @@
 """MQTT sink (paho-mqtt 2.x) with an on-disk outbox.
 
-Every event is first committed to a SQLite outbox, then published by a worker thread in order,
-QoS 1, one at a time; a row is deleted only after the broker's PUBACK. So a broker that is down or
-restarts mid-run loses nothing: events wait on disk (also across app restarts) and go out in
-order once it is back. Delivery is **at least once**: a PUBACK lost with the connection means the
-event is sent again, with the same ``id`` — consumers deduplicate by ``id``.
-
-Topics: ``PREFIX/ROBOT/events/TYPE`` (JSON event) and ``PREFIX/ROBOT/status`` (retained
-``online``/``offline``; the last will sets ``offline`` if the app dies without saying goodbye).
-ROBOT is :func:`robot_id`, so a fleet's events can meet on one central broker (README, Fleet).
+Every event is committed to a SQLite outbox, then published in order, QoS 1, its row deleted
+after the PUBACK: a broker that is down loses nothing (also across restarts). Delivery is at
+least once: consumers deduplicate by ``id``. Topics: ``PREFIX/ROBOT/events/TYPE`` and
+``PREFIX/ROBOT/status`` (retained ``online``/``offline``, the last will ``offline``).
 """
 
 from __future__ import annotations
@@ -35,8 +30,7 @@ _NOT_IN_A_LEVEL = re.compile(r"[/+#\x00]")
 
 
 def robot_id(cfg: MqttConfig) -> str:
-    """The robot's id, one topic level: ``robot_id``, else ``client_id``, else the host name
-    (its first label; characters MQTT reserves in topics become ``-``)."""
+    """The robot's topic level: ``robot_id``, else ``client_id``, else the short host name."""
     if cfg.robot_id is not None:
         return cfg.robot_id
     if cfg.client_id is not None:

@@ -2,9 +2,8 @@
 
 One JSON object per event. Fields (None where not applicable):
 
-- ``schema``: ``"edge-app.event/1"``; ``id``: unique string (``<run>-<pid>-<n>``), so a consumer
-  can drop the duplicates that QoS 1 may deliver; the runtime numbers a run's events ``n`` = 1, 2,
-  3… in the order it emits them (:meth:`Event.for_run`), so a gap means a lost event;
+- ``schema``: ``"edge-app.event/1"``; ``id``: ``<run>-<pid>-<n>``, n = 1, 2, 3… in emission
+  order (a gap: a lost event; a repeat: a QoS 1 duplicate);
 - ``type``: one of :data:`EVENT_TYPES`;
 - ``t_wall``: ISO 8601 UTC wall time of emission; ``t_mono_ns``: host monotonic time of emission;
 - ``t_start_ns`` / ``t_end_ns``: stream (device) time span the event covers;

@@ -1,5 +1,4 @@
-"""Skeleton tracking from RGB-D without a sensor tracker: MoveNet (ONNX Runtime) keypoints lifted
-with registered depth, One Euro smoothing, stable track ids."""
+"""Skeleton tracking from RGB-D: MoveNet keypoints lifted with depth, smoothed, tracked."""
 
 from edge_app.pose.errors import PoseError, PoseInputError, PoseModelError
 from edge_app.pose.estimator import COCO17, Person2D, PoseEstimator2D

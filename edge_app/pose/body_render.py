@@ -40,8 +40,7 @@ def background(k: Intrinsics, camera_height_m: float, wall_m: float
 
 
 def _blobs(j: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Centres (N, 3) and radii (N,) of the discs: 8 along each bone with both ends known, then
-    the head (last)."""
+    """Centres (N, 3) and radii (N,) of the discs: 8 a known bone, then the head."""
     names = joint_names("canonical15")
     a = np.array([names.index(x) for x, _ in BONES])
     b = np.array([names.index(y) for _, y in BONES])
@@ -57,8 +56,7 @@ def _blobs(j: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDA
 def render(joints_m: npt.NDArray[np.float32], joint_set: str, k: Intrinsics,
            bg_depth: npt.NDArray[np.uint16], bg_color: npt.NDArray[np.uint8]
            ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
-    """One frame: body capsules drawn far to near into copies of the background (the same
-    pixels as the per-disc loop the sample capture was made with, in a few array operations)."""
+    """One frame: body capsules drawn far to near into copies of the background."""
     import cv2
 
     j = adapt(joints_m, joint_set, "canonical15")

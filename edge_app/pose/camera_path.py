@@ -74,8 +74,7 @@ class CameraPathSequence:
 
 
 def head_frame(c15: F64) -> tuple[F64, F64, F64]:
-    """(forward, left, up) unit vectors (..., 3) of the head: neck → head, the shoulders made
-    square to it, their cross product."""
+    """(forward, left, up) unit vectors (..., 3) of the head, from the neck and shoulders."""
     up = c15[..., C15["head"], :] - c15[..., C15["neck"], :]
     up = up / np.linalg.norm(up, axis=-1, keepdims=True)
     side = c15[..., C15["left_shoulder"], :] - c15[..., C15["right_shoulder"], :]
@@ -131,8 +130,7 @@ def lost_keypoints(coco_m: F64, xy: F64, k: Intrinsics) -> npt.NDArray[np.bool_]
 
 @dataclass(frozen=True)
 class KeypointNoise:
-    """Standardised 2D error of one sequence: slow (T, 17, 2), an AR(1) with time constant
-    SLOW_ERROR_TAU_S and unit variance, and white (T, 17, 2) jitter."""
+    """Unit 2D error of a sequence: slow (T, 17, 2) AR(1), and white (T, 17, 2) jitter."""
 
     slow: F64
     white: F64
@@ -261,8 +259,7 @@ def notes(opts: CameraPathOptions, src: str) -> list[str]:
 
 def convert_dataset(src: str | os.PathLike[str], dest: str | os.PathLike[str],
                     opts: CameraPathOptions, progress: bool = True) -> CameraPathReport:
-    """Write the camera path of the skeleton-dataset/1 folder ``src`` to ``dest`` (same name,
-    sequences, segments and objects; canonical15 joints)."""
+    """Write the camera path of dataset ``src`` to ``dest`` (canonical15, all else the same)."""
     from drivers.skeleton_dataset import DatasetWriter, load
     from edge_app.progress import track
 

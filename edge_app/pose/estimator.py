@@ -82,9 +82,8 @@ class PoseEstimator2D:
 
     def model_input(self, bgr: npt.NDArray[np.uint8], region: Square | None = None
                     ) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.float64]]:
-        """The model's (size, size, 3) BGR uint8 view of ``region`` (see :meth:`estimate`) and
-        the 2×3 affine from image pixels to it. Only the square is resampled: no copy or colour
-        conversion of the whole image."""
+        """The model's (size, size, 3) BGR uint8 view of ``region`` and the 2×3 affine to it
+        (only the square is resampled)."""
         if not (isinstance(bgr, np.ndarray) and bgr.dtype == np.uint8 and bgr.ndim == 3
                 and bgr.shape[2] == 3 and min(bgr.shape[:2]) > 0):
             raise PoseInputError(f"image of shape {getattr(bgr, 'shape', None)} and dtype "
@@ -100,8 +99,7 @@ class PoseEstimator2D:
 
     def warp(self, bgr: npt.NDArray[np.uint8], m: npt.NDArray[np.float64]
              ) -> npt.NDArray[np.uint8]:
-        """The (size, size, 3) model input through the 2×3 affine ``m`` (bilinear, black
-        outside the image)."""
+        """The (size, size, 3) model input through the affine ``m`` (black outside)."""
         size = self.input_size_
         img = cv2.warpAffine(bgr, m, (size, size), flags=cv2.INTER_LINEAR,
                              borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))

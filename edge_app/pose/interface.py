@@ -8,7 +8,6 @@ from drivers.types import Frame, Skeleton
 
 
 class Tracker(Protocol):
-    """Skeletons (camera optical frame, metres) of a frame with color, registered depth and
-    intrinsics."""
+    """Skeletons (optical frame, metres) of a frame with color, registered depth, intrinsics."""
 
     def track_frame(self, frame: Frame) -> tuple[Skeleton, ...]: ...

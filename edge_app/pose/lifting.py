@@ -75,8 +75,7 @@ def keypoint_depths_m(xy: F32, depth_mm: npt.NDArray[np.uint16], opts: LiftOptio
 
 def lift(xy: F32, confidence: F32, depth_mm: npt.NDArray[np.uint16], intrinsics: Intrinsics,
          opts: LiftOptions | None = None) -> tuple[F32, F32]:
-    """Keypoints (J, 2) pixels + (J,) confidence → joints float32 (J, 3) metres (NaN rows where
-    unknown) and honest float32 (J,) confidence."""
+    """Keypoints (J, 2) px, confidence (J,) → joints float32 (J, 3) m (NaN: unknown), confidence."""
     opts = opts or LiftOptions()
     xy = np.asarray(xy, np.float32)
     conf = np.asarray(confidence, np.float32).copy()

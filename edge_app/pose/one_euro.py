@@ -21,8 +21,7 @@ def _alpha(cutoff_hz: F64 | float, dt_s: float) -> F64:
 
 
 class OneEuroFilter:
-    """min_cutoff_hz: cutoff at rest; beta: cutoff gain per unit/s of speed; d_cutoff_hz: cutoff
-    of the speed estimate."""
+    """min_cutoff_hz: at rest; beta: gain per unit/s of speed; d_cutoff_hz: of the speed."""
 
     def __init__(self, min_cutoff_hz: float = 1.0, beta: float = 0.5,
                  d_cutoff_hz: float = 1.0) -> None:

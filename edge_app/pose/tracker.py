@@ -93,8 +93,7 @@ class SkeletonTracker:
         self.reused = 0
 
     def _people(self, color: npt.NDArray[np.uint8], t_ns: int) -> list[Person2D]:
-        """The model's people, or its last result while the image through its last square is
-        still."""
+        """The model's people, or its last result while its input is still."""
         st = self.still
         key = self._key
         want = self._region if self.crop else None

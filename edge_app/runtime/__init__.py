@@ -1,5 +1,4 @@
-"""The on-device loop: a capture thread feeding a latest-wins queue, processing stages in order,
-per-stage timings, events to sinks, health heartbeats, watchdog pings from the processing loop."""
+"""The on-device loop: capture, stages, events to sinks, heartbeats, the watchdog."""
 
 from edge_app.runtime.loop import Runtime
 from edge_app.runtime.queue import LatestQueue

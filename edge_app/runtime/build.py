@@ -1,5 +1,4 @@
-"""Build a :class:`Runtime` from the config and command-line overrides: source, stages in order
-(tracking, detection, contact, recognition, monitor, live view), sinks."""
+"""Build a :class:`Runtime` (source, stages in order, sinks) from the config and overrides."""
 
 from __future__ import annotations
 
@@ -241,8 +240,7 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
 
 
 def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:
-    """The spotter ``recognition.spotter`` names (auto: the model file's, else voting), with its
-    settings block, on the recogniser and the file's part for it."""
+    """The spotter ``recognition.spotter`` names (auto: the model file's, else voting)."""
     r = cfg.recognition
     name: str = r.spotter
     if name == "auto":

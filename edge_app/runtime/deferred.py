@@ -54,8 +54,7 @@ class DeferredStages(threading.Thread):
         return dataclasses.replace(ctx, frame=frame)
 
     def submit(self, ctx: FrameContext, stop: threading.Event | None = None) -> bool:
-        """Queue one frame (waits while the inbox is full); False when the thread is no longer
-        running (``error`` says why) or ``stop`` was set while waiting."""
+        """Queue one frame (waits if full); False if the thread is gone or ``stop`` was set."""
         item = self.slim(ctx)
         while self.error is None and self.is_alive():
             try:

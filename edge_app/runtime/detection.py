@@ -52,8 +52,7 @@ class Schedule:
         return True
 
     def take(self, t_ns: int, lockstep: bool) -> None:
-        """A slot was taken at ``t_ns``; the next counts from the last (a busy worker: half a
-        period from now)."""
+        """A slot was taken at ``t_ns``; the next counts from the last (busy: half a period on)."""
         nxt = (self._next_ns or t_ns) + self.period_ns
         self._next_ns = nxt if nxt > t_ns else t_ns + (
             self.period_ns if lockstep else self.period_ns // 2)

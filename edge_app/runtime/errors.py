@@ -10,5 +10,4 @@ class LoopError(EdgeAppError):
 
 
 class WorkerFailed(LoopError, RuntimeError):
-    """A worker thread of the loop failed for good (it kept failing after its restarts): the run
-    ends with exit status 1, so that systemd restarts the service."""
+    """A worker thread failed after its restarts: the run ends with exit status 1."""

@@ -23,6 +23,8 @@ from edge_app.events.schema import Event
 from edge_app.runtime.stages import NOTHING, Added, FrameContext
 
 log = logging.getLogger(__name__)
+
+
 class LiveError(EdgeAppError, OSError):
     """The live view could not start (port in use, foxglove-sdk missing)."""
 
@@ -142,8 +144,7 @@ class LiveView:
 
 
 def _json_channel(foxglove: Any, topic: str, ctx: Any) -> Any:
-    """A JSON channel that registers the capture's JSON schema of ``topic`` by its name (the
-    SDK names a bare dict schema ``schema-…``)."""
+    """A JSON channel with the capture's named JSON schema of ``topic`` (not ``schema-…``)."""
     name, data = json_schema_spec(topic)
     return foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding="jsonschema",
                                                           data=data),

@@ -81,8 +81,7 @@ class _Capture(threading.Thread):
 
 
 class Runtime:
-    """``Runtime(source, stages, sinks).run()`` → exit status. ``stop()`` is safe from a signal
-    handler or another thread; SIGTERM/SIGINT call it while :meth:`run` is active."""
+    """``Runtime(source, stages, sinks).run()`` → exit status; ``stop()`` from any thread."""
 
     def __init__(self, source: FrameSource, stages: Sequence[Stage], sinks: Sequence[Sink], *,
                  lossless: bool = False, queue_size: int = 4, heartbeat_s: float = 30.0,

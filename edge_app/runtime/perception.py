@@ -20,8 +20,7 @@ from edge_app.runtime.stages import NOTHING, Added, FrameContext
 
 
 class TrackingStage:
-    """Skeletons from color + registered depth for frames that carry none (frames without
-    color/depth are counted)."""
+    """Skeletons from color + registered depth for frames that carry none."""
 
     name = "tracking"
 

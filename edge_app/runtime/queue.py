@@ -55,8 +55,7 @@ class LatestQueue(Generic[T]):
             return None
 
     def wake(self) -> None:
-        """Make a waiting (or the next) ``get`` return at once, with an item or None: another
-        thread has results for the consumer."""
+        """Make a waiting (or the next) ``get`` return at once: results are ready elsewhere."""
         with self._cond:
             self._woken = True
             self._cond.notify_all()

@@ -1,6 +1,5 @@
-"""Processing stages. Each stage reads the frame context it is given (frozen) and returns what it
-adds (:class:`Added`: skeletons, objects, events); the loop makes the next stage's context from
-it and times every stage. No stage edits what another made."""
+"""Processing stages: each reads the frozen frame context and returns what it adds (:class:`Added`);
+no stage edits what another made."""
 
 from __future__ import annotations
 
@@ -29,8 +28,7 @@ NOTHING = Added()
 
 @dataclass(frozen=True)
 class FrameContext:
-    """What flows between stages for one frame; ``capture_ns``: host monotonic time of capture;
-    ``events``: those the earlier stages added."""
+    """One frame between stages; ``capture_ns``: host monotonic time; ``events``: added so far."""
 
     frame: Frame
     capture_ns: int
@@ -53,8 +51,7 @@ class FrameContext:
 
 
 class Stage(Protocol):
-    """One step of the loop: ``process`` per frame, ``finish`` once at the end (pending results
-    become events), ``info`` for heartbeats."""
+    """One step of the loop: ``process`` per frame, ``finish`` at the end, ``info``."""
 
     name: str
 
