@@ -6,20 +6,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
-from edge_app.errors import UsageError
-
-
-def _times(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a count >= 1")
-    return value
+from edge_app.commands import count, new_output
 
 
 def add_parser(sub: Any) -> None:
@@ -38,7 +27,7 @@ def add_parser(sub: Any) -> None:
         "likewise; every channel is kept. A cut-off input gives its complete frames (warning).")
     cat.add_argument("inputs", nargs="+", metavar="IN.mcap", help="captures, in order")
     cat.add_argument("--out", required=True, metavar="OUT.mcap", help="capture to write")
-    cat.add_argument("--times", type=_times, default=1, metavar="N",
+    cat.add_argument("--times", type=count, default=1, metavar="N",
                      help="write the inputs N times over (default 1)")
     cat.add_argument("--encoding", choices=["protobuf", "json"],
                      help="message encoding of OUT (default: the first input's)")
@@ -60,9 +49,7 @@ def run_info(args: argparse.Namespace) -> int:
 def run_concat(args: argparse.Namespace) -> int:
     from drivers.capture_concat import concat
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise UsageError(f"{out} exists; pass --force to overwrite it or choose another --out")
+    out = new_output(args.out, args.force)
     r = concat(args.inputs, out, times=args.times, encoding=args.encoding)
     span = ((r.t_end_ns - r.t_start_ns) / 1e9 if r.t_start_ns is not None
             and r.t_end_ns is not None else 0.0)

@@ -5,20 +5,9 @@ from __future__ import annotations
 import argparse
 import signal
 import threading
-from pathlib import Path
 from typing import Any
 
-from edge_app.errors import UsageError
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a frame count >= 1")
-    return value
+from edge_app.commands import count, new_output
 
 
 def add_parser(sub: Any) -> None:
@@ -27,7 +16,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--source", required=True, metavar="URI",
                    help="e.g. dataset:DIR#ID, replay:x.mcap, openni2:, oak:")
     p.add_argument("--out", required=True, metavar="FILE", help="capture to write (.mcap)")
-    p.add_argument("--frames", type=_count, metavar="N", help="stop after N frames")
+    p.add_argument("--frames", type=count, metavar="N", help="stop after N frames")
     p.add_argument("--color-format", choices=["png", "jpeg"], default="png",
                    help="color image coding (png: lossless, default)")
     p.add_argument("--encoding", choices=["protobuf", "json"], default="protobuf",
@@ -42,9 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.capture import record
     from drivers.registry import create_source
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        raise UsageError(f"{out} exists; pass --force to overwrite it or choose another --out")
+    out = new_output(args.out, args.force)
     source = create_source(args.source)
     # Ctrl-C and SIGTERM (systemd, kill) end the recording between two frames, so the
     # writer is never cut inside a chunk; a second signal stops at once.
