@@ -89,7 +89,8 @@ def test_level_undoes_a_calibrated_tilt(pitch_deg: float, roll_deg: float) -> No
     p, r = math.radians(pitch_deg), math.radians(roll_deg)
     seen = G.tilted(seg, p, r)
     assert not np.allclose(seen, seg, atol=1e-2)
-    np.testing.assert_allclose(G.level(seen, G.up_from_attitude(p, r)), seg, atol=1e-5)
+    level = G.gravity_rotation(G.up_from_attitude(p, r)).astype(np.float32)
+    np.testing.assert_allclose(seen @ level.T, seg, atol=1e-5)
 
 
 @pytest.mark.parametrize("variant", ["eigenjoints", "nf+td+co/fcc0.5"])

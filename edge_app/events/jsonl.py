@@ -16,12 +16,10 @@ class JsonlSink:
 
     name = "jsonl"
 
-    def __init__(self, path: str, *, max_bytes: int = 50 * 2**20, keep: int = 5,
-                 fsync: bool = False) -> None:
+    def __init__(self, path: str, *, max_bytes: int = 50 * 2**20, keep: int = 5) -> None:
         self.path = path
         self.max_bytes = max_bytes
         self.keep = keep
-        self.fsync = fsync
         self._f: IO[str] | None = None
         self.written = 0
 
@@ -45,8 +43,6 @@ class JsonlSink:
             raise EventError(f"JSONL sink {self.path} is not open; call open() first")
         self._f.write(event.to_json() + "\n")
         self._f.flush()
-        if self.fsync and self._f is not sys.stdout:
-            os.fsync(self._f.fileno())
         self.written += 1
         if self._f is not sys.stdout and self._f.tell() >= self.max_bytes:
             self._rotate()
@@ -74,12 +70,11 @@ class JsonlSink:
 
 
 class ConsoleSink:
-    """Human-readable lines on stdout (the main job's output)."""
+    """Human-readable lines on stdout (the main job's output), heartbeats left out."""
 
     name = "console"
 
-    def __init__(self, heartbeats: bool = False) -> None:
-        self.heartbeats = heartbeats
+    def __init__(self) -> None:
         self.t0_ns = 0
         self.printed = 0
 
@@ -87,7 +82,7 @@ class ConsoleSink:
         pass
 
     def emit(self, event: Event) -> None:
-        if event.type == "heartbeat" and not self.heartbeats:
+        if event.type == "heartbeat":  # health goes to the other sinks, not to a person
             return
         print(event.human(self.t0_ns), flush=True)
         self.printed += 1

@@ -101,9 +101,6 @@ class Event:
                     f"frames {self.seq_start}-{self.seq_end}{with_obj})")
         if self.type == "alert":
             return f"  ALERT {self.label}: {self.data.get('message', '')}"
-        if self.type == "heartbeat":
-            return (f"  health: {self.data.get('sensor', '?')}, "
-                    f"{self.data.get('fps', 0):.1f} fps, {self.data.get('dropped', 0)} dropped")
         what = self.object or self.label or ""
         return f"  {self.type.replace('_', ' ')}: {what} (track {self.track_id})"
 

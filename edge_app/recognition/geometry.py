@@ -6,10 +6,9 @@ Joints: metres, optical frame (x right, y down, z forward), (..., J, 3).
   left-handed one).
 - ``gravity_rotation``: rows are the frame's axes in camera coordinates: y down (−``up_cam``), x
   the heading made horizontal (default the camera's x), z = x × y; a level camera: identity.
-- Calibrated: ``up_from_rotation(cal.T_base_camera)`` or ``up_from_attitude(pitch, roll)`` gives
-  ``up_cam``; ``level(joints, up_cam)`` shows the skeletons as a level camera would.
-- Uncalibrated: ``to_body_frame`` rotates a segment into its own frame (``body_up``,
-  ``body_heading``), so any camera tilt, roll or yaw gives the same features.
+- ``tilted``: a level camera's skeletons as a pitched and rolled one would see them (benchmarks).
+- ``to_body_frame``: a segment in its own frame (``body_up``, ``body_heading``), so any camera
+  tilt, roll or yaw gives the same features.
 """
 
 from __future__ import annotations
@@ -67,7 +66,6 @@ def up_from_attitude(pitch_rad: float, roll_rad: float) -> F64:
     return np.array([-cp * math.sin(roll_rad), -cp * math.cos(roll_rad), -math.sin(pitch_rad)])
 
 
-
 def gravity_rotation(up_cam: npt.ArrayLike, heading_cam: npt.ArrayLike | None = None) -> F64:
     """Rotation (3, 3) camera → gravity frame (``p_body = R @ p_cam``); ``heading_cam`` None (or
     parallel to up): the camera's x axis made horizontal, then its z axis."""
@@ -90,17 +88,9 @@ def gravity_rotation(up_cam: npt.ArrayLike, heading_cam: npt.ArrayLike | None = 
     return np.stack([x, down, z])
 
 
-def level(joints: npt.ArrayLike, up_cam: npt.ArrayLike) -> FloatArray:
-    """Joints (..., J, 3) as a level camera at the same place and yaw would see them (for the
-    calibrated robot: ``level(joints, up_from_rotation(cal.T_base_camera))``)."""
-    arr = np.asarray(joints, dtype=np.float32)
-    r = gravity_rotation(up_cam).astype(np.float32)
-    return (arr @ r.T).astype(np.float32)
-
-
 def tilted(joints: npt.ArrayLike, pitch_rad: float, roll_rad: float = 0.0) -> FloatArray:
     """Joints (..., J, 3) of a level camera's view as the same camera pitched and rolled would
-    see them (the inverse of ``level``): for tests and the tilted-camera benchmark."""
+    see them (the inverse of its ``gravity_rotation``), for the tilted-camera benchmark."""
     arr = np.asarray(joints, dtype=np.float32)
     r = gravity_rotation(up_from_attitude(pitch_rad, roll_rad)).astype(np.float32)
     return (arr @ r).astype(np.float32)
