@@ -1,5 +1,4 @@
-"""A dataset given as its archive, the folder holding the archive, or the unpacked folder:
-every file as (name, bytes), read in archive order (xz cannot seek cheaply)."""
+"""A dataset's files as (name, bytes) from its archive, or the unpacked folder, in archive order."""
 
 from __future__ import annotations
 
@@ -13,10 +12,9 @@ from edge_app.errors import ImportFormatError
 
 @dataclass(frozen=True)
 class ArchiveLayout:
-    """Where a dataset's files may be: ``archive`` (a file name) in the given folder, or
-    files matching ``pattern`` (a glob) in it or in its ``subfolder``; ``files``: the glob of
-    the folder's files to read (default ``pattern``); ``expect``/``names``: what the error
-    says it wanted (e.g. "aAA_sSS_eEE_vVV.json")."""
+    """``archive`` in the given folder, or files matching ``pattern`` in it or its
+    ``subfolder``; ``files``: the glob to read (default ``pattern``); ``expect``/``names``: what
+    an error says was wanted."""
 
     archive: str
     subfolder: str

@@ -1,11 +1,6 @@
-"""The body as depth and color: capsules along a skeleton's bones over a floor and a back wall,
-drawn with real intrinsics (depth registered to color). Used by the semi-synthetic capture
-generator (``tools/synthetic_capture.py``) and the camera-path tool
-(:mod:`edge_app.pose.camera_path`), so both see the same body.
-
-A capsule of radius r is drawn as discs whose depth is its centre's z − r/2: the body's front
-surface is up to r in front of the joint centres (head 0.10 m, torso 0.14 m, neck 0.07 m, limbs
-0.05 m), which is what a keypoint lifted with this depth reads.
+"""The body as registered depth and color: capsules along the bones over a floor and a back wall
+(for ``tools/synthetic_capture.py`` and the camera path). A capsule of radius r is drawn at its
+centre's z − r/2: what a keypoint lifted with this depth reads.
 """
 
 from __future__ import annotations
@@ -45,8 +40,7 @@ def background(k: Intrinsics, camera_height_m: float, wall_m: float
 
 
 def _blobs(j: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Centres (N, 3) and radii (N,) of the discs: 8 along each bone with both ends known, then
-    the head (last)."""
+    """Centres (N, 3) and radii (N,) of the discs: 8 a known bone, then the head."""
     names = joint_names("canonical15")
     a = np.array([names.index(x) for x, _ in BONES])
     b = np.array([names.index(y) for _, y in BONES])
@@ -62,8 +56,7 @@ def _blobs(j: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float64], npt.NDA
 def render(joints_m: npt.NDArray[np.float32], joint_set: str, k: Intrinsics,
            bg_depth: npt.NDArray[np.uint16], bg_color: npt.NDArray[np.uint8]
            ) -> tuple[npt.NDArray[np.uint16], npt.NDArray[np.uint8]]:
-    """One frame: body capsules drawn far to near into copies of the background (the same
-    pixels as the per-disc loop the sample capture was made with, in a few array operations)."""
+    """One frame: body capsules drawn far to near into copies of the background."""
     import cv2
 
     j = adapt(joints_m, joint_set, "canonical15")

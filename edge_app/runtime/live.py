@@ -1,13 +1,8 @@
-"""A live view for the technician: the Foxglove WebSocket protocol (``foxglove-sdk``), so the
-Foxglove app shows what the robot sees, in 3D, in the camera optical frame.
+"""A live view for the technician over the Foxglove WebSocket protocol, in the optical frame.
 
-Channels: ``/skeletons`` (foxglove.SceneUpdate: joints as spheres, bones as lines, made by
-drivers.capture_scene as in capture files, so one layout serves both), ``/detections``
-(edge_app.Detections JSON: the last detector result), ``/zones`` (SceneUpdate cubes, when a
-calibration with zones is loaded), ``/events`` (edge_app.Event JSON: every event); the JSON
-channels register the capture files' JSON schemas, by name. Camera images
-(``/camera/color``, JPEG) only when ``live.images: true`` — it is someone's home. Bound to
-127.0.0.1 unless ``live.host`` says otherwise.
+Channels as in capture files: ``/skeletons`` and ``/zones`` (SceneUpdate), ``/detections`` and
+``/events`` (JSON); camera images (``/camera/color``) only with ``live.images: true`` (it is
+someone's home). Bound to 127.0.0.1 unless ``live.host`` says otherwise.
 """
 
 from __future__ import annotations
@@ -28,6 +23,8 @@ from edge_app.events.schema import Event
 from edge_app.runtime.stages import NOTHING, Added, FrameContext
 
 log = logging.getLogger(__name__)
+
+
 class LiveError(EdgeAppError, OSError):
     """The live view could not start (port in use, foxglove-sdk missing)."""
 
@@ -147,8 +144,7 @@ class LiveView:
 
 
 def _json_channel(foxglove: Any, topic: str, ctx: Any) -> Any:
-    """A JSON channel that registers the capture's JSON schema of ``topic`` by its name (the
-    SDK names a bare dict schema ``schema-…``)."""
+    """A JSON channel with the capture's named JSON schema of ``topic`` (not ``schema-…``)."""
     name, data = json_schema_spec(topic)
     return foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding="jsonschema",
                                                           data=data),

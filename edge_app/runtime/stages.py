@@ -1,6 +1,5 @@
-"""Processing stages. Each stage reads the frame context it is given (frozen) and returns what it
-adds (:class:`Added`: skeletons, objects, events); the loop makes the next stage's context from
-it and times every stage. No stage edits what another made."""
+"""Processing stages: each reads the frozen frame context and returns what it adds (:class:`Added`);
+no stage edits what another made."""
 
 from __future__ import annotations
 
@@ -17,8 +16,7 @@ from edge_app.spotting.arbitration import Arbiter
 
 @dataclass(frozen=True)
 class Added:
-    """What one stage adds to a frame: ``skeletons`` (a tracker; None: unchanged), ``objects``
-    (the detector's latest result; None: unchanged), ``events`` (in order)."""
+    """What one stage adds to a frame (``skeletons``, ``objects``: None: unchanged)."""
 
     events: tuple[Event, ...] = ()
     skeletons: tuple[Skeleton, ...] | None = None
@@ -30,9 +28,7 @@ NOTHING = Added()
 
 @dataclass(frozen=True)
 class FrameContext:
-    """What flows between stages for one frame. ``capture_ns``: host monotonic time the capture
-    thread received the frame (latency is measured from it). ``events``: those the stages
-    before this one added for this frame."""
+    """One frame between stages; ``capture_ns``: host monotonic time; ``events``: added so far."""
 
     frame: Frame
     capture_ns: int
@@ -55,9 +51,7 @@ class FrameContext:
 
 
 class Stage(Protocol):
-    """One step of the loop. ``process`` runs per frame and returns what the stage adds;
-    ``finish`` once at the end (or on SIGTERM) so pending results become events; ``info`` goes
-    into heartbeats (model versions, counters)."""
+    """One step of the loop: ``process`` per frame, ``finish`` at the end, ``info``."""
 
     name: str
 
@@ -69,11 +63,9 @@ class Stage(Protocol):
 
 
 class SegmentationStage:
-    """Segmentation + recognition: a :class:`Spotter` for object-free actions and, optionally, a
-    :class:`ContactSegmenter` for the object actions of contact spans: a spotted action that is
-    an action of the object of a contact it overlaps is reported with the object; the contact's
-    own segment only when the spotter found nothing compatible in the span. The
-    :class:`Arbiter` decides which other spotted actions are reported (one report per action)."""
+    """A :class:`Spotter` for object-free actions, a :class:`ContactSegmenter` for the actions of
+    contact spans (a spotted action of the contact's object takes the object; the contact's own
+    segment only when none did); the :class:`Arbiter` decides which others are reported."""
 
     name = "recognition"
     deferred = True  # runs on the loop's recognition thread (edge_app.runtime.deferred)
@@ -120,8 +112,7 @@ class SegmentationStage:
 
     def _spotted_event(self, d: SpottedAction, ctx: FrameContext | None, track: int | None
                        ) -> Event | None:
-        """The event of a spotted action: with the object of the contact span it is an action
-        of, or as it is if the arbiter reports it, or none."""
+        """A spotted action's event: with its contact's object, as it is, or none."""
         cs = self.contact_segmenter
         if cs is not None:
             claimed, obj = cs.claim(d)
@@ -156,8 +147,7 @@ class SegmentationStage:
 
 
 class MonitorStage:
-    """Feeds the events produced so far for this frame to the activity monitor; its alerts are
-    events too. Clock checks (absent actions, overdue counterparts) run about once a second."""
+    """The frame's events so far to the activity monitor; its alerts are events too."""
 
     name = "monitor"
     deferred = True  # after recognition, on its thread: it must see the actions
