@@ -173,7 +173,8 @@ def run(args: argparse.Namespace) -> int:
                 seqs += done
                 b.set_postfix_str(f"{what}: {seqs} sequences", refresh=False)
                 b.update(0)
-            opts = {"n_components": args.n_components, "search": args.search}
+            opts = {"n_components": args.n_components, "search": args.search,
+                    "augment_views": args.augment_views}
             res = run_protocol(subset, folds,
                                None if variant == AUTO else
                                partial(make_classifier, variant, joint_set, **opts),
@@ -225,7 +226,8 @@ def _write_outputs(args: argparse.Namespace, protocol: str, identity: list[dict[
                "train_views": (args.train_views or DEFAULT_TRAIN_VIEWS
                                if protocol == "cross-view" else None),
                "train_on": args.train_on, "search": args.search,
-               "classifier": {**CLASSIFIER, "n_components": args.n_components},
+               "classifier": {**CLASSIFIER, "n_components": args.n_components,
+                              "augment_views": args.augment_views},
                "variants": {v: {"candidates": list(GRID), "inner_folds": f"leave-one-{inner}-out"}
                             if v == AUTO else
                             variant_config(v).to_json() for v in variants}}

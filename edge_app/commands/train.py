@@ -42,6 +42,10 @@ def add_common_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-components", type=int, default=128, help="PCA size (0: no PCA)")
     p.add_argument("--search", choices=("exact", "flann"), default="exact",
                    help="nearest-neighbour backend")
+    p.add_argument("--augment-views", type=int, default=0, metavar="N",
+                   help="also train on N copies of each training segment seen from a robot's "
+                        "camera drawn for it (0.8-1.5 m high, pitched 0-35°, rolled ±5°; "
+                        "edge_app/recognition/viewpoint.py); default 0 (none)")
 
 
 def add_parser(sub: Any) -> None:
@@ -82,6 +86,9 @@ def run(args: argparse.Namespace) -> int:
         if args.datasets:
             raise UsageError(f"--recipe {args.recipe} names its datasets; drop "
                              f"{' '.join(args.datasets)} (or drop --recipe)")
+        if args.augment_views:
+            raise UsageError(f"--augment-views {args.augment_views} applies to training on "
+                             "DATASET folders; a --recipe names its own settings")
         from edge_app.commands.train_recipe import run_recipe
 
         return run_recipe(args)
@@ -112,7 +119,7 @@ def _run_datasets(args: argparse.Namespace) -> int:
     describe_all(samples, make_classifier("eigenjoints", joint_set))  # names a bad segment
     variant, selection = _variant(args, samples, joint_set, show)
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
-                   search=args.search)
+                   search=args.search, augment_views=args.augment_views)
     kind = spotter_kind(_spotter_choice(args.spotter, recs))
     with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
         part, summary = kind.train(samples, recs, joint_set, stepper(bar))

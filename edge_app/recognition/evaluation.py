@@ -350,6 +350,23 @@ def _warn_unseen(model: Any, test_labels: Sequence[str]) -> None:
                       "their samples count as misclassified", stacklevel=3)
 
 
+def _fit_fold(model: Any, train: Sequence[Sample], descs: Sequence[npt.NDArray[np.float32]],
+              cache: dict[str, npt.NDArray[np.float32]], annotated: bool,
+              progress: Progress | None) -> None:
+    """Fit one fold's model on its training samples from their cached descriptors (and their
+    mirror images' for a ``mirror`` model); a model with ``augment_views`` is fitted on the
+    joints, its re-viewed copies being drawn and described by ``fit``."""
+    objects = [s.object for s in train] if annotated else None
+    labels = [s.label for s in train]
+    if getattr(model, "augment_views", 0):
+        model.fit([s.joints for s in train], labels, objects=objects)
+        return
+    model.fit_descriptors(
+        descs, labels, lengths=[s.joints.shape[0] for s in train], objects=objects,
+        mirrored=describe_all(train, model, cache, True, progress=progress)
+        if getattr(model, "mirror", False) else None)
+
+
 def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
                  make_model: Callable[[], Any] | None, classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
@@ -385,12 +402,8 @@ def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[in
         vcache = caches.setdefault(name, {} if choose else cache)
         model = factory()
         descs = describe_all(samples, model, vcache, progress=progress)
-        model.fit_descriptors(
-            [descs[i] for i in train], [samples[i].label for i in train],
-            lengths=[samples[i].joints.shape[0] for i in train],
-            objects=[samples[i].object for i in train] if annotated else None,
-            mirrored=describe_all([samples[i] for i in train], model, vcache, True,
-                                  progress=progress) if getattr(model, "mirror", False) else None)
+        _fit_fold(model, [samples[i] for i in train], [descs[i] for i in train], vcache,
+                  annotated, progress)
         fold_info.append({"test_subjects": sorted({samples[i].subject for i in test}),
                           "chosen_variant": name, **info})
         _warn_unseen(model, [samples[i].label for i in test])

@@ -21,6 +21,7 @@ from edge_app.recognition.geometry import mirror
 from edge_app.recognition.search import ClassSearch, make_search
 from edge_app.recognition.state import RecogniserState
 from edge_app.recognition.transform import NORMALISATIONS, BlockPCA
+from edge_app.recognition.viewpoint import with_views
 
 FloatArray = npt.NDArray[np.float32]
 Rates = float | Sequence[float]
@@ -34,7 +35,9 @@ class NBNNClassifier:
     "minmax"; "none"), n_components (PCA size, 0 = no PCA), search ("exact" or "flann"),
     flann_trees, flann_checks, max_train_frames (subsample training descriptors per class, 0 = all),
     object_penalty (the object cue's distance factor − 1), mirror (fit also on left/right-mirrored
-    copies of the training segments, ``geometry.mirror``).
+    copies of the training segments, ``geometry.mirror``), augment_views (fit also on that many
+    copies of each training segment seen from a robot's camera drawn for it, with seed
+    augment_seed: ``viewpoint.with_views``).
 
     Learned by ``fit`` (read-only afterwards): ``features_``, ``classes_``, the normalisation and
     PCA folded into ``projection_``/``offset_``, the class-sorted training descriptors
@@ -49,7 +52,7 @@ class NBNNClassifier:
                  normalisation: str = "block", n_components: int = 128, search: str = "exact",
                  flann_trees: int = 4, flann_checks: int = 128,
                  max_train_frames: int = 0, object_penalty: float = 0.25,
-                 mirror: bool = False) -> None:
+                 mirror: bool = False, augment_views: int = 0, augment_seed: int = 0) -> None:
         self.features = features
         self.joint_set = joint_set
         self.normalisation = normalisation
@@ -60,6 +63,8 @@ class NBNNClassifier:
         self.max_train_frames = max_train_frames
         self.object_penalty = object_penalty
         self.mirror = mirror
+        self.augment_views = augment_views
+        self.augment_seed = augment_seed
 
     # -- parameters -------------------------------------------------------------------------
     def get_params(self) -> dict[str, Any]:
@@ -67,7 +72,8 @@ class NBNNClassifier:
                 "normalisation": self.normalisation, "n_components": self.n_components,
                 "search": self.search, "flann_trees": self.flann_trees,
                 "flann_checks": self.flann_checks, "max_train_frames": self.max_train_frames,
-                "object_penalty": self.object_penalty, "mirror": self.mirror}
+                "object_penalty": self.object_penalty, "mirror": self.mirror,
+                "augment_views": self.augment_views, "augment_seed": self.augment_seed}
 
     def _validate(self) -> FeatureConfig:
         cfg = self.features or FeatureConfig()
@@ -80,6 +86,9 @@ class NBNNClassifier:
             raise RecognitionError(f"search={self.search!r}; allowed: exact, flann")
         if self.n_components < 0:
             raise RecognitionError(f"n_components={self.n_components}; must be >= 0 (0 = no PCA)")
+        if self.augment_views < 0:
+            raise RecognitionError(f"augment_views={self.augment_views}; must be >= 0 "
+                                   "(0 = no augmentation)")
         return cfg
 
     # -- fitting ----------------------------------------------------------------------------
@@ -89,18 +98,25 @@ class NBNNClassifier:
         """Fit on segments (T, J, 3) with labels; ``objects`` (the manipulated object of each
         segment, "none" for none, None for unknown) teaches which objects go with which
         actions; ``fps`` (one rate or one per segment) teaches each action's mean
-        duration."""
+        duration. With ``augment_views`` the re-viewed copies train beside the originals."""
         cfg = self._validate()
         if len(segments) != len(labels):
             raise RecognitionError(f"{len(segments)} segments but {len(labels)} labels")
         if len(segments) == 0:
             raise RecognitionError("no training segments")
+        if self.augment_views:
+            segments, src = with_views(segments, self.augment_views, self.augment_seed)
+            labels = [labels[i] for i in src]
+            objects = None if objects is None else [objects[i] for i in src]
+            if fps is not None and not isinstance(fps, int | float):
+                fps = [fps[i] for i in src]
         descs = [self._describe(s, cfg, i) for i, s in enumerate(segments)]
         flipped = ([self._describe(mirror(s, self.joint_set), cfg, i)
                     for i, s in enumerate(segments)] if self.mirror else None)
         return self.fit_descriptors(descs, labels,
                                     lengths=[np.asarray(s).shape[0] for s in segments],
-                                    objects=objects, fps=fps, mirrored=flipped)
+                                    objects=objects, fps=fps, mirrored=flipped,
+                                    augmented=bool(self.augment_views))
 
     def describe(self, segment: npt.ArrayLike) -> FloatArray:
         """Raw descriptors (N, D) of one segment under this model's (or the given) features."""
@@ -111,12 +127,19 @@ class NBNNClassifier:
                         lengths: Sequence[int] | None = None,
                         objects: Sequence[str | None] | None = None, *,
                         fps: Rates | None = None,
-                        mirrored: Sequence[FloatArray] | None = None) -> NBNNClassifier:
+                        mirrored: Sequence[FloatArray] | None = None,
+                        augmented: bool = False) -> NBNNClassifier:
         """:meth:`fit` from precomputed ``describe()`` outputs (once per variant, not per
-        split); ``mirrored``: those of the mirror images, which a ``mirror`` model trains on."""
+        split); ``mirrored``: those of the mirror images, which a ``mirror`` model trains on;
+        ``augmented``: ``descs`` already hold the ``augment_views`` views of each segment
+        (``viewpoint.with_views``' order), which an ``augment_views`` model needs."""
         cfg = self._validate()
         if len(descs) != len(labels) or not descs:
             raise RecognitionError(f"{len(descs)} descriptor sets for {len(labels)} labels")
+        if self.augment_views and not augmented:
+            raise RecognitionError(f"augment_views={self.augment_views} needs the views' "
+                                   "descriptors too: call fit() on the segments, or pass "
+                                   "viewpoint.with_views' descriptors with augmented=True")
         if self.mirror:
             descs, labels, lengths, objects, fps = self._with_mirrored(
                 descs, labels, lengths, objects, fps, mirrored)
