@@ -46,8 +46,8 @@ def test_pitch_and_height_on_a_hand_made_skeleton() -> None:
     (x, y, z) to (x, y cos θ − z sin θ, y sin θ + z cos θ)."""
     joints = np.array([[HEAD, FOOT]], np.float32)  # (T=1, J=2, 3)
     got = seen_from(joints, CameraView(math.radians(30), 0.0, 1.5))
-    want = [[0.0, -3 * S30, 3 * C30],
-            [0.1, 1.5 * C30 - 3 * S30, 1.5 * S30 + 3 * C30]]  # (0, −1.5, 2.598), (0.1, −0.201, 3.348)
+    want = [[0.0, -3 * S30, 3 * C30],  # (0, −1.5, 2.598)
+            [0.1, 1.5 * C30 - 3 * S30, 1.5 * S30 + 3 * C30]]  # (0.1, −0.201, 3.348)
     np.testing.assert_allclose(got[0], want, atol=1e-6)
     # the same height: a pure rotation about the lens; only the height: a pure shift
     np.testing.assert_allclose(seen_from(joints, CameraView(math.radians(30)))[0, 0],
