@@ -110,9 +110,9 @@ def engine(samples: Sequence[Sample], variant: str, js: str, n_views: int) -> En
     classes = sorted({s.label for s in samples})
     viewed = [replace(s, joints=v) for s in samples
               for v in augmented_views(s.joints, n_views, 0)]
-    sets = {"orig": (samples, False), "views": (viewed, False)}
+    sets = {"orig": (samples, False), **({"views": (viewed, False)} if viewed else {})}
     if var.mirror:
-        sets |= {"flip": (samples, True), "views_flip": (viewed, True)}
+        sets |= {"flip": (samples, True), **({"views_flip": (viewed, True)} if viewed else {})}
     sources, labels, subj = {}, {}, {}
     for key, (group, flip) in sets.items():
         rows = _rows(group, js, prep, flip)
@@ -125,9 +125,11 @@ def engine(samples: Sequence[Sample], variant: str, js: str, n_views: int) -> En
                   var.features, var.mirror, len(joint_names(js)))
 
 
-def correct(e: Engine, train: Sequence[int], test: int, augment: bool) -> int:
-    """Test samples of subject ``test`` classified right by NBNN fitted on subjects ``train``
-    (indices into ``e.subject_names``), with their views when ``augment``."""
+def class_costs(e: Engine, train: Sequence[int], test: int, augment: bool
+                ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.intp]]:
+    """NBNN video-to-class costs (n_test, n_classes present) of subject ``test``'s samples by
+    the model fitted on subjects ``train`` (indices into ``e.subject_names``), with their views
+    when ``augment``; and the class indices of the columns."""
     keys = ["orig", *(["flip"] if e.mirror else [])]
     keys += [k for k in ("views", "views_flip") if augment and k in e.sources]
     names = [e.subject_names[i] for i in train]
@@ -147,8 +149,14 @@ def correct(e: Engine, train: Sequence[int], test: int, augment: bool) -> int:
     dist = ExactSearch(w[rows] @ p32 - offset, starts.astype(np.intp)).min_sq_dist(q)
     counts = orig.counts[tests]
     seg = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-    pred = present[np.argmin(np.add.reduceat(dist, seg, axis=0) / counts[:, None], axis=1)]
-    return int(np.sum(pred == e.sample_label[tests]))
+    return np.add.reduceat(dist, seg, axis=0) / counts[:, None], present
+
+
+def correct(e: Engine, train: Sequence[int], test: int, augment: bool) -> int:
+    """Test samples of subject ``test`` classified right (``class_costs``)."""
+    costs, present = class_costs(e, train, test, augment)
+    pred = present[np.argmin(costs, axis=1)]
+    return int(np.sum(pred == e.sample_label[e.sample_subject == test]))
 
 
 def loso(e: Engine, subjects: Sequence[int], augment: bool) -> float:

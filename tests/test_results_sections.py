@@ -20,6 +20,7 @@ from benchmarks import (
     home,
     msr_action3d,
     nw_ucla,
+    pitch_per_person,
     runtime,
     sensors,
 )
@@ -61,7 +62,8 @@ def test_a_table_reads_back_as_written() -> None:
 
 
 @pytest.mark.parametrize("name,module", [("home", home), ("msr_action3d", msr_action3d),
-                                         ("nw_ucla", nw_ucla)])
+                                         ("nw_ucla", nw_ucla),
+                                         ("pitch_per_person", pitch_per_person)])
 def test_the_committed_section_is_what_its_committed_json_renders(name: str, module: object
                                                                    ) -> None:
     """RESULTS.md holds what ``--render`` makes of the committed JSON (twice the same): nothing
