@@ -175,15 +175,7 @@ class NBNNClassifier:
         self.train_lengths_ = {c: float(lens[lab_arr == c].mean()) for c in classes}
         self.train_durations_s_ = self._durations(lens, lab_arr, classes, fps)
         self.n_background_ = int(np.sum([str(lab).startswith("_") for lab in labels]))
-        self.object_actions_: dict[str, list[str]] = {}
-        if objects is not None:
-            if len(objects) != len(labels):
-                raise RecognitionError(f"{len(objects)} objects for {len(labels)} labels")
-            pairs: dict[str, set[str]] = {}
-            for obj, lab in zip(objects, labels, strict=True):
-                if obj is not None:
-                    pairs.setdefault(obj, set()).add(lab)
-            self.object_actions_ = {o: sorted(v) for o, v in sorted(pairs.items())}
+        self.object_actions_ = _object_actions(objects, labels)
         self._index: ClassSearch | None = None
         return self
 
@@ -370,6 +362,20 @@ class NBNNClassifier:
                 f"{'+'.join(self.features_.channels)} of joint set {self.joint_set!r} "
                 f"({n_joints} joints) have {dim} dimensions; the file is damaged or was "
                 "written by another program: retrain it with 'edge-app train'")
+
+
+def _object_actions(objects: Sequence[str | None] | None, labels: Sequence[str]
+                    ) -> dict[str, list[str]]:
+    """Object → the actions seen with it in training (empty without object annotations)."""
+    if objects is None:
+        return {}
+    if len(objects) != len(labels):
+        raise RecognitionError(f"{len(objects)} objects for {len(labels)} labels")
+    pairs: dict[str, set[str]] = {}
+    for obj, lab in zip(objects, labels, strict=True):
+        if obj is not None:
+            pairs.setdefault(obj, set()).add(lab)
+    return {o: sorted(v) for o, v in sorted(pairs.items())}
 
 
 def margin_confidence(scores: FloatArray) -> FloatArray:
