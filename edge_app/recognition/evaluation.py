@@ -15,6 +15,7 @@ import numpy.typing as npt
 from drivers.skeleton_dataset import SkeletonDataset
 from edge_app.datasets.label_map import shared_action
 from edge_app.errors import EdgeAppError
+from edge_app.parallel import SERIAL, Engine
 from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.geometry import mirror
 
@@ -219,8 +220,9 @@ def cross_dataset(train: Sequence[tuple[str, Sequence[Sample]]],
 
 
 Fit = Callable[[list[Sample]], Any]
-# --variant auto: a fold's training samples → (variant name, model factory, selection details)
-Choose = Callable[[list[Sample]], tuple[str, Callable[[], Any], dict[str, Any]]]
+# --variant auto: a fold's training samples → (variant name, model factory, selection details);
+# called as choose(train), or choose(train, engine) to spread its own work over a cluster
+Choose = Callable[..., tuple[str, Callable[[], Any], dict[str, Any]]]
 
 
 @dataclass
@@ -341,69 +343,125 @@ def _predict(model: Any, test: Sequence[Sample], descs: Sequence[npt.NDArray[np.
     return [str(x) for x in model.classes_[np.argmin(scores, axis=1)]]
 
 
-def _warn_unseen(model: Any, test_labels: Sequence[str]) -> None:
+def _warn_unseen(unseen: Sequence[str]) -> None:
     """Test labels the fold's model never saw count as errors (it cannot predict them), not
     silently dropped: say so."""
-    unseen = sorted(set(test_labels) - set(model.classes_.tolist()))
     if unseen:
-        warnings.warn(f"test labels {unseen} have no training sample in this split; "
+        warnings.warn(f"test labels {sorted(unseen)} have no training sample in this split; "
                       "their samples count as misclassified", stacklevel=3)
 
 
-def run_protocol(samples: Sequence[Sample], folds: list[tuple[list[int], list[int]]],
+Fold = tuple[list[int], list[int]]
+
+
+@dataclass(frozen=True)
+class _Folds:
+    """What every fold task of ``run_protocol`` reads (on a cluster: sent once to each worker):
+    the samples, the descriptors of every variant used (computed once, before the tasks), and
+    the factories of those variants."""
+
+    samples: Sequence[Sample]
+    caches: Mapping[str, Mapping[str, npt.NDArray[np.float32]]]  # variant → sample id → rows
+    factories: Mapping[str, Callable[[], Any]]
+    object_cue: str
+    progress: Progress | None  # serial only: a callback does not travel to a worker
+
+
+def _choose_fold(shared: tuple[Choose, Sequence[Sample]], train: list[int]
+                 ) -> tuple[str, Callable[[], Any], dict[str, Any]]:
+    """One fold's ``--variant auto`` choice (a task: the indices of its training samples)."""
+    choose, samples = shared
+    return choose([samples[i] for i in train])
+
+
+def _fit_and_test(shared: _Folds, task: tuple[str, Fold, int]
+                  ) -> tuple[list[str], list[str]]:
+    """One fold: fit the variant on its training samples (from the shared descriptors), then
+    predict its test samples; → (predicted labels, test labels the model never saw). ``seed``:
+    the object cue's, the number of predictions of the folds before (as one loop would)."""
+    name, (train, test), seed = task
+    samples = shared.samples
+    model = shared.factories[name]()
+    cache = shared.caches[name]
+    annotated = any(s.object is not None for s in samples)
+    model.fit_descriptors(
+        [cache[samples[i].id] for i in train], [samples[i].label for i in train],
+        lengths=[samples[i].joints.shape[0] for i in train],
+        objects=[samples[i].object for i in train] if annotated else None,
+        mirrored=[cache[f"{samples[i].id}#mirrored"] for i in train]
+        if getattr(model, "mirror", False) else None)
+    unseen = sorted({samples[i].label for i in test} - set(model.classes_.tolist()))
+    if not test:
+        return [], unseen
+    return _predict(model, [samples[i] for i in test], [cache[samples[i].id] for i in test],
+                    shared.object_cue, seed, shared.progress), unseen
+
+
+def _choices(samples: Sequence[Sample], folds: list[Fold], make_model: Callable[[], Any] | None,
+             variant: str, choose: Choose | None, engine: Engine
+             ) -> list[tuple[str, Callable[[], Any], dict[str, Any]]]:
+    """(variant, model factory, details) of every fold: ``make_model``'s, or ``choose``'s from
+    the fold's training samples alone. Several folds: one task each (their selections run in
+    the task); one fold: its selection spreads its own cells over ``engine``."""
+    if choose is None:
+        assert make_model is not None
+        return [(variant, make_model, {}) for _ in folds]
+    if len(folds) == 1 and engine.distributed:
+        return [choose([samples[i] for i in folds[0][0]], engine)]
+    return engine.map(_choose_fold, [train for train, _ in folds], (choose, samples),
+                      label="auto: fold selections")
+
+
+def run_protocol(samples: Sequence[Sample], folds: list[Fold],
                  make_model: Callable[[], Any] | None, classes: str, variant: str,
                  on_fold: Callable[[], None] | None = None,
                  cache: dict[str, npt.NDArray[np.float32]] | None = None,
                  object_cue: str = "none", choose: Choose | None = None,
-                 progress: Progress | None = None) -> Result:
+                 progress: Progress | None = None, engine: Engine = SERIAL) -> Result:
     """Fit a new model per fold and pool the test predictions of all folds. Models learn
     object-action pairs from the training annotations; ``object_cue`` sets what they are told
     at test time (see ``cue_objects``). A model with ``mirror`` also trains on the mirror
     images. ``choose`` (``--variant auto``) picks each fold's variant from that fold's training
     samples alone, instead of ``make_model``. ``on_fold`` hears of each fold done,
-    ``progress`` of each sequence described and each test sequence classified."""
+    ``progress`` of each sequence described and each test sequence classified. The folds'
+    choices, then their fits and tests, are tasks of ``engine``; the descriptors of every
+    variant used are computed once, here, between the two."""
     parse_object_cue(object_cue)
     cache = {} if cache is None else cache
     if choose is None:
         if make_model is None:
             raise RecognitionError("run_protocol needs make_model or choose")
         describe_all(samples, make_model(), cache, progress=progress)  # bad data fails early
-    annotated = any(s.object is not None for s in samples)
+    chosen = _choices(samples, folds, make_model, variant, choose, engine)
     caches: dict[str, dict[str, npt.NDArray[np.float32]]] = {}
+    for (train, _), (name, factory, _) in zip(folds, chosen, strict=True):
+        vcache = caches.setdefault(name, {} if choose else cache)
+        model = factory()
+        describe_all(samples, model, vcache, progress=progress)
+        if getattr(model, "mirror", False):
+            describe_all([samples[i] for i in train], model, vcache, True, progress=progress)
+    seeds = np.cumsum([0] + [len(test) for _, test in folds])[:-1]
+    shared = _Folds(samples, caches, {name: f for name, f, _ in chosen}, object_cue,
+                    None if engine.distributed else progress)
+    tasks = [(name, fold, int(seed)) for (name, _, _), fold, seed in zip(chosen, folds, seeds,
+                                                                         strict=True)]
+    out = engine.map(_fit_and_test, tasks, shared, label=f"{classes} {variant}: folds")
     true: list[str] = []
     pred: list[str] = []
     ids: list[str] = []
     fold_info: list[dict[str, Any]] = []
-    n_train = 0
-    for train, test in folds:
-        info: dict[str, Any] = {}
-        if choose is None:
-            assert make_model is not None
-            name, factory = variant, make_model
-        else:
-            name, factory, info = choose([samples[i] for i in train])
-        vcache = caches.setdefault(name, {} if choose else cache)
-        model = factory()
-        descs = describe_all(samples, model, vcache, progress=progress)
-        model.fit_descriptors(
-            [descs[i] for i in train], [samples[i].label for i in train],
-            lengths=[samples[i].joints.shape[0] for i in train],
-            objects=[samples[i].object for i in train] if annotated else None,
-            mirrored=describe_all([samples[i] for i in train], model, vcache, True,
-                                  progress=progress) if getattr(model, "mirror", False) else None)
+    for (_, test), (name, _, info), (got, unseen) in zip(folds, chosen, out, strict=True):
         fold_info.append({"test_subjects": sorted({samples[i].subject for i in test}),
                           "chosen_variant": name, **info})
-        _warn_unseen(model, [samples[i].label for i in test])
-        if test:
-            pred.extend(_predict(model, [samples[i] for i in test], [descs[i] for i in test],
-                                 object_cue, len(pred), progress))
-            true.extend(samples[i].label for i in test)
-            ids.extend(samples[i].id for i in test)
-        n_train += len(train)
+        _warn_unseen(unseen)
+        pred.extend(got)
+        true.extend(samples[i].label for i in test)
+        ids.extend(samples[i].id for i in test)
         if on_fold:
             on_fold()
     labels = sorted({s.label for s in samples})
     acc = float(np.mean(np.array(true) == np.array(pred))) if true else float("nan")
+    n_train = sum(len(train) for train, _ in folds)
     return Result(classes, variant, acc, n_train // max(1, len(folds)), len(true), labels,
                   confusion_matrix(true, pred, labels), list(zip(ids, true, pred, strict=True)),
                   fold_info)

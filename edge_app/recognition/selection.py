@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 
 from drivers.joints import joint_names
 from edge_app.errors import EdgeAppError
+from edge_app.parallel import SERIAL, Engine
 from edge_app.recognition import eigenjoints as ej
 from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe_prepared, prepare
 from edge_app.recognition.errors import RecognitionError
@@ -237,29 +238,58 @@ class _Group:
     factors: dict[tuple[bool, int], tuple[F64, F64, float]] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _Cells:
+    """What every (candidate, inner fold) cell reads: the prepared rows of each prepare option
+    with their fold factors, computed once (and on a cluster sent once to every worker)."""
+
+    groups: dict[str, _Group]  # repr(_prep_key(cfg)) → its rows
+    label_code: npt.NDArray[np.intp]  # class index of each sample
+    subj_code: npt.NDArray[np.intp]  # inner fold (held-out subject or view) of each sample
+    n_joints: int
+    n_components: int
+
+
 def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
                  n_components: int = 128,
                  progress: Callable[[str], None] | None = None,
-                 hold_out: str = "subject") -> dict[str, float]:
+                 hold_out: str = "subject", engine: Engine = SERIAL) -> dict[str, float]:
     """Pooled leave-one-subject-out accuracy of each candidate over these samples' subjects
     (every sample is tested once, by a model fitted on the other subjects' samples);
-    ``hold_out="view"``: leave-one-view-out over their cameras instead."""
+    ``hold_out="view"``: leave-one-view-out over their cameras instead. Each (candidate, inner
+    fold) cell is one task of ``engine``; the prepared rows are computed once, before them."""
     _check_hold_out(hold_out)
     subjects = sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x))
     if len(subjects) < 2:
         raise RecognitionError(
             f"inner leave-one-{hold_out}-out needs 2 {hold_out}s; these samples have "
             f"{len(subjects)}")
-    n_joints = len(joint_names(joint_set))
     classes = sorted({s.label for s in samples})
     label_code = np.array([classes.index(s.label) for s in samples], np.intp)
     subj_code = np.array([subjects.index(getattr(s, hold_out)) for s in samples], np.intp)
-    groups: dict[str, _Group] = {}
+    shared = _Cells(_groups(samples, joint_set, candidates, subjects, label_code, subj_code),
+                    label_code, subj_code, len(joint_names(joint_set)), n_components)
+    cells = [(name, h) for name in candidates for h in range(len(subjects))]
+    correct = engine.map(_cell, cells, shared, label="auto: candidate × inner fold")
     scores: dict[str, float] = {}
+    for (name, _), right in zip(cells, correct, strict=True):
+        scores[name] = scores.get(name, 0.0) + right
+    for name in candidates:
+        scores[name] /= len(label_code)
+        if progress:
+            progress(f"{name}: inner LOSO {100 * scores[name]:.1f}%")
+    return scores
+
+
+def _groups(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
+            subjects: Sequence[str], label_code: npt.NDArray[np.intp],
+            subj_code: npt.NDArray[np.intp]) -> dict[str, _Group]:
+    """The prepared rows of every prepare option the candidates use (mirrored too where a
+    candidate trains on mirror images), and the covariance factor of every inner fold."""
+    groups: dict[str, _Group] = {}
     for name in candidates:
         var = parse_variant(name)
-        cfg = var.features
-        prep = _prep_key(cfg)
+        prep = _prep_key(var.features)
         group = groups.get(repr(prep))
         if group is None:
             orig = _rows(samples, joint_set, prep, False)
@@ -269,11 +299,17 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
             _check_map(samples[0], joint_set, prep, orig)
         if var.mirror and group.flipped is None:
             group.flipped = _rows(samples, joint_set, prep, True)
-        scores[name] = _loso(group, cfg, var.mirror, subjects, label_code, subj_code,
-                             n_joints, n_components)
-        if progress:
-            progress(f"{name}: inner LOSO {100 * scores[name]:.1f}%")
-    return scores
+        sources = _sources(group, var.mirror)
+        for h in range(len(subjects)):
+            if (var.mirror, h) not in group.factors:
+                group.factors[(var.mirror, h)] = _factor(*_sum_stats(
+                    [src.stats[x] for src in sources for x in subjects if x != subjects[h]]))
+    return groups
+
+
+def _sources(group: _Group, mirrored: bool) -> list[_Rows]:
+    """The training rows of a candidate: the originals, and their mirror images with mirror."""
+    return [group.orig] if group.flipped is None or not mirrored else [group.orig, group.flipped]
 
 
 def _check_hold_out(hold_out: str) -> None:
@@ -293,56 +329,51 @@ def _check_map(sample: Sample, joint_set: str, prep: FeatureConfig, rows: _Rows)
             raise AssertionError(f"selection.channel_map disagrees with describe ({cfg})")
 
 
-def _loso(group: _Group, cfg: FeatureConfig, mirrored: bool, subjects: Sequence[str],
-          label_code: npt.NDArray[np.intp], subj_code: npt.NDArray[np.intp], n_joints: int,
-          n_components: int) -> float:
-    """Pooled accuracy of one candidate: each subject h tested on its original rows by NBNN
-    against the other subjects' rows (and their mirror images), projected as fitted on them."""
+def _cell(shared: _Cells, cell: tuple[str, int]) -> int:
+    """One (candidate, inner fold h) cell: how many of fold h's samples the candidate gets
+    right, each tested on its original rows by NBNN against the other folds' rows (and their
+    mirror images), projected as fitted on them."""
+    name, h = cell
+    var = parse_variant(name)
+    cfg = var.features
+    group = shared.groups[repr(_prep_key(cfg))]
     orig = group.orig
-    sources = [orig] if group.flipped is None or not mirrored else [orig, group.flipped]
-    grams = block_grams(cfg, n_joints)
-    d = channel_map(cfg, n_joints).shape[0]
+    sources = _sources(group, var.mirror)
+    grams = block_grams(cfg, shared.n_joints)
+    d = channel_map(cfg, shared.n_joints).shape[0]
     w = np.concatenate([src.w for src in sources])
     row_label = np.tile(group.row_label, len(sources))
     row_subj = np.tile(group.row_subj, len(sources))
     order = np.argsort(row_label, kind="stable")
-    correct = 0
-    for h in range(len(subjects)):
-        key = (mirrored, h)
-        if key not in group.factors:
-            group.factors[key] = _factor(*_sum_stats(
-                [src.stats[x] for src in sources for x in subjects if x != subjects[h]]))
-        mean, lroot, n = group.factors[key]
-        with threadpool_limits(1):  # (K, K) LAPACK: threads only thrash at this size
-            proj = _projection(lroot, n, grams, d, n_components)
-        p32 = proj.astype(np.float32)
-        offset = (mean @ proj).astype(np.float32)
-        train_rows = order[row_subj[order] != h]
-        labels = row_label[train_rows]
-        present, starts = np.unique(labels, return_index=True)
-        train = w[train_rows] @ p32 - offset
-        test_samples = np.flatnonzero(subj_code == h)
-        test_rows = np.flatnonzero(group.row_subj == h)  # original rows only, in sample order
-        dist = ExactSearch(train, starts.astype(np.intp)).min_sq_dist(orig.w[test_rows] @ p32
-                                                                      - offset)
-        counts = orig.counts[test_samples]
-        seg = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-        per_seg = np.add.reduceat(dist, seg, axis=0) / counts[:, None]
-        pred = present[np.argmin(per_seg, axis=1)]
-        correct += int(np.sum(pred == label_code[test_samples]))
-    return correct / len(label_code)
+    mean, lroot, n = group.factors[(var.mirror, h)]
+    with threadpool_limits(1):  # (K, K) LAPACK: threads only thrash at this size
+        proj = _projection(lroot, n, grams, d, shared.n_components)
+    p32 = proj.astype(np.float32)
+    offset = (mean @ proj).astype(np.float32)
+    train_rows = order[row_subj[order] != h]
+    present, starts = np.unique(row_label[train_rows], return_index=True)
+    train = w[train_rows] @ p32 - offset
+    test_samples = np.flatnonzero(shared.subj_code == h)
+    test_rows = np.flatnonzero(group.row_subj == h)  # original rows only, in sample order
+    dist = ExactSearch(train, starts.astype(np.intp)).min_sq_dist(orig.w[test_rows] @ p32
+                                                                  - offset)
+    counts = orig.counts[test_samples]
+    seg = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
+    per_seg = np.add.reduceat(dist, seg, axis=0) / counts[:, None]
+    pred = present[np.argmin(per_seg, axis=1)]
+    return int(np.sum(pred == shared.label_code[test_samples]))
 
 
 def select_variant(samples: Sequence[Sample], joint_set: str,
                    candidates: Sequence[str] = GRID, frames: Sequence[int] = FRAMES,
                    n_components: int | None = None,
                    progress: Callable[[str], None] | None = None,
-                   hold_out: str = "subject") -> Selection:
+                   hold_out: str = "subject", engine: Engine = SERIAL) -> Selection:
     """The candidate with the best inner leave-one-subject-out accuracy on ``samples`` (a
     training set; pass nothing of its test subjects), then the winner at each of ``frames``
     frames per segment. One subject: ``DEFAULT``, with a note. ``hold_out="view"`` (the
     cross-view protocol, whose test is an unseen camera): leave-one-view-out over the training
-    views instead."""
+    views instead. ``engine`` runs the (candidate, inner fold) cells (``inner_scores``)."""
     t0 = time.perf_counter()
     k = CLASSIFIER["n_components"] if n_components is None else n_components
     if CLASSIFIER["normalisation"] != "block":
@@ -354,11 +385,11 @@ def select_variant(samples: Sequence[Sample], joint_set: str,
                          time.perf_counter() - t0,
                          note=f"{len(subjects)} {hold_out}: no inner folds; {DEFAULT} used",
                          hold_out=hold_out)
-    scores = inner_scores(samples, joint_set, candidates, k, progress, hold_out)
+    scores = inner_scores(samples, joint_set, candidates, k, progress, hold_out, engine)
     first = _best(scores)
-    more = [with_frames(first, n) for n in frames]
-    scores.update(inner_scores(samples, joint_set, [m for m in more if m not in scores], k,
-                               progress, hold_out))
+    more = [m for m in (with_frames(first, n) for n in frames) if m not in scores]
+    if more:
+        scores.update(inner_scores(samples, joint_set, more, k, progress, hold_out, engine))
     best = _best(scores)
     return Selection(best, scores[best], scores, subjects, len(samples),
                      time.perf_counter() - t0, hold_out=hold_out)
@@ -372,16 +403,31 @@ def _best(scores: dict[str, float]) -> str:
 
 def chooser(joint_set: str, candidates: Sequence[str] = GRID, frames: Sequence[int] = FRAMES,
             progress: Callable[[str], None] | None = None, hold_out: str = "subject",
-            **classifier: Any
-            ) -> Callable[[list[Sample]], tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]]:
+            **classifier: Any) -> Chooser:
     """``run_protocol``'s ``choose`` for ``auto``: each fold's training samples → (chosen
     variant, its model factory with ``classifier`` options, the selection's details);
-    ``hold_out``: what the inner folds hold out (see ``select_variant``)."""
+    ``hold_out``: what the inner folds hold out (see ``select_variant``). A module-level
+    ``Chooser`` (not a closure), so that a cluster's worker can run it for a fold."""
+    return Chooser(joint_set, tuple(candidates), tuple(frames), progress, hold_out,
+                   tuple(sorted(classifier.items())))
 
-    def choose(train: list[Sample]) -> tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]:
-        sel = select_variant(train, joint_set, candidates, frames,
-                             classifier.get("n_components"), progress, hold_out)
-        return sel.variant, partial(make_classifier, sel.variant, joint_set, **classifier), \
-            sel.to_json()
 
-    return choose
+@dataclass(frozen=True)
+class Chooser:
+    """``chooser``'s result: call it with a training set (and an engine for its cells)."""
+
+    joint_set: str
+    candidates: tuple[str, ...]
+    frames: tuple[int, ...]
+    progress: Callable[[str], None] | None
+    hold_out: str
+    classifier: tuple[tuple[str, Any], ...]
+
+    def __call__(self, train: list[Sample], engine: Engine = SERIAL
+                 ) -> tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]:
+        classifier = dict(self.classifier)
+        sel = select_variant(train, self.joint_set, self.candidates, self.frames,
+                             classifier.get("n_components"), self.progress, self.hold_out,
+                             engine)
+        return (sel.variant, partial(make_classifier, sel.variant, self.joint_set, **classifier),
+                sel.to_json())
