@@ -13,6 +13,7 @@ from typing import Any
 from edge_app import progress
 from edge_app.commands.train import add_common_model_options
 from edge_app.errors import UsageError
+from edge_app.parallel import Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import (
     DEFAULT_TRAIN_VIEWS,
@@ -70,6 +71,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--plots", metavar="DIR", help="write confusion-matrix PNGs here")
     p.add_argument("--no-progress", action="store_true")
     add_common_model_options(p)
+    add_engine_options(p)
     p.set_defaults(handler=run)
 
 
@@ -164,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
     # each sequence described or classified refreshes it (a plain line every few seconds off
     # a terminal, also inside a long fold)
     with progress.bar(sum(len(f) for *_, f in plan), "evaluate", "fold",
-                      enabled=not args.no_progress) as b:
+                      enabled=not args.no_progress) as b, \
+            Engine(engine_options(args), not args.no_progress) as engine:
         for name, variant, subset, folds in plan:
             seqs = 0
 
@@ -181,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
                                cache=caches[variant], progress=on_sequences,
                                object_cue=args.object_cue,
                                choose=chooser(joint_set, hold_out=inner, **opts)
-                               if variant == AUTO else None)
+                               if variant == AUTO else None, engine=engine)
             results.append(res)
     if variants != [AUTO] or joint_set != "canonical15":
         print(f"note: this measures {', '.join(variants)} in joint set {joint_set}; the model "

@@ -6,13 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from drivers.skeleton_dataset import Segment, SkeletonDataset, load
 from edge_app import progress
 from edge_app.errors import UsageError
+from edge_app.parallel import Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, splits
 from edge_app.recognition.variants import variant_config
@@ -24,6 +25,7 @@ from edge_app.spotting.stream_training import (
     CHOSEN,
     DescriptorCache,
     LabelledStream,
+    StreamTraining,
     from_joints,
     train_stream_model,
 )
@@ -57,6 +59,7 @@ def add_parser(sub: Any) -> None:
                         "labelled segments (default: the validated setting)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--no-progress", action="store_true")
+    add_engine_options(p)
     p.set_defaults(handler=run)
 
 
@@ -85,18 +88,19 @@ def run(args: argparse.Namespace) -> int:
     at_wait: dict[str, Results] = {str(w): [] for w in WAITS}
     results: Results = []
     # decoding: every recording's frames and descriptors once, for every fold and setting
-    cache = DescriptorCache()
-    streams = {r: _stream(ds, r, recs[r], subject_of[r]) for r in recs}
-    for train, test in folds:
-        tr = [samples[i] for i in train]
-        test_subjects = {samples[i].subject for i in test}
-        if tested is not None:
-            test_subjects = {s for s in test_subjects if _n(s) in tested}
-        test_recs = [r for r in recs if subject_of[r] in test_subjects]
-        train_recs = [r for r in recs if subject_of[r] not in {samples[i].subject
-                                                                for i in test}]
-        got, waits = _decoding(args, streams, cache, recs, tr, train_recs, test_recs,
-                               joint_set, opts, bar)
+    lag = CHOSEN.lag_s if args.wait is None else args.wait
+    training = replace(CHOSEN, lag_s=lag, synthetic_per_subject=(
+        CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
+    opts.update({"wait_s": lag, "synthetic_per_subject": training.synthetic_per_subject})
+    with Engine(engine_options(args), not args.no_progress) as engine:
+        shared = _Shared(samples, {r: _stream(ds, r, recs[r], subject_of[r]) for r in recs},
+                         recs, subject_of, tested, joint_set, training, DescriptorCache(),
+                         not args.no_progress and not engine.distributed,
+                         None if engine.distributed else bar)
+        folds_out = engine.map(_decoding, folds, shared, label="evaluate-stream: folds")
+    for got, waits, params, inner in folds_out:
+        opts.setdefault("decoder_by_fold", []).append(params)
+        opts.setdefault("inner_by_fold", []).append(inner)
         results += got
         for k, v in waits.items():
             at_wait[k] += v
@@ -131,33 +135,50 @@ def _truth(segs: list[Segment]) -> list[tuple[str, int, int]]:
     return [(g.label, g.start, g.end) for g in segs]
 
 
-def _decoding(args: argparse.Namespace, streams: dict[str, LabelledStream],
-              cache: DescriptorCache, recs: dict[str, list[Segment]], tr: list[Sample],
-              train_recs: list[str], test_recs: list[str], joint_set: str,
-              opts: dict[str, Any], bar: Any) -> tuple[Results, dict[str, Results]]:
-    """Per-frame descriptors once per recording (shared by every fold and setting), the
-    decoder's settings chosen inside the training subjects, then each test recording decoded
-    at the chosen lag and at each of :data:`WAITS`."""
-    lag = CHOSEN.lag_s if args.wait is None else args.wait
-    training = replace(CHOSEN, lag_s=lag, synthetic_per_subject=(
-        CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
-    model, report = train_stream_model(tr, [streams[r] for r in train_recs], joint_set,
-                                       training, cache=cache,
-                                       progress=not args.no_progress)
-    opts.update({"wait_s": lag, "synthetic_per_subject": training.synthetic_per_subject})
-    opts.setdefault("decoder_by_fold", []).append(report.params)
-    opts.setdefault("inner_by_fold", []).append(report.inner)
+@dataclass(frozen=True)
+class _Shared:
+    """What every fold reads (on a cluster: sent once to each worker): the training samples,
+    every recording as a stream, and the one descriptor cache of the streams."""
+
+    samples: list[Sample]
+    streams: dict[str, LabelledStream]
+    recs: dict[str, list[Segment]]
+    subject_of: dict[str, str]
+    tested: set[str] | None
+    joint_set: str
+    training: StreamTraining
+    cache: DescriptorCache
+    show: bool  # the training's stages on stderr (serial only)
+    bar: Any  # the recordings bar (serial only: a bar does not travel to a worker)
+
+
+def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
+              ) -> tuple[Results, dict[str, Results], Any, Any]:
+    """One fold (a task): per-frame descriptors once per recording (shared by every fold and
+    setting), the decoder's settings chosen inside the training subjects, then each test
+    recording decoded at the chosen lag and at each of :data:`WAITS`; → (results, results at
+    each wait, the decoder's settings, the inner validation)."""
+    train, test = fold
+    samples, recs, streams, cache = shared.samples, shared.recs, shared.streams, shared.cache
+    held = {samples[i].subject for i in test}
+    test_subjects = {s for s in held if shared.tested is None or _n(s) in shared.tested}
+    test_recs = [r for r in recs if shared.subject_of[r] in test_subjects]
+    train_recs = [r for r in recs if shared.subject_of[r] not in held]
+    model, report = train_stream_model([samples[i] for i in train],
+                                       [streams[r] for r in train_recs], shared.joint_set,
+                                       shared.training, cache=cache, progress=shared.show)
     out: Results = []
     waits: dict[str, Results] = {str(w): [] for w in WAITS}
     for r in test_recs:
-        s = cache.at_rate(streams[r], model.rate_hz, model.features, joint_set)
-        costs = model.costs(cache.get(s, model.features, joint_set))
+        s = cache.at_rate(streams[r], model.rate_hz, model.features, shared.joint_set)
+        costs = model.costs(cache.get(s, model.features, shared.joint_set))
         out.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder), recs[r]))
         for w in WAITS:
             waits[str(w)].append((decode(s.times_ns, s.seqs, costs, model.classes,
                                            model.decoder, lag_s=w), recs[r]))
-        bar.update(1)
-    return out, waits
+        if shared.bar is not None:
+            shared.bar.update(1)
+    return out, waits, report.params, report.inner
 
 
 def _stream(ds: SkeletonDataset, rec: str, segs: list[Segment], subject: str

@@ -26,6 +26,7 @@ from edge_app.commands.recipe import stepper
 from edge_app.errors import UsageError
 from edge_app.files import check_out_folder
 from edge_app.modelfile import SpotterPart, save
+from edge_app.parallel import Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
 from edge_app.recognition.selection import FRAMES, GRID, select_variant
@@ -72,6 +73,7 @@ def add_parser(sub: Any) -> None:
                         "the data has recordings of two or more subjects, else voting")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     add_common_model_options(p)
+    add_engine_options(p)
     p.set_defaults(handler=run)
 
 
@@ -156,7 +158,9 @@ def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, sh
     progress.stage(f"train: auto: choosing among {len(GRID) + len(FRAMES)} candidates by "
                    f"leave-one-subject-out over {n_subjects} subjects ({len(samples)} "
                    "segments)", show)
-    selection = select_variant(samples, joint_set, n_components=args.n_components)
+    with Engine(engine_options(args), show) as engine:
+        selection = select_variant(samples, joint_set, n_components=args.n_components,
+                                   engine=engine)
     print(f"auto: {selection.variant} ({selection.note})" if selection.note else
           f"auto: {selection.variant} (inner leave-one-subject-out "
           f"{100 * selection.inner_accuracy:.1f}% over {len(selection.subjects)} subjects, "

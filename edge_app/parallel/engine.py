@@ -73,6 +73,7 @@ class Engine:
 
     def _start(self) -> None:
         distributed = _import_distributed()
+        logging.getLogger("distributed").setLevel(logging.WARNING)  # not its INFO chatter
         if self.options.cluster is not None:
             try:
                 self._client = distributed.Client(self.options.cluster,
@@ -121,7 +122,7 @@ class Engine:
                    for i, item in enumerate(items)]
         try:
             with progress.bar(len(futures), label, "task", self.show) as bar:
-                for future in as_completed(futures):
+                for future in as_completed(futures, loop=client.loop):
                     if future.status == "error":
                         future.result()  # raises the task's own exception
                     bar.update(1)
