@@ -11,7 +11,6 @@ is imported only when a cluster is asked for (the optional extra ``cluster``).""
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import logging
 import uuid
 from collections.abc import Callable, Sequence
@@ -153,9 +152,11 @@ def _import_distributed() -> Any:
 
 
 def _dask_present() -> None:
-    if importlib.util.find_spec("distributed") is None:
+    try:
+        _import_distributed()
+    except ParallelError:
         raise argparse.ArgumentTypeError(f"needs dask.distributed, which is not installed: "
-                                         f"{EXTRA}")
+                                         f"{EXTRA}") from None
 
 
 def _jobs(text: str) -> int:
