@@ -238,3 +238,25 @@ def test_train_defaults_to_auto(cli: Cli, florence: Imported, tmp_path: Path,
     assert training["selection"]["inner_subjects"] == ["1", "2", "3", "4", "5"]
     assert loaded.mirror == chosen.mirror
     assert loaded.features_ == chosen.features
+
+
+def test_leave_one_view_out_fits_each_inner_pca_on_the_other_views_rows() -> None:
+    # people 1-4 filmed by cameras 1 and 2: the PCA of the inner fold that holds out view 1 is
+    # fitted on every person's rows of view 2 (the per-fold sums were once keyed by subject,
+    # so it was fitted on person 2's rows of both views)
+    samples = [replace(s, id=f"{s.id}_v{v}", view=str(v)) for s in synthetic(4, 1)
+               for v in (1, 2)]
+    codes = np.zeros(len(samples), np.intp)
+    view_code = np.array([int(s.view) - 1 for s in samples], np.intp)
+    (group,) = S._groups(samples, "canonical15", ["co"], ["1", "2"], codes, view_code,
+                         "view").values()
+    orig = group.orig
+    for h, other in ((0, "2"), (1, "1")):
+        rows = np.concatenate([orig.w[a:a + c] for s, a, c in
+                               zip(samples, orig.starts, orig.counts, strict=True)
+                               if s.view == other]).astype(np.float64)
+        mean, lroot, n = group.factors[(False, h)]
+        assert n == len(rows) == sum(c for s, c in zip(samples, orig.counts, strict=True)
+                                     if s.view == other)
+        np.testing.assert_allclose(mean, rows.mean(axis=0), atol=1e-9)
+        np.testing.assert_allclose(lroot @ lroot.T, np.cov(rows.T, bias=True), atol=1e-7)

@@ -143,10 +143,12 @@ class _Rows:
     w: F32  # (N_rows, K)
     starts: npt.NDArray[np.intp]  # first row of each sample
     counts: npt.NDArray[np.intp]
-    stats: dict[str, tuple[float, F64, F64]]  # subject → (n, Σw, Σwwᵀ)
+    stats: dict[str, tuple[float, F64, F64]]  # inner fold (subject or view) → (n, Σw, Σwwᵀ)
 
 
-def _rows(samples: Sequence[Sample], joint_set: str, cfg: FeatureConfig, flip: bool) -> _Rows:
+def _rows(samples: Sequence[Sample], joint_set: str, cfg: FeatureConfig, flip: bool,
+          hold_out: str) -> _Rows:
+    """The rows of every sample, with the sums of each inner fold's (``hold_out``'s) rows."""
     ws = []
     for s in samples:
         joints = mirror(s.joints, joint_set) if flip else s.joints
@@ -158,9 +160,9 @@ def _rows(samples: Sequence[Sample], joint_set: str, cfg: FeatureConfig, flip: b
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
     w = np.concatenate(ws)
     stats: dict[str, tuple[float, F64, F64]] = {}
-    for subj in sorted({s.subject for s in samples}):
+    for subj in sorted({getattr(s, hold_out) for s in samples}):
         rows = np.concatenate([np.arange(starts[i], starts[i] + counts[i])
-                               for i, s in enumerate(samples) if s.subject == subj])
+                               for i, s in enumerate(samples) if getattr(s, hold_out) == subj])
         ww = w[rows].astype(np.float64)
         stats[subj] = (float(len(rows)), ww.sum(axis=0), ww.T @ ww)
     return _Rows(w, starts, counts, stats)
@@ -267,7 +269,8 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
     classes = sorted({s.label for s in samples})
     label_code = np.array([classes.index(s.label) for s in samples], np.intp)
     subj_code = np.array([subjects.index(getattr(s, hold_out)) for s in samples], np.intp)
-    shared = _Cells(_groups(samples, joint_set, candidates, subjects, label_code, subj_code),
+    shared = _Cells(_groups(samples, joint_set, candidates, subjects, label_code, subj_code,
+                            hold_out),
                     label_code, subj_code, len(joint_names(joint_set)), n_components)
     cells = [(name, h) for name in candidates for h in range(len(subjects))]
     correct = engine.map(_cell, cells, shared, label="auto: candidate × inner fold")
@@ -283,7 +286,7 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
 
 def _groups(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
             subjects: Sequence[str], label_code: npt.NDArray[np.intp],
-            subj_code: npt.NDArray[np.intp]) -> dict[str, _Group]:
+            subj_code: npt.NDArray[np.intp], hold_out: str) -> dict[str, _Group]:
     """The prepared rows of every prepare option the candidates use (mirrored too where a
     candidate trains on mirror images), and the covariance factor of every inner fold."""
     groups: dict[str, _Group] = {}
@@ -292,13 +295,13 @@ def _groups(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str]
         prep = _prep_key(var.features)
         group = groups.get(repr(prep))
         if group is None:
-            orig = _rows(samples, joint_set, prep, False)
+            orig = _rows(samples, joint_set, prep, False, hold_out)
             group = _Group(orig, None, np.repeat(label_code, orig.counts),
                            np.repeat(subj_code, orig.counts))
             groups[repr(prep)] = group
             _check_map(samples[0], joint_set, prep, orig)
         if var.mirror and group.flipped is None:
-            group.flipped = _rows(samples, joint_set, prep, True)
+            group.flipped = _rows(samples, joint_set, prep, True, hold_out)
         sources = _sources(group, var.mirror)
         for h in range(len(subjects)):
             if (var.mirror, h) not in group.factors:
