@@ -74,6 +74,7 @@ def run_one(root: Path, out: Path, engine: list[str]) -> dict[str, Any]:
     cmd = [str(exe), "evaluate", str(root), "--protocol", "loso", "--variant", "auto",
            "--json", str(out), "--no-progress", *engine]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load0 = load_average()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -81,8 +82,11 @@ def run_one(root: Path, out: Path, engine: list[str]) -> dict[str, Any]:
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"command": " ".join(["edge-app", *cmd[1:]]), "doc": json.loads(out.read_text()),
-            "wall_s": round(wall, 1), "cpu_s": round(cpu, 1)}
+    doc = json.loads(out.read_text())
+    return {"command": " ".join(["edge-app", *cmd[1:]]), "doc": doc,
+            "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "load": [load0, load_average()],
+            # the folds' selections, each timed inside its task (on its worker)
+            "selection_s": round(sum(f["seconds"] for f in doc["results"][0]["folds"]), 1)}
 
 
 def no_seconds(doc: Any) -> Any:
@@ -134,8 +138,10 @@ def fleet(t: dict[str, Any], robots: int, workers: int) -> dict[str, Any]:
 def render(res: dict[str, Any]) -> str:
     s, p = res["serial"], res["jobs2"]
     t = res["tasks"]
-    rows = [[name, f"{r['wall_s']:.0f}", f"{r['cpu_s']:.0f}",
-             f"{100 * r['accuracy']:.1f}"] for name, r in (("serial", s), ("--jobs 2", p))]
+    rows = [[name, f"{r['wall_s']:.0f}", f"{r['cpu_s']:.0f}", f"{r['selection_s']:.0f}",
+             f"{r['selection_s'] / r['wall_s']:.2f}", f"{100 * r['accuracy']:.1f}",
+             " → ".join(f"{x[0]:.1f}" for x in r["load"])]
+            for name, r in (("serial", s), ("--jobs 2", p))]
     sizing = [fleet(t, FLEET["robots"], w) for w in FLEET["workers"]]
     paper = [[f"{f['workers']}", f"{f['tasks_as_built']} (of {f['cells']:,} cells)",
               f"{f['cell_s']:.2f}", f"{f['fold_s'] / 60:.0f}", f"{f['as_built_s'] / 3600:.1f}",
@@ -153,7 +159,11 @@ def render(res: dict[str, Any]) -> str:
         f"the JSON of both runs is {'identical' if res['identical'] else 'DIFFERENT'} "
         "apart from the selections' own `seconds`. Starting and closing the 2-worker cluster "
         f"alone takes {res['cluster_start_s']:.1f} s. CPU s: the process and its workers.",
-        "", table(["run", "wall s", "CPU s", "accuracy %"], rows), "",
+        "Selections s: the folds' selections, each timed inside its task, summed; "
+        "their ratio to the wall time is how many ran at once on average (at most 1 serially, "
+        "2 with two workers on two free cores).",
+        "", table(["run", "wall s", "CPU s", "selections s", "selections / wall", "accuracy %",
+                   "load 1 min, start → end"], rows), "",
         f"Tasks of this run: {t['outer_folds']} outer folds, one task each (its selection: "
         f"{t['folds'][0]['cells']} (candidate, inner fold) cells run in the task), then one fit "
         f"and test task per fold; the serial run's selections took {t['cell_s']:.3f} s per "
@@ -199,7 +209,8 @@ def main() -> int:
            "cluster_start_s": start_s, "tasks": tasks_of(runs["serial"]["doc"])}
     for key, r in runs.items():
         res[key] = {"command": r["command"].replace(str(root), "DIR"), "wall_s": r["wall_s"],
-                    "cpu_s": r["cpu_s"], "accuracy": r["doc"]["results"][0]["accuracy"]}
+                    "cpu_s": r["cpu_s"], "selection_s": r["selection_s"], "load": r["load"],
+                    "accuracy": r["doc"]["results"][0]["accuracy"]}
     res["meta"] = run_meta(" ".join(["python benchmarks/cluster.py", *sys.argv[1:]]), load0)
     save_results("cluster", res, args.out)
     print(render_section("cluster", render, out_dir=args.out))
