@@ -217,3 +217,4 @@ def test_without_dask_the_options_fail_in_one_line_naming_the_extra(small: Path)
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1, run.stderr
     assert "argument --jobs" in lines[0] and "pip install 'edge-app[cluster]'" in lines[0]
+
