@@ -16,6 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import (
     auto_loso,
     capture,
+    cluster,
     detector,
     home,
     msr_action3d,
@@ -63,7 +64,8 @@ def test_a_table_reads_back_as_written() -> None:
 
 @pytest.mark.parametrize("name,module", [("home", home), ("msr_action3d", msr_action3d),
                                          ("nw_ucla", nw_ucla),
-                                         ("pitch_per_person", pitch_per_person)])
+                                         ("pitch_per_person", pitch_per_person),
+                                         ("cluster", cluster)])
 def test_the_committed_section_is_what_its_committed_json_renders(name: str, module: object
                                                                    ) -> None:
     """RESULTS.md holds what ``--render`` makes of the committed JSON (twice the same): nothing
