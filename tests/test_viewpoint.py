@@ -17,7 +17,7 @@ from edge_app import modelfile
 from edge_app.recognition.descriptor import FeatureConfig
 from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample, run_protocol, splits
-from edge_app.recognition.geometry import level, up_from_attitude
+from edge_app.recognition.geometry import gravity_rotation, up_from_attitude
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.viewpoint import (
     HEIGHT_RANGE_M,
@@ -72,7 +72,8 @@ def test_the_view_is_rigid_and_level_undoes_its_rotation() -> None:
     d = np.linalg.norm(joints[:, :, None] - joints[:, None], axis=-1)
     np.testing.assert_allclose(np.linalg.norm(seen[:, :, None] - seen[:, None], axis=-1), d,
                                atol=1e-5)
-    back = level(seen, up_from_attitude(view.pitch_rad, view.roll_rad))
+    r = gravity_rotation(up_from_attitude(view.pitch_rad, view.roll_rad)).astype(np.float32)
+    back = seen @ r.T  # the level camera's view again
     np.testing.assert_allclose(back, joints - np.float32([0.0, -0.37, 0.0]), atol=1e-5)
     with pytest.raises(RecognitionError, match="expected"):
         seen_from(np.zeros((4, 2)), view)

@@ -6,7 +6,7 @@ camera sits straight above (or below) it at ``height_m`` and is pitched (``pitch
 down) and rolled as in the ``calibration`` package (``geometry.up_from_attitude``). The joints
 are moved by the rigid transform p' = Rᵀ (p − c), c = (0, −(height_m − source_height_m), 0) the
 new camera's centre in the old frame and R = ``geometry.gravity_rotation`` of its up: the
-rotation is ``geometry.tilted``'s, so ``geometry.level`` undoes it.
+rotation is ``geometry.tilted``'s (``geometry.gravity_rotation`` of the same attitude undoes it).
 
 The descriptors are centred on the first frame's hips and scaled by the torso, so the height
 moves nothing they see; the pitch and roll turn the body, which they do see.
