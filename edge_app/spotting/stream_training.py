@@ -176,10 +176,12 @@ class StreamTraining:
 # CPU per frame on those pools (less as pools grow); the exact search stays its reference
 # (tests/test_decoding.py). The verifier, with the decoder's eagerness tuned again for it, is
 # fitted and kept only where it wins inside the training subjects (its nested F1 against the
-# decoder's own). The internal rate (15 Hz) and the tuning budget (3600 s of held-out stream per
-# evaluation) keep training's cost linear in recorded time (benchmarks/stream_scaling.py).
+# decoder's own). The tuning budget (3600 s of held-out stream per evaluation) bounds the
+# tuner's cost whatever the recorded time; every frame is scored (rate_hz 0): an internal rate
+# of 15 Hz cost 0.020 inner F1 on 30 fps recordings for 2.2x less CPU
+# (benchmarks/stream_scaling.py), so it stays a setting for hours of recordings.
 CHOSEN = StreamTraining(PoolOptions(search="hnsw"), synthetic_per_subject=2, max_delay_s=0.5,
-                        verifier=True, verifier_tune=True, rate_hz=15.0, tune_budget_s=3600.0)
+                        verifier=True, verifier_tune=True, rate_hz=0.0, tune_budget_s=3600.0)
 
 # the decoder's settings the tuner searches, and the values of each
 GRID: dict[str, tuple[float, ...]] = {
