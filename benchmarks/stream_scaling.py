@@ -46,10 +46,12 @@ from benchmarks.common import (
 NAME = "stream_scaling"
 JS = "canonical15"
 SUBJECTS = ("1", "2", "3", "4")
-# (rate, budget), None: CHOSEN's own; "full-rate": every frame, CHOSEN's budget (the rate's
-# effect alone); "before": every frame, every held-out second (this starting point)
+# (rate, budget), None: CHOSEN's own (the rows committed before a94aea0 ran when it was
+# 15 Hz); "15hz": the internal rate at CHOSEN's budget; "full-rate": every frame at CHOSEN's
+# budget; "before": every frame, every held-out second (this starting point)
 SETTINGS: dict[str, tuple[float | None, float | None]] = {
-    "chosen": (None, None), "full-rate": (0.0, None), "before": (0.0, 0.0)}
+    "chosen": (None, None), "15hz": (15.0, None), "full-rate": (0.0, None),
+    "before": (0.0, 0.0)}
 
 
 def _kard(cache: Path) -> Path:
@@ -123,7 +125,7 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
             stages[k] = stages.get(k, 0.0) + v
         t = time.perf_counter()
         for r in (x for x in recs if x.subject == held):
-            s = cache.at_rate(r, model.rate_hz, model.features, JS) if model.rate_hz else r
+            s = cache.at_rate(r, model.rate_hz, model.features, JS)
             costs = model.costs(cache.get(s, model.features, JS))
             dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
             results.append((dets, [Segment(r.name, *g) for g in r.segments]))
@@ -203,7 +205,7 @@ def render(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=3.0, help="the 1× length per subject")
-    p.add_argument("--plan", default="chosen:train:1,chosen:train:4,full-rate:train:1,"
+    p.add_argument("--plan", default="chosen:train:1,chosen:train:4,15hz:train:1,"
                    "chosen:train:2,chosen:loso:1,chosen:loso:4",
                    help="rows, in order: SETTING:JOB:LENGTH,... (settings "
                    f"{', '.join(SETTINGS)}; jobs loso, train; length × --minutes)")
