@@ -115,7 +115,7 @@ def engine(samples: Sequence[Sample], variant: str, js: str, n_views: int) -> En
         sets |= {"flip": (samples, True), **({"views_flip": (viewed, True)} if viewed else {})}
     sources, labels, subj = {}, {}, {}
     for key, (group, flip) in sets.items():
-        rows = _rows(group, js, prep, flip)
+        rows = _rows(group, js, prep, flip, "subject")
         sources[key] = rows
         labels[key] = np.repeat([classes.index(s.label) for s in group], rows.counts)
         subj[key] = np.repeat([subjects.index(s.subject) for s in group], rows.counts)
