@@ -143,20 +143,22 @@ def main() -> int:
     ap.add_argument("--imported", type=Path, default=None,
                     help="folder with imported copies (kard, flo) instead of importing")
     ap.add_argument("--spotters", default=",".join(SPOTTERS))
+    ap.add_argument("--datasets", default=",".join(d[0] for d in DATASETS),
+                    help="which of them (comma-separated names)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     spotters = [k for k in args.spotters.split(",") if k]
     res: dict[str, Any] = {"spotters": spotters, "datasets": {}}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, short, fn, src in DATASETS:
+        for name, short, fn, src in [d for d in DATASETS if d[0] in args.datasets.split(",")]:
             root = args.imported / short if args.imported else Path(tmp) / short
             if not args.imported:
                 fn(SHARED / src, root, progress=False)
             samples, _, _ = load_training_samples([root], JS)
             res["datasets"][name] = dataset_block(name, samples, args.subjects, spotters)
     OUT.write_text(json.dumps(res, indent=1) + "\n")
-    text = markdown(res, f"python benchmarks/segments_only_streams.py --subjects "
-                         f"{args.subjects}")
+    text = markdown(res, "python benchmarks/segments_only_streams.py"
+                    + "".join(f" {a}" for a in sys.argv[1:]))
     write_section("segments_only", text)
     print(text)
     return 0
