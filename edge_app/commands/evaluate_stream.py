@@ -13,7 +13,7 @@ from typing import Any
 from drivers.skeleton_dataset import Segment, SkeletonDataset, load
 from edge_app import progress
 from edge_app.errors import UsageError
-from edge_app.parallel import Engine, add_engine_options, engine_options
+from edge_app.parallel import SERIAL, Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, splits
 from edge_app.recognition.variants import variant_config
@@ -93,11 +93,10 @@ def run(args: argparse.Namespace) -> int:
         CHOSEN.synthetic_per_subject if args.synthetic is None else args.synthetic))
     opts.update({"wait_s": lag, "synthetic_per_subject": training.synthetic_per_subject})
     with Engine(engine_options(args), not args.no_progress) as engine:
-        shared = _Shared(samples, {r: _stream(ds, r, recs[r], subject_of[r]) for r in recs},
-                         recs, subject_of, tested, joint_set, training, DescriptorCache(),
-                         not args.no_progress and not engine.distributed,
-                         None if engine.distributed else bar)
-        folds_out = engine.map(_decoding, folds, shared, label="evaluate-stream: folds")
+        streams = {r: _stream(ds, r, recs[r], subject_of[r]) for r in recs}
+        folds_out = _run_folds(engine, folds, _Shared(
+            samples, streams, recs, subject_of, tested, joint_set, training, DescriptorCache(),
+            not args.no_progress, bar))
     for got, waits, params, inner in folds_out:
         opts.setdefault("decoder_by_fold", []).append(params)
         opts.setdefault("inner_by_fold", []).append(inner)
@@ -148,8 +147,21 @@ class _Shared:
     joint_set: str
     training: StreamTraining
     cache: DescriptorCache
-    show: bool  # the training's stages on stderr (serial only)
-    bar: Any  # the recordings bar (serial only: a bar does not travel to a worker)
+    show: bool  # the training's stages on stderr (in this process only)
+    bar: Any  # the recordings bar (in this process only: a bar does not travel to a worker)
+    engine: Engine = SERIAL  # where the training's tuner decodes (in this process only)
+
+
+def _run_folds(engine: Engine, folds: list[tuple[list[int], list[int]]], shared: _Shared
+               ) -> list[tuple[Results, dict[str, Results], Any, Any]]:
+    """Every fold: a task each on a cluster with at least as many folds as slots; else (one
+    fold, cross-subject) one after another here, each training's tuner decoding on the
+    cluster (serially: here). The same results either way."""
+    if engine.distributed and len(folds) >= engine.slots():
+        remote = replace(shared, show=False, bar=None)
+        return engine.map(_decoding, folds, remote, label="evaluate-stream: folds")
+    here = replace(shared, engine=engine)
+    return [_decoding(here, f) for f in folds]
 
 
 def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
@@ -166,7 +178,8 @@ def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
     train_recs = [r for r in recs if shared.subject_of[r] not in held]
     model, report = train_stream_model([samples[i] for i in train],
                                        [streams[r] for r in train_recs], shared.joint_set,
-                                       shared.training, cache=cache, progress=shared.show)
+                                       shared.training, cache=cache, progress=shared.show,
+                                       engine=shared.engine)
     out: Results = []
     waits: dict[str, Results] = {str(w): [] for w in WAITS}
     for r in test_recs:

@@ -119,12 +119,13 @@ def _run_datasets(args: argparse.Namespace) -> int:
     fps = _rates(samples)
     progress.stage(f"train: describing {len(samples)} segments", show)
     describe_all(samples, make_classifier("eigenjoints", joint_set))  # names a bad segment
-    variant, selection = _variant(args, samples, joint_set, show)
+    kind = spotter_kind(_spotter_choice(args.spotter, recs))
+    with Engine(engine_options(args), show) as engine:
+        variant, selection = _variant(args, samples, joint_set, show, engine)
+        with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
+            part, summary = kind.train(samples, recs, joint_set, stepper(bar), engine=engine)
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
                    search=args.search, augment_views=args.augment_views)
-    kind = spotter_kind(_spotter_choice(args.spotter, recs))
-    with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
-        part, summary = kind.train(samples, recs, joint_set, stepper(bar))
     progress.stage(f"train: fitting the recogniser ({variant})", show)
     model = fit_model(make, samples, recs, lambda s: float(s.fps or fps[0]))
     ids = hashlib.sha256("\n".join(sorted(s.id for s in samples)).encode()).hexdigest()
@@ -155,19 +156,18 @@ def _spotter_choice(choice: str, recs: list[Recording]) -> str:
     return "decoding" if recs else "voting"
 
 
-def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, show: bool
-             ) -> tuple[str, Any]:
+def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, show: bool,
+             engine: Engine) -> tuple[str, Any]:
     """The variant to train: ``--variant``, or with auto the one leave-one-subject-out
-    over the training subjects chooses (and that selection)."""
+    over the training subjects chooses (and that selection; its cells run on ``engine``)."""
     if args.variant != AUTO:
         return str(args.variant), None
     n_subjects = len({s.subject for s in samples})
     progress.stage(f"train: auto: choosing among {len(GRID) + len(FRAMES)} candidates by "
                    f"leave-one-subject-out over {n_subjects} subjects ({len(samples)} "
                    "segments)", show)
-    with Engine(engine_options(args), show) as engine:
-        selection = select_variant(samples, joint_set, n_components=args.n_components,
-                                   engine=engine)
+    selection = select_variant(samples, joint_set, n_components=args.n_components,
+                               engine=engine)
     print(f"auto: {selection.variant} ({selection.note})" if selection.note else
           f"auto: {selection.variant} (inner leave-one-subject-out "
           f"{100 * selection.inner_accuracy:.1f}% over {len(selection.subjects)} subjects, "

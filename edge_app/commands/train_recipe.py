@@ -25,6 +25,7 @@ from edge_app.commands.recipe import (
     stepper,
 )
 from edge_app.modelfile import MODEL_FORMAT, SpotterPart, save
+from edge_app.parallel import Engine, engine_options
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.selection import select_variant
@@ -49,17 +50,19 @@ def run_recipe(args: argparse.Namespace) -> int:
     progress.stage(f"train: {kind.name} spotter on {len(train_recs)} continuous recordings, "
                    f"{len(train)} segments, {len(data.distractors)} background movements",
                    show)
-    with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
-        part, summary = kind.train(
-            train, train_recs, recipe.joint_set, stepper(bar),
-            settings=recipe.spotter_settings, distractors=data.distractors,
-            isolated=[s for s in train if s.id.split("/")[0] not in with_recs])
-    variant, selection = recipe.variant, None
-    if variant == AUTO:
-        progress.stage(f"train: auto: choosing the variant by leave-one-subject-out over "
-                       f"{len({s.subject for s in train})} training subjects", show)
-        selection = select_variant(train, recipe.joint_set)
-        variant = selection.variant
+    with Engine(engine_options(args), show) as engine:
+        with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
+            part, summary = kind.train(
+                train, train_recs, recipe.joint_set, stepper(bar),
+                settings=recipe.spotter_settings, distractors=data.distractors,
+                isolated=[s for s in train if s.id.split("/")[0] not in with_recs],
+                engine=engine)
+        variant, selection = recipe.variant, None
+        if variant == AUTO:
+            progress.stage(f"train: auto: choosing the variant by leave-one-subject-out over "
+                           f"{len({s.subject for s in train})} training subjects", show)
+            selection = select_variant(train, recipe.joint_set, engine=engine)
+            variant = selection.variant
     progress.stage(f"train: fitting the recogniser ({variant})", show)
     fps_of = lambda s: data.rates[s.id.split("/")[0]]  # noqa: E731
     model = fit_model(partial(make_classifier, variant, recipe.joint_set), train, train_recs,

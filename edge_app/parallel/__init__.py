@@ -8,11 +8,12 @@ from edge_app.parallel.engine import (
     SERIAL,
     Engine,
     EngineOptions,
+    Shared,
     add_engine_options,
     engine_options,
     map_tasks,
 )
 from edge_app.parallel.errors import ParallelError
 
-__all__ = ["EXTRA", "SERIAL", "Engine", "EngineOptions", "ParallelError", "add_engine_options",
-           "engine_options", "map_tasks"]
+__all__ = ["EXTRA", "SERIAL", "Engine", "EngineOptions", "ParallelError", "Shared",
+           "add_engine_options", "engine_options", "map_tasks"]

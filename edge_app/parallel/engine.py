@@ -4,9 +4,11 @@ returns the results in item order, in this process (``SERIAL``) or on a dask clu
 On a cluster, ``shared`` (the samples, their prepared rows or descriptors: what every task
 reads) is sent once to every worker (``Client.scatter(..., broadcast=True)``) and each task
 gets it from there; ``fn`` and the items travel with each task, so they should be small (a
-module-level function, indices). Tasks must be deterministic functions of their arguments: the
-results are then those of the serial run, whatever worker ran which task. ``dask.distributed``
-is imported only when a cluster is asked for (the optional extra ``cluster``)."""
+module-level function, indices). Data that many ``map`` calls read is sent once with
+:meth:`Engine.share` and given to each of them as the :class:`Shared` handle. Tasks must be
+deterministic functions of their arguments: the results are then those of the serial run,
+whatever worker ran which task. ``dask.distributed`` is imported only when a cluster is asked
+for (the optional extra ``cluster``)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import argparse
 import logging
 import uuid
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from edge_app import progress
@@ -45,6 +47,15 @@ class EngineOptions:
         if self.jobs is not None:
             return f"a local dask cluster of {self.jobs} worker process{'es' * (self.jobs > 1)}"
         return "this process"
+
+
+@dataclass(frozen=True)
+class Shared:
+    """Data sent once to every worker (:meth:`Engine.share`) for many :meth:`Engine.map`
+    calls: serially the data itself, on a cluster its future there (released when this
+    handle is dropped or the engine closes)."""
+
+    data: Any = field(repr=False)
 
 
 class Engine:
@@ -98,36 +109,62 @@ class Engine:
         if cluster is not None:
             cluster.close()
 
-    def map(self, fn: Callable[[Any, T], R], items: Sequence[T], shared: Any = None,
-            label: str = "task") -> list[R]:
-        """``[fn(shared, item) for item in items]``, in item order. On a cluster a bar counts
-        the finished tasks (serially the callers report their own progress); a task's error is
-        raised here, as it was raised there, and the other tasks are cancelled."""
-        if not self.distributed:
-            return [fn(shared, item) for item in items]
+    def _started(self) -> Any:
+        """The client (a distributed engine's), or the error saying how to start it."""
         if self._client is None:
             raise ParallelError(f"the engine for {self.options.describe()} is not started; use "
                                 "it as a context manager ('with Engine(...) as engine:')")
-        return self._map_distributed(fn, items, shared, label)
+        return self._client
+
+    def slots(self) -> int:
+        """How many tasks run at once: 1 serially, else the cluster's worker threads."""
+        if not self.distributed:
+            return 1
+        return max(1, sum(self._started().nthreads().values()))
+
+    def share(self, data: Any) -> Shared:
+        """``data`` sent once to every worker, for the ``map`` calls given the handle."""
+        if not self.distributed:
+            return Shared(data)
+        [future] = self._started().scatter([data], broadcast=True, hash=False)
+        return Shared(future)
+
+    def map(self, fn: Callable[[Any, T], R], items: Sequence[T], shared: Any = None,
+            label: str = "task", show: bool | None = None) -> list[R]:
+        """``[fn(shared, item) for item in items]``, in item order (``shared``: the data, or
+        a :class:`Shared` handle of data sent before). On a cluster a bar counts the finished
+        tasks (``show``: None the engine's choice; serially the callers report their own
+        progress); a task's error is raised here, as it was raised there, and the other tasks
+        are cancelled."""
+        if not self.distributed:
+            data = shared.data if isinstance(shared, Shared) else shared
+            return [fn(data, item) for item in items]
+        self._started()
+        return self._map_distributed(fn, items, shared, label,
+                                     self.show if show is None else show)
 
     def _map_distributed(self, fn: Callable[[Any, T], R], items: Sequence[T], shared: Any,
-                         label: str) -> list[R]:
+                         label: str, show: bool) -> list[R]:
         from distributed import as_completed
 
         client = self._client
-        [data] = client.scatter([shared], broadcast=True, hash=False)
+        owned = not isinstance(shared, Shared)
+        if owned:
+            [data] = client.scatter([shared], broadcast=True, hash=False)
+        else:
+            data = shared.data
         token = uuid.uuid4().hex[:8]
         futures = [client.submit(fn, data, item, key=f"{label}-{token}-{i}", pure=False)
                    for i, item in enumerate(items)]
         try:
-            with progress.bar(len(futures), label, "task", self.show) as bar:
+            with progress.bar(len(futures), label, "task", show) as bar:
                 for future in as_completed(futures, loop=client.loop):
                     if future.status == "error":
                         future.result()  # raises the task's own exception
                     bar.update(1)
             return [f.result() for f in futures]
         finally:
-            client.cancel([*futures, data])
+            client.cancel([*futures, data] if owned else futures)
 
 
 SERIAL = Engine()
@@ -183,7 +220,8 @@ def add_engine_options(p: argparse.ArgumentParser) -> None:
     group = p.add_mutually_exclusive_group()
     group.add_argument("--jobs", type=_jobs, default=None, metavar="N",
                        help="run the independent pieces (folds, auto's candidates × inner "
-                            "folds) on a local dask cluster of N worker processes (needs "
+                            "folds, stream training's decodings of its held-out streams) on "
+                            "a local dask cluster of N worker processes (needs "
                             f"{EXTRA}); default: one after another in this process")
     group.add_argument("--cluster", type=_address, default=None, metavar="ADDRESS",
                        help="run them on the dask cluster whose scheduler is at ADDRESS "

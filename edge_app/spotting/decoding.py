@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.types import Frame
+from edge_app.parallel import SERIAL, Engine
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import frame_descriptors
 from edge_app.spotting.decoder import OnlineDecoder
@@ -95,14 +96,15 @@ SEGMENTS_ONLY: dict[str, Any] = {"pools": {"class_rows": 3000, "background_rows"
 def train_decoding(samples: Sequence[Sample], recordings: Sequence[Recording], joint_set: str,
                    progress: Callable[[str], None] | None = None, *,
                    settings: Mapping[str, Any] | None = None,
-                   distractors: Sequence[Piece] = (), isolated: Sequence[Sample] = ()
-                   ) -> tuple[StreamModel, dict[str, Any]]:
+                   distractors: Sequence[Piece] = (), isolated: Sequence[Sample] = (),
+                   engine: Engine = SERIAL) -> tuple[StreamModel, dict[str, Any]]:
     """The stream model with the validated settings (``stream_training.CHOSEN``, with
     ``settings`` — e.g. a recipe's — on top): pools and decoder settings from the continuous
     ``recordings`` of two or more subjects, or — data of segments only — from synthetic
     streams chained from the training subjects' own segments (``synthetic_streams``; still and
     return-to-rest joins; :data:`SEGMENTS_ONLY` caps). ``distractors``: background movement for
-    the pools' synthetic joins; ``isolated``: samples whose frames are in no recording. Returns
+    the pools' synthetic joins; ``isolated``: samples whose frames are in no recording;
+    ``engine``: where the tuner's decodings run (the same model wherever). Returns
     the model and a summary (inner F1 on the held-out real, else synthetic, streams)."""
     from dataclasses import fields, replace
 
@@ -136,7 +138,7 @@ def train_decoding(samples: Sequence[Sample], recordings: Sequence[Recording], j
         progress("stream training")
     model, report = train_stream_model(samples, streams, joint_set, options,
                                        isolated=isolated, distractors=distractors,
-                                       progress=progress is not None)
+                                       progress=progress is not None, engine=engine)
     f1 = deployed_f1(report) if streams else float(report.inner["synthetic"]["f1"])
     return model, {"trained_on": "recordings" if streams else "synthetic streams",
                    "n_recordings": len(streams), "settings": given,

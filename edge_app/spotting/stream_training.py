@@ -17,6 +17,7 @@ F1; the decoder's eagerness again on that nested F1. The final pools come from e
 from __future__ import annotations
 
 import collections
+import heapq
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -28,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from edge_app import progress as prog
+from edge_app.parallel import SERIAL, Engine, Shared
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.spotting.decoder import Final, decode_finals, judge
@@ -343,12 +345,34 @@ class Decodings:
     Which segments become final depends only on ``tau``, ``duration_weight``, ``bias``,
     ``rate_bias``, ``lag_s`` and the durations; the tuner's evaluations that differ only in
     the reporting rules (``refractory_s``, ``min_confidence``, ``max_delay_s``, the verifier)
-    are judged on the kept decoding (``decoder.judge``) instead of decoding again."""
+    are judged on the kept decoding (``decoder.judge``) instead of decoding again.
 
-    def __init__(self, keep: int = 16) -> None:
+    With an engine of two or more slots, the streams given to :meth:`share` are sent to its
+    workers once, and a decoding of them runs there, whole streams balanced by frames over the
+    slots (each stream decoded as serially: the same finals); any other decoding runs here."""
+
+    def __init__(self, keep: int = 16, engine: Engine = SERIAL) -> None:
         self.keep = keep
+        self.engine = engine
         self._d: collections.OrderedDict[tuple[Any, ...], tuple[Validation, list[list[Final]]]] \
             = collections.OrderedDict()
+        self._shared: Shared | None = None
+        self._index: dict[tuple[int, int], int] = {}
+        self._held: Validation = []  # the shared streams, kept so that their ids stay theirs
+        self._slots = 1
+
+    def share(self, *vals: Validation) -> None:
+        """Send every distinct stream of ``vals`` (times, frame numbers, costs: not the
+        joints) to the engine's workers, once for all the decodings to come (nothing with
+        fewer than two slots)."""
+        self._slots = self.engine.slots()
+        if self._slots < 2:
+            return
+        for s, c in (x for val in vals for x in val):
+            if (id(s), id(c)) not in self._index:
+                self._index[(id(s), id(c))] = len(self._held)
+                self._held.append((s, c))
+        self._shared = self.engine.share([(s.times_ns, s.seqs, c) for s, c in self._held])
 
     def finals(self, val: Validation, classes: Sequence[str], p: DecoderParams
                ) -> list[list[Final]]:
@@ -359,11 +383,50 @@ class Decodings:
         if hit is not None and hit[0] is val:
             self._d.move_to_end(key)
             return hit[1]
-        got = [decode_finals(s.times_ns, s.seqs, c, classes, p)[1] for s, c in val]
+        got = self._decode(val, classes, p)
         self._d[key] = (val, got)
         while len(self._d) > self.keep:
             self._d.popitem(last=False)
         return got
+
+    def _decode(self, val: Validation, classes: Sequence[str], p: DecoderParams
+                ) -> list[list[Final]]:
+        """The decodings of ``val``: on the workers if every stream was shared, else here."""
+        got = [self._index.get((id(s), id(c))) for s, c in val] if self._shared else []
+        where = [k for k in got if k is not None]
+        if self._shared is None or len(where) < len(val):
+            return [decode_finals(s.times_ns, s.seqs, c, classes, p)[1] for s, c in val]
+        parts = balance([s.seqs.size for s, _ in val], self._slots)
+        jobs = [(p, tuple(classes), [where[i] for i in part]) for part in parts]
+        done = self.engine.map(_decode_streams, jobs, self._shared,
+                               label="stream training: decodings", show=False)
+        out: dict[int, list[Final]] = {}
+        for part, finals in zip(parts, done, strict=True):
+            out.update(zip(part, finals, strict=True))
+        return [out[i] for i in range(len(val))]
+
+
+SharedStream = tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], FloatArray]
+
+
+def _decode_streams(streams: Sequence[SharedStream],
+                    job: tuple[DecoderParams, tuple[str, ...], list[int]]) -> list[list[Final]]:
+    """A task of :class:`Decodings`: the finals of the shared streams ``job`` names."""
+    p, classes, which = job
+    return [decode_finals(*streams[i], classes, p)[1] for i in which]
+
+
+def balance(sizes: Sequence[int], n: int) -> list[list[int]]:
+    """The indices of ``sizes`` dealt into at most ``n`` parts of about equal total: the
+    largest first, each to the part with the least so far (the first of equals); the parts
+    that got something, each in index order."""
+    parts: list[list[int]] = [[] for _ in range(max(1, min(n, len(sizes))))]
+    heap = [(0, k) for k in range(len(parts))]
+    for i in sorted(range(len(sizes)), key=lambda i: (-sizes[i], i)):
+        total, k = heapq.heappop(heap)
+        parts[k].append(i)
+        heapq.heappush(heap, (total + sizes[i], k))
+    return [sorted(part) for part in parts if part]
 
 
 def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
@@ -559,8 +622,8 @@ def retune_for_verifier(val: Validation, classes: Sequence[str], params: Decoder
 def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
                        joint_set: str, options: StreamTraining | None = None, *,
                        isolated: Sequence[Sample] = (), distractors: Sequence[Piece] = (),
-                       cache: DescriptorCache | None = None, progress: bool = True
-                       ) -> tuple[StreamModel, TrainingReport]:
+                       cache: DescriptorCache | None = None, progress: bool = True,
+                       engine: Engine = SERIAL) -> tuple[StreamModel, TrainingReport]:
     """A stream model with validated decoder settings.
 
     samples: every labelled action of the training subjects (their durations, and the
@@ -568,7 +631,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     training subjects with truth (pools and validation); isolated: samples whose frames are in
     no recording (pooled as they are, or through synthetic streams); distractors: background
     movement for the pools' synthetic joins; progress: show each stage on stderr
-    (``edge_app.progress``).
+    (``edge_app.progress``); engine: where the tuner's decodings run (``Decodings``; the
+    same model and report wherever).
     """
     opt = options or StreamTraining()
     opt.pools.features.validate()
@@ -597,7 +661,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
         folds = validation_folds(source, recordings, synth,
                                  subject_groups(sorted(subjects), opt.n_folds), progress)
     with report.timed("tuning"):
-        params = _tune(folds, list(pools_classes(vocabulary)), start, opt, report, progress)
+        params = _tune(folds, list(pools_classes(vocabulary)), start, opt, report, progress,
+                       engine)
     report.params = params.to_json()
     prog.stage("stream training: final pools", progress)
     with report.timed("final"):
@@ -654,14 +719,16 @@ def _streams(samples: Sequence[Sample], recordings: Sequence[LabelledStream],
 
 
 def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTraining,
-          report: TrainingReport, show: bool) -> DecoderParams:
+          report: TrainingReport, show: bool, engine: Engine = SERIAL) -> DecoderParams:
     """The decoder's settings tuned on the held-out streams, then the verifier where it wins
-    (the inner figures into ``report``); ``start`` without held-out streams."""
+    (the inner figures into ``report``); ``start`` without held-out streams. The decodings
+    run on ``engine`` (its workers get the held-out streams once)."""
     val = tuning_set(folds, opt)
     if not val:
         return start
     grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)}
-    decodings = Decodings()
+    decodings = Decodings(engine=engine)
+    decodings.share(val, folds.real, folds.synthetic)
     params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
         val, classes, start, grid, show, decodings=decodings)
     for name, v in (("real", folds.real), ("synthetic", folds.synthetic)):
