@@ -8,9 +8,12 @@ three subjects' recordings and segments with the shipped settings, ``stream_trai
 then the held-out recording decoded; ``commands/evaluate_stream._decoding``'s work) and a
 ``train`` on all four, each in its own process, with the seconds of every stage and the peak
 memory (ru_maxrss). The growth exponent is log(t4 / t1) / log 4. ``--rate`` / ``--budget`` set the
-internal frame rate and the tuning budget (``SETTINGS``).
+internal frame rate and the tuning budget (``SETTINGS``). ``--jobs N``: every training's
+tuner decodes on a local dask cluster of N workers (``stream_training.Decodings``; its start
+counted in the row's total, as ``engine_start``).
 
     python benchmarks/stream_scaling.py [--minutes 3] [--plan chosen:train:1,chosen:loso:1,...]
+        [--jobs 2]
 """
 
 from __future__ import annotations
@@ -99,10 +102,12 @@ def _options(rate: float | None, budget: float | None) -> Any:
     return replace(st.CHOSEN, **given)
 
 
-def _row(root: Path, minutes: float, rate: float | None, budget: float | None, job: str
-         ) -> dict[str, Any]:
-    """One measurement (in this process): 'loso' or 'train'."""
+def _row(root: Path, minutes: float, rate: float | None, budget: float | None, job: str,
+         jobs: int | None = None) -> dict[str, Any]:
+    """One measurement (in this process): 'loso' or 'train' (the tuner's decodings on a
+    local cluster of ``jobs`` workers, None: here)."""
     from drivers.skeleton_dataset import Segment
+    from edge_app.parallel import Engine, EngineOptions
     from edge_app.spotting.decoder import decode
     from edge_app.spotting.stream_eval import score
     from edge_app.spotting.stream_training import (
@@ -117,20 +122,24 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     stages: dict[str, float] = {}
     results = []
     t0 = time.perf_counter()
-    for held in SUBJECTS if job == "loso" else ("",):
-        model, report = train_stream_model(
-            [s for s in samples if s.subject != held], [r for r in recs if r.subject != held],
-            JS, opt, cache=cache, progress=False)
-        for k, v in report.seconds.items():
-            stages[k] = stages.get(k, 0.0) + v
-        t = time.perf_counter()
-        for r in (x for x in recs if x.subject == held):
-            s = cache.at_rate(r, model.rate_hz, model.features, JS)
-            costs = model.costs(cache.get(s, model.features, JS))
-            dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
-            results.append((dets, [Segment(r.name, *g) for g in r.segments]))
-        stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
-    out = {"minutes": minutes, "job": job, "frames": int(sum(r.seqs.size for r in recs)),
+    with Engine(EngineOptions(jobs), show=False) as engine:
+        stages["engine_start"] = time.perf_counter() - t0
+        for held in SUBJECTS if job == "loso" else ("",):
+            model, report = train_stream_model(
+                [s for s in samples if s.subject != held],
+                [r for r in recs if r.subject != held], JS, opt, cache=cache, progress=False,
+                engine=engine)
+            for k, v in report.seconds.items():
+                stages[k] = stages.get(k, 0.0) + v
+            t = time.perf_counter()
+            for r in (x for x in recs if x.subject == held):
+                s = cache.at_rate(r, model.rate_hz, model.features, JS)
+                costs = model.costs(cache.get(s, model.features, JS))
+                dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
+                results.append((dets, [Segment(r.name, *g) for g in r.segments]))
+            stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
+    out = {"minutes": minutes, "job": job, "jobs": jobs or 1,
+           "frames": int(sum(r.seqs.size for r in recs)),
            "rate_hz": opt.rate_hz if hasattr(opt, "rate_hz") else 0.0,
            "tune_budget_s": getattr(opt, "tune_budget_s", 0.0),
            "seconds": {k: round(v, 1) for k, v in stages.items()},
@@ -152,6 +161,7 @@ def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, j
     cmd = [sys.executable, __file__, "--row", f"{minutes},{job}", "--root", str(root)]
     cmd += ["--rate", str(rate)] if rate is not None else []
     cmd += ["--budget", str(budget)] if budget is not None else []
+    cmd += ["--jobs", str(args.jobs)] if args.jobs else []
     log(f"{setting} {minutes:g} min {job}: " + " ".join(cmd[1:]))
     got = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     row = {"setting": setting, **json.loads(got.strip().splitlines()[-1])}
@@ -183,10 +193,11 @@ def exponent(rows: list[dict[str, Any]], setting: str, job: str, key: str) -> fl
 def render(res: dict[str, Any]) -> str:
     rows = res["rows"]
     stages = ["synthesise", "descriptors", "inner_folds", "tuning", "final", "test_decoding"]
-    body = table(["settings", "job", "minutes/subject", "frames (30 fps)", "rate Hz",
+    body = table(["settings", "job", "jobs", "minutes/subject", "frames (30 fps)", "rate Hz",
                   "tuning budget s", *[f"{s} s" for s in stages], "total s", "peak MB",
                   "test F1@0.5", "inner F1 (deployed / decoder)"],
-                 [[r["setting"], r["job"], r["minutes"], r["frames"], r["rate_hz"],
+                 [[r["setting"], r["job"], r.get("jobs", 1), r["minutes"], r["frames"],
+                   r["rate_hz"],
                    r["tune_budget_s"], *[r["seconds"].get(s, "—") for s in stages], r["total_s"],
                    r["peak_mb"], r.get("f1", "—"),
                    f"{r['inner_f1']} / {r['inner_f1_decoder']}" if "inner_f1" in r else "—"]
@@ -213,11 +224,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--row", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
     p.add_argument("--budget", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="the tuner's decodings on a local dask cluster of N worker processes "
+                        "(default: in the training's process)")
     add_output_options(p, NAME)
     args = p.parse_args(argv)
     if args.row:
         minutes, job = args.row.split(",")
-        print(json.dumps(_row(Path(args.root), float(minutes), args.rate, args.budget, job)))
+        print(json.dumps(_row(Path(args.root), float(minutes), args.rate, args.budget, job,
+                              args.jobs)))
         return 0
     if not args.render:
         args.out.mkdir(parents=True, exist_ok=True)

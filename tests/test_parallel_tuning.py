@@ -124,12 +124,13 @@ def test_stream_training_on_two_workers_chooses_what_the_serial_one_does(
     settings, inner figures and model whether the decodings ran here or on the workers."""
     samples, recs = _kard_training(kard)
     opt = StreamTraining(PoolOptions(n_components=16), n_folds=3, synthetic_per_subject=1,
-                         verifier=True, verifier_tune=True)
+                         verifier=True, verifier_tune=True,
+                         held=(("duration_weight", 1.0), ("tau", 0.5)))  # ~35 s serially
     got = {name: train_stream_model(samples, recs, "canonical15", opt, progress=False,
                                     engine=e) for name, e in (("serial", SERIAL),
                                                               ("jobs", engine))}
     (m0, r0), (m1, r1) = got["serial"], got["jobs"]
     assert r0.inner["evaluations"] > 10 and r0.inner["real"]["streams"] == 3
-    assert "f1_verifier_nested" in r0.inner
+    assert r0.inner["verifier_kept"] and r0.inner["synthetic"]["streams"] > 0
     assert r1.params == r0.params and r1.inner == r0.inner
     assert m1.decoder.to_json() == m0.decoder.to_json() and m1.info == m0.info
