@@ -57,6 +57,9 @@ SETS = ("AS1", "AS2", "AS3", "ALL")
 PUBLISHED = {"T1": (94.7, 95.4, 97.3), "T2": (97.3, 98.7, 97.3), "T3": (74.5, 76.1, 96.4)}
 MAIN_VARIANTS = ("eigenjoints", "nf", "td", "co", "nf+td+co", "best")
 TRAIN_SUBJECTS = {"1", "3", "5", "7", "9"}
+# Training-set size (rows) above which FLANN is faster than exact search for a 20-frame query on
+# the 2-core target, measured by speed() below (see benchmarks/RESULTS.md).
+FLANN_MIN_ROWS = 200_000
 
 
 def factory(variant: str, joint_set: str, **kw: Any):  # type: ignore[no-untyped-def]
@@ -281,8 +284,6 @@ def measure(src: Path, figs: Path, skip_generalisation: bool) -> dict[str, Any]:
             res["draw_x"][v] = float(m[i, i] / m[i].sum())
         log("speed")
         res["speed"] = speed(samples_all, js)
-        from edge_app.recognition.search import FLANN_MIN_ROWS
-
         res["flann_threshold"] = FLANN_MIN_ROWS
         res["generalisation"] = {} if skip_generalisation else generalisation(work)
     slim: dict[str, Any] = json.loads(json.dumps(res))

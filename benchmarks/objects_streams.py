@@ -56,7 +56,6 @@ from benchmarks.common import (
     write_section,
 )
 from drivers.skeleton_dataset import SkeletonDataset, load
-from edge_app.commands.run import load_default_model
 from edge_app.datasets.florence3d import import_florence3d
 from edge_app.datasets.kard import import_kard
 from edge_app.datasets.utkinect import import_utkinect
@@ -67,8 +66,9 @@ from edge_app.recognition.evaluation import Sample, run_protocol, splits
 from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.variants import make_classifier
+from edge_app.runtime.checks import load_model as load_named_model
 from edge_app.spotting import DecodingSpotter
-from edge_app.spotting.stream_eval import recordings, score, spot_recording
+from edge_app.spotting.stream_eval import read_frames, recordings, score
 from edge_app.spotting.stream_model import StreamModel
 from edge_app.spotting.stream_training import (
     CHOSEN as DEFAULT,
@@ -87,6 +87,17 @@ WAIT_KEYS = ("0.25", "0.5", "1.0")
 TRAIN = {"1", "3", "5", "7", "9"}
 # the levers whose models the per-frame table times (always trained)
 TIMED = ("chosen", "3 exact search")
+
+
+def spot_recording(ds: SkeletonDataset, seq_id: str, make_spotter: Callable[[], Any]
+                   ) -> list[Any]:
+    """Stream one recording frame by frame through a fresh spotter (the live code path)."""
+    spotter = make_spotter()
+    out: list[Any] = []
+    for frame in read_frames(ds, seq_id):
+        out.extend(spotter.push(frame))
+    out.extend(spotter.finish())
+    return out
 
 
 def _step(keep: Path | None, name: str, fn: Callable[[], Any]) -> Any:
@@ -346,7 +357,7 @@ def stream(work: Path, select: bool, model_path: Path | None, keep: Path | None 
     log(f"  decoding: F1 {out['decoding']['f1']:.3f} in {out['decoding']['bench_wall_s']:.0f} s")
     log("  levers, inside the training subjects")
     out["levers"], models = levers(samples, js, ds, recs, subject, keep, which)
-    shipped = load_default_model()
+    shipped = load_named_model("recogniser_everyday")
     out["shipped_spotter"] = None if shipped.spotter is None else shipped.spotter.kind
     out["per_frame"] = per_frame(timed_spotters(models, model_path, shipped))
     return out

@@ -136,3 +136,10 @@ def read_capture(path: Any) -> list[Frame]:
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a complete file must not warn
         return list(CaptureReader(path).frames())
+
+
+def load_default_model() -> Any:
+    """The shipped everyday-action model (recogniser and spotter part), checksum verified."""
+    from edge_app.runtime.checks import load_model
+
+    return load_model("recogniser_everyday")

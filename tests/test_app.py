@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Imported
+from helpers import load_default_model
 
 import models
 from drivers import create_source
-from edge_app.commands.run import load_default_model
 from edge_app.data import sample_capture
 from edge_app.spotting import DecodingSpotter
 

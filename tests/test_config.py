@@ -470,8 +470,9 @@ def test_auto_runs_the_spotter_the_model_file_carries(tmp_path: Path) -> None:
     """``recognition.spotter: auto`` (the default): voting for a file whose section is voting
     (with the config's voting block), decoding for the shipped model; 'voting' asked of the
     shipped model runs on its recogniser."""
+    from helpers import load_default_model
+
     from edge_app import modelfile
-    from edge_app.commands.run import load_default_model
     from edge_app.recognition.nbnn import NBNNClassifier
     from edge_app.runtime.build import make_spotter
     from edge_app.spotting import DecodingSpotter

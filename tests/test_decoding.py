@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Imported
+from helpers import load_default_model
 from test_segmentation import _frames
 
 from drivers.joints import adapt
 from edge_app import modelfile
-from edge_app.commands.run import load_default_model
 from edge_app.config import Config, ConfigError, RecognitionConfig
 from edge_app.errors import ModelFormatError
 from edge_app.recognition.evaluation import Sample

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 from conftest import Imported
+from helpers import load_default_model
 
 from drivers.joints import adapt
 from drivers.types import Frame, Skeleton
-from edge_app.commands.run import load_default_model
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.spotting import ContactSegmenter, DecodingSpotter, SpottedAction
 from edge_app.spotting.voting import VotingSpotter

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import Imported
+from helpers import load_default_model
 from synthetic_capture import Held, coffee_cup, write_capture
 
 from drivers import create_source
 from drivers.joints import adapt
-from edge_app.commands.run import load_default_model
 from edge_app.contact import ContactDetector, detect_in_regions, hand_regions, lift_box
 from edge_app.detection.detector import ObjectDetector
 from edge_app.spotting import ContactSegmenter

@@ -15,10 +15,7 @@ from tqdm import tqdm
 from drivers.errors import SourceNotFound
 from edge_app.config import Config
 from edge_app.data import sample_capture
-from edge_app.modelfile import TrainedModel
 from edge_app.runtime.loop import Runtime
-
-DEFAULT_MODEL = "recogniser_everyday"
 
 
 def add_runtime_flags(p: argparse.ArgumentParser, top_level: bool = False) -> None:
@@ -77,13 +74,6 @@ def run(args: argparse.Namespace) -> int:
     return loop(cfg, args.source, args, realtime=getattr(args, "realtime", None),
                 loop_forever=getattr(args, "loop", None), max_frames=args.frames,
                 model_path=getattr(args, "model", None))
-
-
-def load_default_model() -> TrainedModel:
-    """The shipped everyday-action model (recogniser and spotter part), checksum verified."""
-    from edge_app.runtime.checks import load_model
-
-    return load_model(DEFAULT_MODEL)
 
 
 def loop(cfg: Config, uri: str | None, args: argparse.Namespace, realtime: bool | None = None,

@@ -31,8 +31,8 @@ class NBNNClassifier:
     """Naive-Bayes nearest-neighbour classifier on EigenJoints-style descriptors.
 
     Parameters: features (FeatureConfig), joint_set (name; segments must be of it),
-    normalisation ("block": each channel scaled to unit total variance, then its weight; "zscore";
-    "minmax"; "none"), n_components (PCA size, 0 = no PCA), search ("exact" or "flann"),
+    normalisation ("block": each channel scaled to unit total variance, then its weight),
+    n_components (PCA size, 0 = no PCA), search ("exact" or "flann"),
     flann_trees, flann_checks, max_train_frames (subsample training descriptors per class, 0 = all),
     object_penalty (the object cue's distance factor − 1), mirror (fit also on left/right-mirrored
     copies of the training segments, ``geometry.mirror``), augment_views (fit also on that many

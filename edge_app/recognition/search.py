@@ -121,9 +121,3 @@ def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
     if kind == "hnsw":
         return HnswSearch(data, starts, **options)
     raise ValueError(f"search={kind!r}; allowed: {', '.join(SEARCHES)}")
-
-
-# Training-set size (rows) above which FLANN is faster than exact search for a 20-frame query on
-# the 2-core target, measured by benchmarks/msr_action3d.py (see benchmarks/RESULTS.md).
-FLANN_MIN_ROWS = 200_000
-

@@ -379,8 +379,6 @@ def select_variant(samples: Sequence[Sample], joint_set: str,
     views instead. ``engine`` runs the (candidate, inner fold) cells (``inner_scores``)."""
     t0 = time.perf_counter()
     k = CLASSIFIER["n_components"] if n_components is None else n_components
-    if CLASSIFIER["normalisation"] != "block":
-        raise RecognitionError("auto selection supports block normalisation only")
     _check_hold_out(hold_out)
     subjects = tuple(sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x)))
     if len(subjects) < 2:

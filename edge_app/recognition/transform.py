@@ -13,7 +13,7 @@ from edge_app.errors import NotFittedError
 from edge_app.recognition.errors import RecognitionError
 
 FloatArray = npt.NDArray[np.float32]
-NORMALISATIONS = ("block", "zscore", "minmax", "none")
+NORMALISATIONS = ("block",)  # the others (zscore, minmax, none) lost and were removed
 
 
 def block_scale(total_variance: float, weight: float) -> float:
@@ -24,8 +24,8 @@ def block_scale(total_variance: float, weight: float) -> float:
 class BlockPCA:
     """Block normalisation then PCA, an estimator (``fit`` learns the ``_`` attributes).
 
-    ``blocks``: (size, weight) per block, in column order; ``normalisation``: "block", "zscore",
-    "minmax" or "none"; ``n_components``: 0 or ≥ D: no PCA; ``randomized_above``: randomized SVD
+    ``blocks``: (size, weight) per block, in column order; ``normalisation``: "block" (the one
+    kept); ``n_components``: 0 or ≥ D: no PCA; ``randomized_above``: randomized SVD
     above this many columns; ``max_fit_rows``: axes fitted on every (N // it)-th row (0: all).
     Learned: ``scale_``/``shift_`` (D,), ``components_`` (k, D), ``mean_`` (D,), folded into
     ``projection_`` (D, k) and ``offset_`` (k,).
@@ -49,7 +49,7 @@ class BlockPCA:
             raise RecognitionError(f"n_components={self.n_components}, max_fit_rows="
                              f"{self.max_fit_rows}: must be >= 0 (0 = no PCA / every row)")
         size = sum(n for n, _ in self.blocks)
-        if self.normalisation == "block" and size != d:
+        if size != d:
             raise RecognitionError(f"descriptors have {d} dimensions, the blocks {size}; describe "
                              "them with the features the blocks come from")
 
@@ -74,17 +74,9 @@ class BlockPCA:
         return out
 
     def _normalisation(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        d = x.shape[1]
-        if self.normalisation == "none":
-            return np.ones(d, np.float32), np.zeros(d, np.float32)
-        if self.normalisation == "minmax":
-            lo, hi = x.min(axis=0), x.max(axis=0)
-            return (1.0 / np.maximum(hi - lo, 1e-6)).astype(np.float32), lo.astype(np.float32)
         mean = x.mean(axis=0)
         var = x.var(axis=0)
-        if self.normalisation == "zscore":
-            return (1.0 / np.sqrt(np.maximum(var, 1e-12))).astype(np.float32), mean
-        scale = np.empty(d, np.float32)
+        scale = np.empty(x.shape[1], np.float32)
         lo = 0
         for size, weight in self.blocks:
             scale[lo:lo + size] = block_scale(float(var[lo:lo + size].sum()), weight)

@@ -9,7 +9,7 @@ event (the stream time at which it became final).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,7 +18,7 @@ import numpy as np
 from drivers.registry import create_source
 from drivers.skeleton_dataset import Segment, SkeletonDataset
 from drivers.types import Frame
-from edge_app.spotting.interface import SpottedAction, Spotter, SpottingError
+from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import prf
 
 
@@ -73,18 +73,6 @@ def read_frames(ds: SkeletonDataset, seq_id: str) -> list[Frame]:
     """Every frame of one recording, as the dataset source replays it."""
     with create_source(f"dataset:{ds.root}#{seq_id}") as src:
         return list(src.frames())
-
-
-def spot_recording(ds: SkeletonDataset, seq_id: str, make_spotter: Callable[[], Spotter],
-                   frames: Sequence[Frame] | None = None) -> list[SpottedAction]:
-    """Stream one recording frame by frame through a fresh spotter (the live code path);
-    ``frames``: the recording's frames when already read."""
-    spotter = make_spotter()
-    out: list[SpottedAction] = []
-    for frame in (read_frames(ds, seq_id) if frames is None else frames):
-        out.extend(spotter.push(frame))
-    out.extend(spotter.finish())
-    return out
 
 
 def score(results: Sequence[tuple[list[SpottedAction], list[Segment]]], fps: float,
