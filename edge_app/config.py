@@ -239,7 +239,7 @@ class MqttConfig:
     drain_timeout_s: float = positive(5.0)
 
 
-_TOPIC_LEVEL_BAD = re.compile(r"[/+#\x00]")
+TOPIC_LEVEL_BAD = re.compile(r"[/+#\x00]")
 
 
 def _check_mqtt(m: MqttConfig | None) -> None:
@@ -250,7 +250,7 @@ def _check_mqtt(m: MqttConfig | None) -> None:
         raise ConfigError("events.mqtt: give either 'password' or 'password_file', not both")
     key = "robot_id" if m.robot_id is not None else "client_id"
     value = m.robot_id if m.robot_id is not None else m.client_id
-    if value is not None and (not value or _TOPIC_LEVEL_BAD.search(value)):
+    if value is not None and (not value or TOPIC_LEVEL_BAD.search(value)):
         raise ConfigError(f"events.mqtt.{key}: {value!r} cannot be one MQTT topic level (the "
                           "robot's id); use letters, digits, '-', '_', '.' (no '/', '+', '#')")
 

@@ -12,6 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from conftest import Imported
 from helpers import load_default_model
@@ -29,6 +30,7 @@ from edge_app.runtime.build import make_spotter
 from edge_app.spotting import SpottingError
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
+from edge_app.spotting.interface import SpottedAction
 from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
@@ -55,7 +57,6 @@ from edge_app.spotting.verifier import (
     choose_verifier,
     fit_verifier,
     hits,
-    segment_features,
 )
 from edge_app.spotting.voting import VotingSpotter
 
@@ -194,6 +195,31 @@ def test_decoder_refractory_gap_merges_a_repeat_of_the_same_action() -> None:
         replace(_params(), refractory_s=-1.0)
     p = replace(_params(), refractory_s=2.0, min_confidence=0.1)
     assert DecoderParams.from_json(p.to_json()) == p
+
+
+def segment_features(seqs: npt.NDArray[np.int64], costs: npt.NDArray[np.floating],
+                     classes: Sequence[str], params: DecoderParams, d: SpottedAction,
+                     prev: tuple[str, int] | None = None) -> npt.NDArray[np.float64]:
+    """The reference: every verifier feature (``verifier_feature_names``) of one decoded
+    segment, computed from the costs (T, C) in ``classes`` order of frames ``seqs`` (T,)
+    directly; prev: the label and end (ns) of the final segment before it."""
+    actions = [c for c in classes if c != BACKGROUND]
+    m = (seqs >= d.seq_start) & (seqs <= d.seq_end)
+    c = np.asarray(costs, np.float64)[m]
+    bg = c[:, list(classes).index(BACKGROUND)]
+    acts = c[:, [list(classes).index(a) for a in actions]]
+    own = c[:, list(classes).index(d.label)]
+    ok = np.isfinite(bg) & np.isfinite(own)
+    rel = float(np.mean((bg[ok] - own[ok]) / np.maximum(bg[ok], 1e-9))) if ok.any() else 0.0
+    winner = np.argmin(np.where(np.isfinite(acts), acts, np.inf), axis=1)
+    won = ((np.array(actions)[winner] == d.label) & (own < bg))[ok]
+    dur_s = max((d.t_end_ns - d.t_start_ns) / 1e9, 1e-3)
+    dm = params.durations[d.label]
+    z = (np.log(dur_s) - dm.mu) / dm.sd
+    gap = 30.0 if prev is None else min(max((d.t_start_ns - prev[1]) / 1e9, 0.0), 30.0)
+    head = [d.confidence, rel, z, abs(z), np.log(dur_s), float(won.mean()) if ok.any() else 0.0,
+            np.log(0.1 + gap), float(prev is not None and prev[0] == d.label)]
+    return np.concatenate([head, [float(a == d.label) for a in actions]])
 
 
 def test_verifier_features_hits_and_nested_f1() -> None:

@@ -14,7 +14,7 @@ import pytest
 from conftest import Imported
 
 from drivers.skeleton_dataset import DatasetWriter, SequenceInfo, load
-from edge_app.datasets.label_map import SHARED_ACTIONS, label_map, shared_action
+from edge_app.datasets.label_map import SHARED_ACTIONS, shared_action
 from edge_app.datasets.nw_ucla import ACTIONS, import_nw_ucla
 from edge_app.errors import ImportFormatError
 from edge_app.recognition.data import load_training_samples
@@ -280,8 +280,8 @@ def test_label_map_table() -> None:
     assert shared_action("NW-UCLA", "donning") is None
     # a dataset not in the table takes part with labels that are shared names already
     assert shared_action("my home", "drink") == "drink" and shared_action("my home", "x") is None
-    assert label_map("NW-UCLA", ["pick_up_one_hand", "pick_up_two_hands", "doffing"]) == {
-        "pick_up_one_hand": "pick_up", "pick_up_two_hands": "pick_up"}
+    assert [shared_action("NW-UCLA", x) for x in ("pick_up_one_hand", "pick_up_two_hands",
+                                                  "doffing")] == ["pick_up", "pick_up", None]
     # every mapped label exists in its dataset's importer vocabulary
     from edge_app.datasets import florence3d, kard, nw_ucla
 

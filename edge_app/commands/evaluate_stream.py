@@ -15,7 +15,7 @@ from edge_app import progress
 from edge_app.errors import UsageError
 from edge_app.parallel import Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
-from edge_app.recognition.evaluation import Sample, splits
+from edge_app.recognition.evaluation import Sample, norm_id, parse_ids, splits
 from edge_app.recognition.variants import variant_config
 from edge_app.spotting.decoder import decode
 from edge_app.spotting.interface import SpottedAction
@@ -81,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     samples, joint_set, identity = load_training_samples([args.dataset], "native")
     folds = splits(samples, args.protocol, args.train_subjects)
     subject_of = {s.id: s.subject for s in ds.sequences}
-    tested = _test_subjects(args.test_subjects)
-    bar = progress.bar(sum(1 for r in recs if tested is None or _n(subject_of[r]) in tested),
+    tested = parse_ids(args.test_subjects)
+    bar = progress.bar(sum(1 for r in recs if tested is None or norm_id(subject_of[r]) in tested),
                        "evaluate-stream", "recording", not args.no_progress)
     opts: dict[str, Any] = {"variant": args.variant, "iou": args.iou, "spotter": args.spotter}
     at_wait: dict[str, Results] = {str(w): [] for w in WAITS}
@@ -123,14 +123,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _n(subject: str) -> str:
-    return subject.lstrip("0") or "0"
-
-
-def _test_subjects(text: str | None) -> set[str] | None:
-    return None if text is None else {_n(t.strip()) for t in text.split(",") if t.strip()}
-
-
 def _truth(segs: list[Segment]) -> list[tuple[str, int, int]]:
     return [(g.label, g.start, g.end) for g in segs]
 
@@ -161,7 +153,7 @@ def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
     train, test = fold
     samples, recs, streams, cache = shared.samples, shared.recs, shared.streams, shared.cache
     held = {samples[i].subject for i in test}
-    test_subjects = {s for s in held if shared.tested is None or _n(s) in shared.tested}
+    test_subjects = {s for s in held if shared.tested is None or norm_id(s) in shared.tested}
     test_recs = [r for r in recs if shared.subject_of[r] in test_subjects]
     train_recs = [r for r in recs if shared.subject_of[r] not in held]
     model, report = train_stream_model([samples[i] for i in train],

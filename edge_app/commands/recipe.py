@@ -50,7 +50,6 @@ class Recipe:
     held_out: tuple[str, ...]
     datasets: tuple[DatasetRecipe, ...]
     background: DatasetRecipe | None
-    background_labels: tuple[str, ...]
     spotter: str
     spotter_settings: dict[str, Any]
     text: dict[str, Any]
@@ -99,8 +98,7 @@ def read_recipe(path: str | os.PathLike[str]) -> Recipe:
                   tuple(str(s) for s in _need(d, "held_out_subjects", list, where)),
                   tuple(_dataset(x, f"{where}: datasets[{i}]")
                         for i, x in enumerate(_need(d, "datasets", list, where))),
-                  background, tuple(background.labels) if background else (),
-                  _need(spot, "kind", str, f"{where}: spotter"),
+                  background, _need(spot, "kind", str, f"{where}: spotter"),
                   dict(spot.get("settings") or {}), d)
 
 

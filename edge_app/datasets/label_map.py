@@ -8,7 +8,7 @@ table takes part with the labels that are shared names already (a home recording
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 
 _MSR = {"a01": "wave", "a02": "wave", "a11": "wave", "a10": "clap", "a13": "bend",
         "a06": "high_throw", "a07": "draw_x", "a08": "draw_tick", "a14": "forward_kick",
@@ -50,8 +50,3 @@ def shared_action(dataset: str, label: str) -> str | None:
         return label if label in SHARED_NAMES else None
     return row.get(label)
 
-
-def label_map(dataset: str, labels: Iterable[str]) -> dict[str, str]:
-    """{label: shared action} for the labels of ``dataset`` that have one."""
-    return {label: shared for label in labels
-            if (shared := shared_action(dataset, label)) is not None}

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import re
 import socket
 import sqlite3
 import ssl
@@ -21,12 +20,11 @@ from typing import Any
 
 import paho.mqtt.client as mqtt
 
-from edge_app.config import MqttConfig
+from edge_app.config import TOPIC_LEVEL_BAD, MqttConfig
 from edge_app.events.schema import Event, EventError
 from edge_app.files import make_folder
 
 log = logging.getLogger(__name__)
-_NOT_IN_A_LEVEL = re.compile(r"[/+#\x00]")
 
 
 def robot_id(cfg: MqttConfig) -> str:
@@ -36,7 +34,7 @@ def robot_id(cfg: MqttConfig) -> str:
     if cfg.client_id is not None:
         return cfg.client_id  # configs before robot_id: the topics stay what they were
     host = socket.gethostname().split(".")[0]
-    return _NOT_IN_A_LEVEL.sub("-", host) or "edge-app"
+    return TOPIC_LEVEL_BAD.sub("-", host) or "edge-app"
 
 
 def client_id(cfg: MqttConfig) -> str:

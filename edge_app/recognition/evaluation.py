@@ -103,13 +103,13 @@ def select_classes(samples: Sequence[Sample], classes: str) -> tuple[str, list[S
     return name, [s for s in samples if s.label in keep]
 
 
-def _parse_list(text: str | None) -> set[str] | None:
-    if text is None:
-        return None
-    return {t.strip().lstrip("0") or "0" for t in text.split(",") if t.strip()}
+def parse_ids(text: str | None) -> set[str] | None:
+    """A comma list of subject/episode/view ids without zero padding (None: none given)."""
+    return None if text is None else {norm_id(t.strip()) for t in text.split(",") if t.strip()}
 
 
-def _norm(value: str) -> str:
+def norm_id(value: str) -> str:
+    """An id without zero padding ('07' -> '7')."""
     return value.lstrip("0") or "0"
 
 
@@ -124,17 +124,17 @@ def splits(samples: Sequence[Sample], protocol: str, train_subjects: str | None 
     if protocol == "cross-view":
         train = _view_split(samples, train_views)
     elif protocol == "cross-subject":
-        subs = _parse_list(train_subjects)
+        subs = parse_ids(train_subjects)
         if subs is None:
             try:
-                subs = {_norm(s.subject) for s in samples if int(s.subject) % 2 == 1}
+                subs = {norm_id(s.subject) for s in samples if int(s.subject) % 2 == 1}
             except ValueError:
                 raise RecognitionError("subjects are not numbers; give --train-subjects") from None
-        train = [i for i in idx if _norm(samples[i].subject) in subs]
+        train = [i for i in idx if norm_id(samples[i].subject) in subs]
     elif protocol == "episodes":
-        eps = _parse_list(train_episodes or "1")
+        eps = parse_ids(train_episodes or "1")
         assert eps is not None
-        train = [i for i in idx if _norm(samples[i].episode) in eps]
+        train = [i for i in idx if norm_id(samples[i].episode) in eps]
     else:
         subjects = sorted({s.subject for s in samples}, key=lambda x: (len(x), x))
         if len(subjects) < 2:
@@ -157,15 +157,15 @@ def _view_split(samples: Sequence[Sample], train_views: str | None) -> list[int]
             f"--protocol cross-view: {unviewed} of {len(samples)} samples have no "
             "view (sequences.csv has no view column); use a multi-view dataset "
             "(edge-app dataset import --format nw-ucla) or --protocol cross-subject")
-    views = _parse_list(train_views or DEFAULT_TRAIN_VIEWS)
+    views = parse_ids(train_views or DEFAULT_TRAIN_VIEWS)
     assert views is not None
-    present = sorted({_norm(s.view) for s in samples}, key=lambda v: (len(v), v))
+    present = sorted({norm_id(s.view) for s in samples}, key=lambda v: (len(v), v))
     unknown = sorted(views - set(present))
     if unknown:
         raise RecognitionError(f"--train-views {train_views or DEFAULT_TRAIN_VIEWS}: view(s) "
                          f"{', '.join(unknown)} are not in the dataset (its views: "
                          f"{', '.join(present)})")
-    return [i for i, s in enumerate(samples) if _norm(s.view) in views]
+    return [i for i, s in enumerate(samples) if norm_id(s.view) in views]
 
 
 @dataclass(frozen=True)
@@ -219,7 +219,6 @@ def cross_dataset(train: Sequence[tuple[str, Sequence[Sample]]],
     return out, [fold], SharedClasses(classes, sorted_maps)
 
 
-Fit = Callable[[list[Sample]], Any]
 # --variant auto: a fold's training samples → (variant name, model factory, selection details);
 # called as choose(train), or choose(train, engine) to spread its own work over a cluster
 Choose = Callable[..., tuple[str, Callable[[], Any], dict[str, Any]]]

@@ -10,8 +10,8 @@ Features of a segment of action c over frames j..i (costs d per frame and class,
 (d_bg − d_c) / d_bg over its frames, its duration's z-score under c's duration model and that
 z-score's magnitude, ln of its duration (s), the share of its frames c won, the gap from the
 last final segment and whether that was c too, and c itself (one indicator per action). The
-decoder computes them from running sums; :func:`segment_features` computes them from the
-costs directly (the reference). :data:`FEATURE_SETS` are the subsets training chooses from.
+decoder computes them from running sums (``tests/test_decoding.py`` checks them against the
+costs directly). :data:`FEATURE_SETS` are the subsets training chooses from.
 """
 
 from __future__ import annotations
@@ -26,9 +26,7 @@ from edge_app.spotting.interface import SpottedAction
 from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.stream_eval import match
 from edge_app.spotting.stream_model import (
-    BACKGROUND,
     VERIFIER_FEATURES,
-    DecoderParams,
     SegmentVerifier,
     verifier_feature_names,
 )
@@ -40,31 +38,6 @@ Row = tuple[str, bool, npt.NDArray[np.float64], npt.NDArray[np.bool_], int]
 # name: how many of the leading features (None: all, the action indicators too)
 FEATURE_SETS: dict[str, int | None] = {"margin and duration": 5, "+ context": N_FEATURES,
                                        "+ action": None}
-
-
-def segment_features(seqs: npt.NDArray[np.int64], costs: npt.NDArray[np.floating],
-                     classes: Sequence[str], params: DecoderParams, d: SpottedAction,
-                     prev: tuple[str, int] | None = None) -> npt.NDArray[np.float64]:
-    """Every feature (``verifier_feature_names``) of one decoded segment of a stream (frame
-    numbers ``seqs`` (T,), costs (T, C) in ``classes`` order); prev: the label and end (ns)
-    of the final segment before it."""
-    actions = [c for c in classes if c != BACKGROUND]
-    m = (seqs >= d.seq_start) & (seqs <= d.seq_end)
-    c = np.asarray(costs, np.float64)[m]
-    bg = c[:, list(classes).index(BACKGROUND)]
-    acts = c[:, [list(classes).index(a) for a in actions]]
-    own = c[:, list(classes).index(d.label)]
-    ok = np.isfinite(bg) & np.isfinite(own)
-    rel = float(np.mean((bg[ok] - own[ok]) / np.maximum(bg[ok], 1e-9))) if ok.any() else 0.0
-    winner = np.argmin(np.where(np.isfinite(acts), acts, np.inf), axis=1)
-    won = ((np.array(actions)[winner] == d.label) & (own < bg))[ok]
-    dur_s = max((d.t_end_ns - d.t_start_ns) / 1e9, 1e-3)
-    dm = params.durations[d.label]
-    z = (np.log(dur_s) - dm.mu) / dm.sd
-    gap = 30.0 if prev is None else min(max((d.t_start_ns - prev[1]) / 1e9, 0.0), 30.0)
-    head = [d.confidence, rel, z, abs(z), np.log(dur_s), float(won.mean()) if ok.any() else 0.0,
-            np.log(0.1 + gap), float(prev is not None and prev[0] == d.label)]
-    return np.concatenate([head, [float(a == d.label) for a in actions]])
 
 
 def columns(name: str, n_actions: int) -> list[int]:
