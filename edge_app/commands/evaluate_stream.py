@@ -123,10 +123,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _truth(segs: list[Segment]) -> list[tuple[str, int, int]]:
-    return [(g.label, g.start, g.end) for g in segs]
-
-
 @dataclass(frozen=True)
 class _Shared:
     """What every fold reads (on a cluster: sent once to each worker): the training samples,
@@ -176,4 +172,5 @@ def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
 def _stream(ds: SkeletonDataset, rec: str, segs: list[Segment], subject: str
             ) -> LabelledStream:
     """A recording as the dataset source replays it (frame i at i / fps, seq = i)."""
-    return from_joints(subject, ds.joints(rec), ds.fps, _truth(segs), name=rec)
+    return from_joints(subject, ds.joints(rec), ds.fps, [(g.label, g.start, g.end) for g in segs],
+                       name=rec)
