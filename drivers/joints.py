@@ -84,9 +84,11 @@ JOINT_SETS: dict[str, tuple[str, ...]] = {
 }
 
 # For each canonical joint: alternatives in order of preference; each alternative is a tuple of
-# source joints to average. The first alternative whose joints all exist in the source wins.
+# source joints to average. The first alternative whose joints all exist in the source wins;
+# in a frame where one of its joints is missing (NaN), the next alternative the source has that
+# is complete there (a head from one ear when the other is turned away, then the nose).
 _RECIPES: dict[str, tuple[tuple[str, ...], ...]] = {
-    "head": (("head",), ("left_ear", "right_ear"), ("nose",)),
+    "head": (("head",), ("left_ear", "right_ear"), ("left_ear",), ("right_ear",), ("nose",)),
     "neck": (("neck",), ("left_shoulder", "right_shoulder")),
     "spine": (("spine",), ("left_shoulder", "right_shoulder", "left_hip", "right_hip")),
     "left_wrist": (("left_wrist",), ("left_hand",)),
@@ -210,7 +212,34 @@ def adapt(joints: npt.ArrayLike, source: str, target: str = CANONICAL) -> npt.ND
     if source == target:
         return arr.copy()
     # Gather, then mean: a weighted matmul would turn 0 * NaN into NaN in unrelated joints.
-    return arr[..., _gather_index(source, target), :].mean(axis=-2).astype(np.float32)
+    out = arr[..., _gather_index(source, target), :].mean(axis=-2).astype(np.float32)
+    if not np.isnan(out).any():
+        return out
+    for row, alternatives in _fallbacks(source, target):
+        for parts in alternatives:
+            lost = np.isnan(out[..., row, :]).any(axis=-1)
+            if not lost.any():
+                break
+            alt = arr[..., parts, :].mean(axis=-2)
+            take = lost & ~np.isnan(alt).any(axis=-1)
+            out[..., row, :][take] = alt[take]
+    return out
+
+
+@cache
+def _fallbacks(source: str, target: str) -> tuple[tuple[int, tuple[list[int], ...]], ...]:
+    """Per target joint with later recipes in the source: (its row, the source indices of each
+    later alternative), in order of preference."""
+    index = {name: i for i, name in enumerate(joint_names(source))}
+    out = []
+    for row, name in enumerate(joint_names(target)):
+        usable = [[index[p] for p in parts] for parts in _RECIPES.get(name, ())
+                  if all(p in index for p in parts)]
+        if name in index and [index[name]] not in usable:
+            usable.insert(0, [index[name]])
+        if len(usable) > 1:
+            out.append((row, tuple(usable[1:])))
+    return tuple(out)
 
 
 @cache

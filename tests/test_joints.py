@@ -12,6 +12,7 @@ from drivers.errors import JointSetError
 from drivers.joints import (
     CANONICAL,
     JOINT_SETS,
+    _fallbacks,
     adapt,
     adapter_matrix,
     identify,
@@ -66,8 +67,11 @@ def test_nan_only_reaches_joints_that_use_it(sk: tuple[str, np.ndarray], data: s
     x[:, j] = np.nan
     out = adapt(x, name)
     uses = adapter_matrix(name)[:, j] > 0
-    assert np.isnan(out[:, uses]).all()
-    assert np.isfinite(out[:, ~uses]).all()
+    # a joint with a later recipe that does without j (a head from the other ear) is kept
+    later = dict(_fallbacks(name, CANONICAL))
+    rescued = np.array([any(j not in alt for alt in later.get(r, ())) for r in range(len(uses))])
+    assert np.isnan(out[:, uses & ~rescued]).all()
+    assert np.isfinite(out[:, ~uses | rescued]).all()
 
 
 @fast
@@ -108,6 +112,25 @@ def test_coco_neck_head_spine_hand_computed() -> None:
     np.testing.assert_allclose(out[c.index("spine")], [0.0, 0.275, 2.05], atol=1e-6)
     np.testing.assert_allclose(out[c.index("left_wrist")], x[JOINT_SETS["coco17"].index(
         "left_wrist")])
+
+
+def test_coco_head_falls_back_per_frame_to_one_ear_then_the_nose() -> None:
+    """Frame 0 has both ears (their mean), frame 1 only the right ear (a head turned away:
+    the left ear is NaN), frame 2 no ear (the nose), frame 3 nothing of the head (NaN). The
+    other joints are unchanged."""
+    base = {"left_ear": (0.1, -0.3, 2.0), "right_ear": (-0.1, -0.3, 2.4), "nose": (0.0, -0.2, 1.9)}
+    x = np.stack([_named("coco17", base)] * 4)
+    c17 = JOINT_SETS["coco17"]
+    x[1, c17.index("left_ear")] = np.nan
+    x[2, [c17.index("left_ear"), c17.index("right_ear")]] = np.nan
+    x[3, [c17.index("left_ear"), c17.index("right_ear"), c17.index("nose")]] = np.nan
+    head = adapt(x, "coco17")[:, JOINT_SETS[CANONICAL].index("head")]
+    np.testing.assert_allclose(head[0], [0.0, -0.3, 2.2], atol=1e-6)
+    np.testing.assert_allclose(head[1], [-0.1, -0.3, 2.4], atol=1e-6)
+    np.testing.assert_allclose(head[2], [0.0, -0.2, 1.9], atol=1e-6)
+    assert np.isnan(head[3]).all()
+    whole = adapt(x[:1], "coco17")
+    np.testing.assert_array_equal(adapt(x, "coco17")[:1], whole)
 
 
 def test_kard_hand_becomes_wrist_and_msr_keeps_wrist() -> None:
