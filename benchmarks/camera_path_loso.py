@@ -262,6 +262,13 @@ def no_person_share(samples: Sequence[Sample]) -> float:
     return empty / max(1, n)
 
 
+def lost_joint_share(samples: Sequence[Sample], js: str) -> dict[str, float]:
+    """Per joint, the fraction of the segments' frames where it is missing (NaN)."""
+    lost = sum((~np.isfinite(s.joints).all(axis=2)).sum(axis=0) for s in samples)
+    n = sum(len(s.joints) for s in samples)
+    return {name: float(v) / max(1, n) for name, v in zip(joint_names(js), lost, strict=True)}
+
+
 def measure_dataset(kinect_root: Path, camera_root: Path, variant: str, inner: bool
                     ) -> dict[str, Any]:
     kinect, js, _ = load_training_samples([kinect_root], "canonical15")
@@ -273,7 +280,8 @@ def measure_dataset(kinect_root: Path, camera_root: Path, variant: str, inner: b
         f"{len(e.undescribed)} camera-path segments undescribable")
     out: dict[str, Any] = {"n": len(kinect), "classes": len(set(e.sample_label.tolist())),
                            "subjects": len(e.subject_names), "undescribed": e.undescribed,
-                           "no_person_share": no_person_share(camera), "rows_s": t_rows,
+                           "no_person_share": no_person_share(camera),
+                           "lost_joints": lost_joint_share(camera, js), "rows_s": t_rows,
                            "fit_check": check_fit_path(kinect, camera, e, variant, js)}
     log(f"  check on one fold: {out['fit_check']}")
     everyone = list(range(len(e.subject_names)))
@@ -334,6 +342,11 @@ def _inner(r: dict[str, Any]) -> str:
             f"{pct(float(np.mean([f['inner_on'] for f in c['folds']])))}")
 
 
+def _most_lost(share: dict[str, float]) -> str:
+    top = sorted(share.items(), key=lambda kv: -kv[1])[:4]
+    return ", ".join(f"{k} {100 * v:.0f}" for k, v in top)
+
+
 def render_streams(s: dict[str, Any]) -> list[str]:
     """The continuous-stream rows (``edge-app evaluate-stream``'s JSON of each copy)."""
     rows = [[name, s[k]["command"], f"{s[k]['f1']:.3f}", f"{s[k]['precision']:.3f}",
@@ -369,29 +382,35 @@ def render(res: dict[str, Any]) -> str:
              "camera-path skeletons (ties: off); *inner off / on*: the mean over the folds of "
              "that inner accuracy. Missing joints as the product's fit and predict handle them "
              "(`descriptor.prepare`: frames without a person dropped, lost joints interpolated); "
-             "a camera-path segment that cannot be described trains nothing and counts as "
-             "wrong.", ""]
+             "a camera-path segment that cannot be described (a joint missing in every frame) "
+             "trains nothing and counts as wrong, as the runtime reports no action for it; "
+             "*describable segments only*: the same hits over the others.", ""]
     rows = []
     for key in res["order"]:
         r = res[key]
+        described = r["n"] / (r["n"] - len(r["undescribed"]))
         rows.append([r["name"], r["n"], pct(r["kinect_kinect"]["accuracy"]),
-                     pct(r["kinect_camera"]["accuracy"]), _met(gap_points(r, "kinect_camera")),
+                     pct(r["kinect_camera"]["accuracy"]),
+                     pct(r["kinect_camera"]["accuracy"] * described),
+                     _met(gap_points(r, "kinect_camera")),
                      pct(r["both_camera"]["accuracy"]), pct(r["camera_camera"]["accuracy"]),
                      _chosen(r), _inner(r),
                      _met(gap_points(r, "chosen")) if "chosen" in r else "—",
                      pct(r["both_kinect"]["accuracy"])])
     lines += [table(["dataset", "segments", "Kinect → Kinect %", "Kinect → camera %",
+                     "Kinect → camera, describable segments only %",
                      "today's gap, points (target ≤ 3)", "both → camera %", "camera → camera %",
                      "chosen → camera %", "inner off / on %",
                      "gap with the choice, points (target ≤ 3)", "both → Kinect %"], rows), ""]
     rows = [[res[k]["name"], res[k]["subjects"], len(res[k]["undescribed"]),
-             f"{100 * res[k]['no_person_share']:.1f}",
+             f"{100 * res[k]['no_person_share']:.1f}", _most_lost(res[k]["lost_joints"]),
              ", ".join(res[k]["undescribed"][:4]) + (" …" if len(res[k]["undescribed"]) > 4
                                                      else "")]
             for k in res["order"]]
     lines += ["The camera-path copies:", "",
               table(["dataset", "subjects", "segments not describable", "frames without a "
-                     "person %", "those segments"], rows), ""]
+                     "person %", "joints most often missing, % of frames", "those segments"],
+                    rows), ""]
     rows = [[res[k]["name"], f"{res[k]['rows_s']:.0f}",
              *[f"{res[k][m]['wall_s']:.1f}" for m, _, _ in ROWS],
              f"{res[k]['chosen']['wall_s']:.0f}" if "chosen" in res[k] else "—"]
