@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from benchmarks import camera_path_loso as cpl
+from benchmarks.common import KEEP, RESULTS, load_results, parse_tables, split_section
 from edge_app.recognition.evaluation import Sample
 
 JS = "canonical15"
@@ -136,3 +137,13 @@ def test_an_undescribable_camera_segment_trains_nothing_and_counts_wrong(data: D
     assert cpl.correct(e, "kinect", [0, 2], h, "camera") == 3
     assert cpl.loso(e, [0, 1, 2], "kinect", "kinect") == 1.0
     assert cpl.loso(e, [0, 1, 2], "kinect", "camera") == pytest.approx(11 / 12)
+
+
+def test_the_committed_section_is_what_its_committed_json_renders() -> None:
+    """RESULTS.md holds what ``--render`` makes of the committed JSON: nothing edited by hand
+    above the KEEP line."""
+    rendered, kept = split_section("camera_path_loso", RESULTS.read_text())
+    text = cpl.render(load_results("camera_path_loso"))
+    assert text.strip() == rendered.strip()
+    assert parse_tables(text) == parse_tables(rendered)
+    assert kept == "" or kept.startswith(KEEP)
