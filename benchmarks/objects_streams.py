@@ -11,12 +11,12 @@ whose file exists is not run again).
 1. Leave-one-subject-out on KARD and Florence3D (canonical15, variant ``best``) with the object
    cue ``none`` / ``oracle`` / ``noisy:0.2`` (the paper's with/without-object comparison).
 2. UTKinect cross-subject stream spotting (PKU-MMD F1 at IoU 0.5, latency after each action's
-   end): the voting spotter (``edge_app.spotting.voting``) and ``edge-app evaluate-stream``
-   with the decoding spotter, in its own process (wall and CPU time); the decoding spotter's
-   levers, each measured inside the training subjects; the spotters' CPU per frame on the
-   UTKinect sample capture (``--model``: also that model's). ``--select`` re-runs the choice
-   of the voting spotter's thresholds by leave-one-subject-out inside the training subjects
-   (about 10 minutes on 2 cores).
+   end): the voting spotter (retired from edge_app; ``benchmarks/voting_spotter.py``) and
+   ``edge-app evaluate-stream`` with the decoding spotter, in its own process (wall and CPU
+   time); the decoding spotter's levers, each measured inside the training subjects; the
+   spotters' CPU per frame on the UTKinect sample capture (``--model``: also that model's).
+   ``--select`` re-runs the choice of the voting spotter's thresholds by leave-one-subject-out
+   inside the training subjects (about 10 minutes on 2 cores).
 """
 
 from __future__ import annotations
@@ -248,7 +248,7 @@ def voting(ds: SkeletonDataset, recs: dict[str, Any], subject: dict[str, str],
            samples: list[Sample], js: str, select: bool) -> dict[str, Any]:
     """The voting spotter on the test subjects' recordings (its default settings), and with
     ``select`` its thresholds chosen by leave-one-subject-out inside the training subjects."""
-    from edge_app.spotting.voting import VotingSpotter  # restored separately (issue 24 item 1)
+    from benchmarks.voting_spotter import VotingSpotter  # retired from edge_app (issue 24)
 
     out: dict[str, Any] = {"selection": []}
     if select:

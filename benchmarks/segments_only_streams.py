@@ -74,10 +74,11 @@ def decoding_spotter(train: Sequence[Sample]) -> Callable[[], Any]:
 
 
 def voting_spotter(train: Sequence[Sample]) -> Callable[[], Any]:
-    """Frame voting on the recogniser ``edge-app train`` fits for a segments-only model
-    (``--spotter auto``: voting; variant best, no background class), at its defaults."""
+    """Frame voting (``benchmarks/voting_spotter.py``, retired from edge_app) on the recogniser
+    ``edge-app train`` fits for a segments-only model (variant best, no background class), at
+    its defaults."""
+    from benchmarks.voting_spotter import VotingSpotter
     from edge_app.recognition.variants import make_classifier
-    from edge_app.spotting.voting import VotingSpotter
 
     m = make_classifier("best", JS).fit([s.joints for s in train], [s.label for s in train],
                                         [s.object for s in train],

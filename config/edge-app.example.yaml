@@ -55,18 +55,14 @@ contact:
   min_duration_s: 0.3
 
 recognition:
-  # the spotter of object-free actions: 'auto' (the one the model file carries), 'decoding'
+  # the spotter of object-free actions: 'auto' (the one the model file carries) or 'decoding'
   # (each frame scored once against the model's frame pools, the stream cut into actions by an
-  # online semi-Markov decoder; the model file carries its model part) or 'voting' (rolling
-  # windows of the recogniser vote for the frames they cover: models trained on segments only).
-  # Each spotter's settings sit in the block of its name.
+  # online semi-Markov decoder; the model file carries its model part, trained on continuous
+  # recordings or, for a model of segments only, on synthetic streams chained from its
+  # segments). Its settings sit in the block of its name.
   spotter: auto
   decoding:
     lag_s: null           # seconds after an action's end before it is reported (null: the model's, 0.4 s for the shipped one)
-  voting:
-    stride_s: 0.5         # every window length classified every … s
-    min_confidence: 0.3   # a window votes from this confidence (margin of the two best classes)
-    min_votes: 1.2        # summed confidence a frame needs to leave the background
 
 events:
   console: true           # human-readable lines on stdout

@@ -152,29 +152,18 @@ class DecodingConfig:
 
 
 @dataclass(frozen=True)
-class VotingConfig:
-    # rolling windows every stride_s vote at min_confidence; a frame is an action at min_votes
-    stride_s: float = positive(0.5)
-    min_confidence: float = unit(0.3)
-    min_votes: float = non_negative(1.2)
-
-
-@dataclass(frozen=True)
 class RecognitionConfig:
-    # the spotter of object-free actions (auto: the model file's, else voting), each with its
-    # settings block
-    spotter: Literal["auto", "decoding", "voting"] = "auto"
+    # the spotter of object-free actions (auto: the model file's), with its settings block
+    spotter: Literal["auto", "decoding"] = "auto"
     decoding: DecodingConfig = field(default_factory=DecodingConfig)
-    voting: VotingConfig = field(default_factory=VotingConfig)
     blas_threads: int | None = positive(None)  # older name of threads.blas (still read)
 
 
 # keys of retired spotters (refused), and flat keys moved into a spotter's block (still read)
-_RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal"}
-_MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s"),
-                      "stride_s": ("voting", "stride_s"),
-                      "min_confidence": ("voting", "min_confidence"),
-                      "min_votes": ("voting", "min_votes")}
+_RETIRED_RECOGNITION = {"wait_s": "proposal", "proposal_stride_s": "proposal",
+                        "voting": "voting", "stride_s": "voting", "min_confidence": "voting",
+                        "min_votes": "voting"}
+_MOVED_RECOGNITION = {"decoder_lag_s": ("decoding", "lag_s")}
 
 
 def _migrate_recognition(obj: Any) -> Any:
@@ -189,10 +178,10 @@ def _migrate_recognition(obj: Any) -> Any:
             raise ConfigError(f"recognition.{key}: a setting of the {spotter} spotter, which "
                               "was retired (issue 24: the decoding spotter replaced it); "
                               "remove the key")
-    if sec.get("spotter") in ("proposals", "windows"):
+    if sec.get("spotter") in ("proposals", "windows", "voting"):
         raise ConfigError(f"recognition.spotter: {sec['spotter']!r} was retired (issue 24: "
-                          "the decoding spotter replaced it); set 'auto', 'decoding' or "
-                          "'voting', or remove the key")
+                          "the decoding spotter replaced it); set 'auto' or 'decoding', or "
+                          "remove the key")
     for old, (block, new) in _MOVED_RECOGNITION.items():
         if old not in sec:
             continue

@@ -27,7 +27,7 @@ from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.state import RecogniserState, field_of
 from edge_app.spotting.interface import SpottingError
-from edge_app.spotting.registry import spotter_kind
+from edge_app.spotting.registry import RETIRED, spotter_kind
 
 MODEL_FORMAT = "edge-app-model/2"
 V1_FORMAT = "edge-app-nbnn/1"
@@ -179,6 +179,10 @@ def _spotter(arrays: Arrays, meta: dict[str, Any], where: str) -> SpotterPart | 
         return None
     name = field_of(section, "kind", str, f"{where}: spotter")
     version = field_of(section, "version", int, f"{where}: spotter")
+    if name == "voting":  # a model of segments only from before issue 24 item 1
+        raise ModelFormatError(f"{where}: spotter 'voting' was retired (issue 24: "
+                               f"{RETIRED['voting']}); rebuild it with 'edge-app train "
+                               f"DATASET... --out {where}'")
     try:
         kind = spotter_kind(name)
     except SpottingError as exc:

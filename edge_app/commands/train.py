@@ -3,10 +3,9 @@ fit a recogniser and its spotter's model part and write one model file
 (``edge_app.modelfile``) that ``edge-app run --model`` uses as it is.
 
 The spotter is trained by its registry entry (``edge_app.spotting.registry``); ``--spotter
-auto`` (the default) is the decoding spotter, trained on the continuous recordings, when the
-data has them (two or more subjects), else voting (nothing to train beyond the recogniser;
-``--spotter decoding`` trains the decoding spotter on synthetic streams chained from the
-segments — not the default until it is measured no worse, issue 24 item 1). A recipe
+auto`` (the default) is the decoding spotter, trained on the continuous recordings when the
+data has them (two or more subjects), else on synthetic streams chained from the segments
+(frame voting, which such models got before, was retired: issue 24 item 1). A recipe
 (``commands.recipe``) names raw datasets, label maps, the held-out subjects and the spotter's
 settings; the shipped model is built from
 ``models/recipes/recogniser_everyday.yaml``, and a model written into ``models/`` is registered
@@ -31,8 +30,9 @@ from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
 from edge_app.recognition.selection import FRAMES, GRID, select_variant
 from edge_app.recognition.variants import AUTO, VARIANTS, make_classifier
+from edge_app.spotting.interface import SpottingError
 from edge_app.spotting.recordings import Recording, fit_model
-from edge_app.spotting.registry import SPOTTERS, spotter_kind
+from edge_app.spotting.registry import DEFAULT, SPOTTERS, spotter_kind
 from edge_app.spotting.stream_eval import read_frames
 
 
@@ -68,13 +68,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--classes", default="ALL", help="ALL, AS1/AS2/AS3 or label,label,...")
     p.add_argument("--exclude-subjects", default="", metavar="S,S",
                    help="subjects to hold out (e.g. for a later test)")
-    p.add_argument("--spotter", choices=("auto", *SPOTTERS), default="auto",
+    p.add_argument("--spotter", type=_spotter_name, default="auto",
+                   metavar="{" + ",".join(("auto", *SPOTTERS)) + "}",
                    help="the spotter whose model part is trained: 'decoding' (frame pools and "
                         "a stream decoder, from the continuous recordings — sequences with "
                         "segments.csv — of two or more subjects, else from synthetic streams "
-                        "chained from the segments), 'voting' (rolling windows of the "
-                        "recogniser: nothing more to train); auto (default): decoding when "
-                        "the data has recordings of two or more subjects, else voting")
+                        "chained from the segments: slower); auto (default): decoding")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     add_common_model_options(p)
     add_engine_options(p)
@@ -122,7 +121,7 @@ def _run_datasets(args: argparse.Namespace) -> int:
     variant, selection = _variant(args, samples, joint_set, show)
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
                    search=args.search, augment_views=args.augment_views)
-    kind = spotter_kind(_spotter_choice(args.spotter, recs))
+    kind = spotter_kind(_spotter_choice(args.spotter))
     with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
         part, summary = kind.train(samples, recs, joint_set, stepper(bar))
     progress.stage(f"train: fitting the recogniser ({variant})", show)
@@ -147,12 +146,20 @@ def _run_datasets(args: argparse.Namespace) -> int:
     return 0
 
 
-def _spotter_choice(choice: str, recs: list[Recording]) -> str:
-    """``--spotter``; auto: decoding with continuous recordings (of two or more subjects: the
-    caller keeps them only then), else voting."""
-    if choice != "auto":
-        return choice
-    return "decoding" if recs else "voting"
+def _spotter_name(name: str) -> str:
+    """``--spotter``: auto or a registered spotter (a retired one refused, with the remedy)."""
+    if name != "auto":
+        try:
+            spotter_kind(name)
+        except SpottingError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    return name
+
+
+def _spotter_choice(choice: str) -> str:
+    """``--spotter``; auto: decoding (on the continuous recordings of two or more subjects —
+    the caller keeps them only then — else on synthetic streams)."""
+    return DEFAULT if choice == "auto" else choice
 
 
 def _variant(args: argparse.Namespace, samples: list[Sample], joint_set: str, show: bool

@@ -15,7 +15,7 @@ from drivers.types import Frame
 from edge_app.config import Config, ConfigError, old_thread_keys, thread_budget
 from edge_app.contact import HeldObjects
 from edge_app.data import sample_capture
-from edge_app.errors import EdgeAppError
+from edge_app.errors import EdgeAppError, ModelFormatError
 from edge_app.events.jsonl import ConsoleSink, JsonlSink
 from edge_app.events.schema import Sink
 from edge_app.modelfile import TrainedModel
@@ -240,17 +240,21 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
 
 
 def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:
-    """The spotter ``recognition.spotter`` names (auto: the model file's, else voting)."""
+    """The spotter ``recognition.spotter`` names (auto: the model file's); a file without a
+    spotter section (a model of segments only from before issue 24, which spotted by the
+    retired voting) is refused with the command that rebuilds it."""
     r = cfg.recognition
     name: str = r.spotter
     if name == "auto":
-        name = model.spotter.kind if model.spotter is not None else "voting"
+        if model.spotter is None:
+            raise ModelFormatError(f"model {model_name or 'given'}: no spotter section (the "
+                                   "voting spotter such files ran was retired, issue 24); "
+                                   "rebuild it with 'edge-app train DATASET... --out "
+                                   f"{model_name or 'FILE'}'")
+        name = model.spotter.kind
     try:
         kind = spotter_kind(name)
-        if kind.standalone and (model.spotter is None or model.spotter.kind != kind.name):
-            part = kind.model_part()
-        else:
-            part = model.spotter_part(kind.name, f"model {model_name or 'given'}")
+        part = model.spotter_part(kind.name, f"model {model_name or 'given'}")
         return kind.make(model.recogniser, part, getattr(r, kind.name))
     except SpottingError as exc:
         raise ConfigError(f"recognition.spotter: {name!r} cannot run: {exc}") from None

@@ -1,7 +1,8 @@
 """Frame voting: rolling windows of the recogniser vote for the frames they cover — the spotter
-of models trained on segments only (no continuous recordings), kept until the decoding spotter
-on synthetic streams is measured no worse (issue 24 item 1,
-``benchmarks/segments_only_streams.py``).
+models trained on segments only got until the decoding spotter on synthetic streams was
+measured better (issue 24 item 1, ``benchmarks/segments_only_streams.py``) and retired it from
+edge_app. Kept here, as it was, for the benchmarks that still measure it
+(``segments_only_streams``, ``objects_streams``).
 
 Every ``stride_s`` the last window of each scale is classified by the recogniser itself; a
 window counts when its confidence (relative margin between the two best class distances)
@@ -24,11 +25,6 @@ from drivers.types import Frame
 from edge_app.errors import SegmentError
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.spotting.interface import SkeletonBuffer, SpottedAction, SpottingError
-
-
-@dataclass(frozen=True)
-class VotingPart:
-    """The voting spotter's model part: nothing beyond the recogniser (an empty payload)."""
 
 
 @dataclass(frozen=True)
