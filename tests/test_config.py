@@ -46,9 +46,15 @@ def test_empty_file_gives_defaults(tmp_path: Path) -> None:
     ("recognition: {wait_s: 1}", r"recognition.wait_s: a setting of the proposal spotter, "
                                  r"which was retired"),
     ("recognition: {spotter: windows}", r"recognition.spotter: 'windows' was retired"),
-    ("recognition: {voting: {stride_s: 0}}", r"recognition.voting.stride_s: must be > 0, got 0"),
-    ("recognition: {voting: {min_votes: -1}}", r"recognition.voting.min_votes: must be ≥ 0"),
-    ("recognition: {min_confidence: 2}", r"recognition.voting.min_confidence: must be between"),
+    ("recognition: {spotter: voting}", r"recognition.spotter: 'voting' was retired \(issue 24: "
+                                       r"the decoding spotter replaced it\); set 'auto' or "
+                                       r"'decoding', or remove the key$"),
+    ("recognition: {voting: {stride_s: 0.25}}", r"recognition.voting: a setting of the voting "
+                                                r"spotter, which was retired.*remove the key$"),
+    ("recognition: {stride_s: 0.5}", r"recognition.stride_s: a setting of the voting spotter"),
+    ("recognition: {min_confidence: 0.3}", r"recognition.min_confidence: a setting of the "
+                                           r"voting spotter"),
+    ("recognition: {min_votes: 2}", r"recognition.min_votes: a setting of the voting spotter"),
     ("tracking: {enabled: maybe}", r"tracking.enabled: 'maybe' is not allowed; allowed values: "
                                    r"'auto', 'on', 'off'"),
     ("detection: {min_score: 2}", r"detection.min_score: must be between 0 and 1"),
@@ -448,47 +454,24 @@ def test_one_calibration_path_and_format_everywhere() -> None:
     assert path in " ".join(calibrate._parser().format_help().split())
 
 
-def test_the_voting_block_and_its_older_flat_keys(tmp_path: Path,
-                                                 caplog: pytest.LogCaptureFixture) -> None:
-    """``spotter: voting`` with its block is read as given; the older flat keys (stride_s,
-    min_confidence, min_votes) land in the block with a deprecation note each."""
-    cfg = config.load(_write(tmp_path, "recognition: {spotter: voting, voting: "
-                                       "{stride_s: 0.25, min_votes: 2}}\n"))
-    assert cfg.recognition.spotter == "voting"
-    assert cfg.recognition.voting == config.VotingConfig(stride_s=0.25, min_confidence=0.3,
-                                                         min_votes=2.0)
-    with caplog.at_level("WARNING", logger="edge_app.config"):
-        old = config.load(_write(tmp_path, "recognition: {stride_s: 1.0, min_confidence: 0.5, "
-                                           "min_votes: 0.8}\n", "old.yaml"))
-    assert old.recognition.voting == config.VotingConfig(1.0, 0.5, 0.8)
-    notes = [r.getMessage() for r in caplog.records]
-    assert "recognition.min_votes is the older name of recognition.voting.min_votes; " \
-           "rename it" in notes and len(notes) == 3
-
-
 def test_auto_runs_the_spotter_the_model_file_carries(tmp_path: Path) -> None:
-    """``recognition.spotter: auto`` (the default): voting for a file whose section is voting
-    (with the config's voting block), decoding for the shipped model; 'voting' asked of the
-    shipped model runs on its recogniser."""
+    """``recognition.spotter: auto`` (the default): decoding for the shipped model; a file
+    without a spotter section (what voting ran on, retired) is refused with its rebuild."""
     from edge_app import modelfile
     from edge_app.commands.run import load_default_model
+    from edge_app.errors import ModelFormatError
     from edge_app.recognition.nbnn import NBNNClassifier
     from edge_app.runtime.build import make_spotter
     from edge_app.spotting import DecodingSpotter
-    from edge_app.spotting.voting import VotingPart, VotingSpotter
 
     rng = np.random.default_rng(0)
     segs = [rng.normal(size=(40 + 5 * i, 15, 3)).astype(np.float32) for i in range(6)]
     nb = NBNNClassifier(joint_set="canonical15", n_components=4).fit(
         segs, ["a", "b"] * 3, fps=30.0)
-    path = modelfile.save(tmp_path / "v.npz", nb, modelfile.SpotterPart("voting", 1,
-                                                                         VotingPart()))
-    voting = modelfile.load(path)
-    cfg = config.load(_write(tmp_path, "recognition: {voting: {stride_s: 0.25}}\n"))
-    sp = make_spotter(cfg, voting, "v.npz")
-    assert isinstance(sp, VotingSpotter) and sp.stride_ns == 250_000_000
-    assert sp.model is voting.recogniser and sp.min_votes == 1.2
+    bare = modelfile.load(modelfile.save(tmp_path / "v.npz", nb))
+    with pytest.raises(ModelFormatError, match=r"^model v.npz: no spotter section.*rebuild it "
+                                               r"with 'edge-app train DATASET\.\.\. --out "
+                                               r"v.npz'$"):
+        make_spotter(config.Config(), bare, "v.npz")
     shipped = load_default_model()
     assert isinstance(make_spotter(config.Config(), shipped), DecodingSpotter)
-    asked = config.load(_write(tmp_path, "recognition: {spotter: voting}\n", "a.yaml"))
-    assert isinstance(make_spotter(asked, shipped), VotingSpotter)

@@ -29,6 +29,7 @@ from edge_app.runtime.build import make_spotter
 from edge_app.spotting import SpottingError
 from edge_app.spotting.decoder import OnlineDecoder, decode
 from edge_app.spotting.decoding import DecodingSpotter
+from edge_app.spotting.registry import RETIRED
 from edge_app.spotting.stream_model import (
     BACKGROUND,
     VERIFIER_FEATURES,
@@ -57,7 +58,6 @@ from edge_app.spotting.verifier import (
     hits,
     segment_features,
 )
-from edge_app.spotting.voting import VotingSpotter
 
 S = 1_000_000_000
 
@@ -427,15 +427,19 @@ def test_spotter_online_equals_batch_decoding_and_the_model_file_round_trip(
     with pytest.raises(SpottingError, match="runs on a stream model"):
         DecodingSpotter(nb)  # type: ignore[arg-type]
     # the runtime (recognition.spotter: auto, the default): the decoding spotter on the file's
-    # part, the shipped /1 file through the migration, voting (the recogniser alone) for a
-    # file without a spotter section; 'decoding' asked of that file is a clear refusal
+    # part, the shipped /1 file through the migration; a file without a spotter section (a
+    # segments-only model from before voting was retired) is refused with its rebuild, and so
+    # is 'decoding' asked of it
     cfg = Config()
     assert isinstance(make_spotter(cfg, back), DecodingSpotter)
     shipped = load_default_model()
     assert shipped.provenance.migrated_from == "edge-app-nbnn/1" or \
         shipped.provenance.recipe is not None
     assert isinstance(make_spotter(cfg, shipped), DecodingSpotter)
-    assert isinstance(make_spotter(cfg, bare, "bare.npz"), VotingSpotter)
+    with pytest.raises(ModelFormatError, match=r"^model bare.npz: no spotter section .*voting.*"
+                                               r"retired.*'edge-app train DATASET\.\.\. --out "
+                                               r"bare.npz'$"):
+        make_spotter(cfg, bare, "bare.npz")
     decoding = Config(recognition=RecognitionConfig(spotter="decoding"))
     with pytest.raises(ConfigError, match=r"recognition.spotter: 'decoding' cannot run: "
                                           r"model bare.npz has no spotter section"):
@@ -496,8 +500,20 @@ def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
     retired = dict(meta, spotter={**meta["spotter"], "kind": "proposals"})
     np.savez(tmp_path / "ret.npz", **arrays, meta=np.frombuffer(_json.dumps(retired).encode(),
                                                                 np.uint8))
-    with pytest.raises(ModelFormatError, match=r"'proposals' is not one of decoding.*retired"):
+    with pytest.raises(ModelFormatError, match=r"spotter 'proposals' was retired.*rebuild it "
+                                               r"with 'edge-app train --recipe"):
         modelfile.load(tmp_path / "ret.npz")
+    # a segments-only model from before issue 24 item 1: its voting section names the rebuild
+    voting = dict(meta, spotter={"kind": "voting", "version": 1, "payload": {}})
+    kept = {k: v for k, v in arrays.items() if not k.startswith("spotter.")}
+    np.savez(tmp_path / "vote.npz", **kept, meta=np.frombuffer(_json.dumps(voting).encode(),
+                                                               np.uint8))
+    where = str(tmp_path / "vote.npz")
+    with pytest.raises(ModelFormatError) as refused:
+        modelfile.load(where)
+    assert str(refused.value) == (f"{where}: spotter 'voting' was retired (issue 24: "
+                                  f"{RETIRED['voting']}); rebuild it with 'edge-app train "
+                                  f"DATASET... --out {where}'")
     del meta["recogniser"]["n_background"]
     np.savez(tmp_path / "gap.npz", **arrays, meta=np.frombuffer(_json.dumps(meta).encode(),
                                                                 np.uint8))

@@ -1,6 +1,7 @@
 """What a user brings: a model made with ``edge-app train`` deploys as it is (durations for the
-spotters, the decoding spotter's stream model from its continuous recordings, the voting
-spotter for a model of segments only), a bare capture path is
+spotters, the decoding spotter's stream model from its continuous recordings, or from
+synthetic streams chained from the segments for a model of segments only), a bare capture
+path is
 ``replay:``, a model that cannot take the source's skeletons is refused in one line, and a
 recognition thread that crashes makes the process exit non-zero."""
 
@@ -22,7 +23,7 @@ from edge_app.events.jsonl import JsonlSink
 from edge_app.runtime import FrameContext, Runtime
 from edge_app.runtime.build import make_spotter
 from edge_app.runtime.stages import Added
-from edge_app.spotting.voting import VotingSpotter
+from edge_app.spotting import DecodingSpotter
 
 Cli = Callable[[Sequence[str]], int]
 
@@ -31,33 +32,42 @@ def _actions(out: str) -> list[str]:
     return [ln for ln in out.splitlines() if "(confidence" in ln]
 
 
-def test_a_model_trained_on_segments_only_gets_the_voting_spotter(
-        cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """KARD has no continuous recordings: ``--spotter auto`` gives the voting spotter (its
-    section empty: nothing learned beyond the recogniser, so training adds nothing), the
-    model records its durations and objects and the training data's digest, and the runtime
-    runs it: through the contact path it finds the sample's drink with its cup (subject 10
-    held out: a person the model never saw). (The decoding spotter on synthetic streams,
-    ``--spotter decoding``, takes minutes to train: benchmarks/segments_only_streams.py.)"""
+def test_a_model_trained_on_segments_only_decodes_synthetic_streams(
+        cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """KARD has no continuous recordings: ``--spotter auto`` trains the decoding spotter on
+    synthetic streams chained from the segments (three subjects, four actions, the tuner on
+    10 of the streams instead of 60 and smaller pools: all of KARD at the real settings takes
+    about 20 minutes), the model records its durations and objects and the training data's
+    digest, and the runtime runs it: through the contact path it finds the sample's drink
+    with its cup (subject 10: a person the model never saw)."""
+    from edge_app.spotting import decoding
+
+    small = {"pools": {"class_rows": 800, "background_rows": 800, "compress": "random"},
+             "tune_synthetic": 10}
+    monkeypatch.setattr(decoding, "SEGMENTS_ONLY", small)
     _, ds = kard
     model = tmp_path / "kard.npz"
+    classes = {"drink", "walk", "phone_call", "sit_down"}
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
-                "--classes", "drink,walk,phone_call,sit_down,stand_up",
-                "--exclude-subjects", "10", "--no-progress"]) == 0
-    out = capsys.readouterr().out
-    assert "spotter: voting (trained on segments)" in out
+                "--classes", ",".join(sorted(classes)),
+                "--exclude-subjects", ",".join(str(s) for s in range(4, 11)),
+                "--no-progress"]) == 0
+    assert "spotter: decoding (trained on synthetic streams" in capsys.readouterr().out
     trained = modelfile.load(model)
     m = trained.recogniser
-    assert trained.spotter is not None and trained.spotter.kind == "voting"
-    assert trained.provenance.training["spotter"] == "voting"
+    assert trained.spotter is not None and trained.spotter.kind == "decoding"
+    prov = trained.provenance.training
+    assert prov["spotter"] == "decoding"
+    assert prov["spotter_training"]["trained_on"] == "synthetic streams"
+    assert prov["spotter_training"]["settings"] == small
+    assert prov["excluded_subjects"] == [str(s) for s in sorted(range(4, 11), key=str)]
     with np.load(model) as z:
-        meta = json.loads(z["meta"].tobytes())
-        assert not any(k.startswith("spotter.") for k in z.files)
-    assert meta["spotter"] == {"kind": "voting", "version": 1, "payload": {}}
+        assert any(k.startswith("spotter.") for k in z.files)
     assert trained.provenance.data_sha256 is not None and trained.provenance.recipe is None
-    assert set(m.train_durations_s_) == {"drink", "walk", "phone_call", "sit_down", "stand_up"}
+    assert set(m.train_durations_s_) == classes
     assert m.train_durations_s_["drink"] > 0.5 and "cup" in m.object_actions_
-    assert isinstance(make_spotter(Config(), trained), VotingSpotter)
+    assert isinstance(make_spotter(Config(), trained), DecodingSpotter)
     assert cli(["--replay", str(sample_capture()), "--model", str(model)]) == 0
     acts = _actions(capsys.readouterr().out)
     assert any(" drink " in a and "with cup" in a for a in acts), acts

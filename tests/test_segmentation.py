@@ -1,17 +1,17 @@
-"""Segmentation of continuous streams: contact onsets, the voting spotter's rolling windows,
-stream edges."""
+"""Segmentation of continuous streams: contact onsets, stream edges, and the retired voting
+spotter's rolling windows (the copy the benchmarks keep, ``benchmarks/voting_spotter.py``)."""
 
 from __future__ import annotations
 
 import numpy as np
 from conftest import Imported
 
+from benchmarks.voting_spotter import VotingSpotter
 from drivers.joints import adapt
 from drivers.types import Frame, Skeleton
 from edge_app.commands.run import load_default_model
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.spotting import ContactSegmenter, DecodingSpotter, SpottedAction
-from edge_app.spotting.voting import VotingSpotter
 
 
 def _frames(joints: np.ndarray, fps: float, joint_set: str, t0_ns: int = 0, seq0: int = 0):
@@ -153,8 +153,8 @@ def test_stream_start_and_end_are_handled(kard: Imported) -> None:
 def test_voting_finds_two_concatenated_segments_in_order(kard: Imported) -> None:
     """A recogniser of three KARD actions (subjects 1-9) and an unseen person's (subject 10)
     high throw followed by a drink and 2 s of standing still, frame after frame: the voting
-    spotter reports the two labels in order, the boundary where the segments meet (frame 91,
-    within a third of a second), each final only after its end."""
+    spotter (the benchmarks' copy) reports the two labels in order, the boundary where the
+    segments meet (frame 91, within a third of a second), each final only after its end."""
     _, ds = kard
     ids = {s.id for s in ds.sequences}
 
