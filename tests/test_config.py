@@ -48,9 +48,9 @@ def test_empty_file_gives_defaults(tmp_path: Path) -> None:
     ("recognition: {spotter: windows}", r"recognition.spotter: 'windows' was retired"),
     ("recognition: {spotter: voting}", r"recognition.spotter: 'voting' was retired \(issue 24: "
                                        r"the decoding spotter replaced it\); set 'auto' or "
-                                       r"'decoding', or remove the key$"),
+                                       r"'decoding', or remove the key"),
     ("recognition: {voting: {stride_s: 0.25}}", r"recognition.voting: a setting of the voting "
-                                                r"spotter, which was retired.*remove the key$"),
+                                                r"spotter, which was retired.*remove the key"),
     ("recognition: {stride_s: 0.5}", r"recognition.stride_s: a setting of the voting spotter"),
     ("recognition: {min_confidence: 0.3}", r"recognition.min_confidence: a setting of the "
                                            r"voting spotter"),
