@@ -36,15 +36,15 @@ def test_a_model_trained_on_segments_only_decodes_synthetic_streams(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str],
         monkeypatch: pytest.MonkeyPatch) -> None:
     """KARD has no continuous recordings: ``--spotter auto`` trains the decoding spotter on
-    synthetic streams chained from the segments (three subjects, four actions, the tuner on
-    10 of the streams instead of 60 and smaller pools: all of KARD at the real settings takes
-    about 20 minutes), the model records its durations and objects and the training data's
-    digest, and the runtime runs it: through the contact path it finds the sample's drink
-    with its cup (subject 10: a person the model never saw)."""
+    synthetic streams chained from the segments (three subjects, four actions; smaller pools,
+    10 Hz, the tuner on 10 of the streams instead of 60 within 20 s of each: all of KARD at
+    the real settings takes about 20 minutes), the model records its durations and objects
+    and the training data's digest, and the runtime runs it: through the contact path it finds
+    the sample's drink with its cup (subject 10: a person the model never saw)."""
     from edge_app.spotting import decoding
 
     small = {"pools": {"class_rows": 800, "background_rows": 800, "compress": "random"},
-             "tune_synthetic": 10}
+             "tune_synthetic": 10, "rate_hz": 10.0, "tune_budget_s": 20.0}
     monkeypatch.setattr(decoding, "SEGMENTS_ONLY", small)
     _, ds = kard
     model = tmp_path / "kard.npz"
@@ -95,11 +95,17 @@ def test_a_model_trained_on_continuous_recordings_decodes_the_stream(
 
 def test_a_retired_spotter_is_refused_in_one_line(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--spotter proposals`` / ``voting``: one line naming what replaced it, before any
+    training (exit 2, argparse's usage error)."""
     _, ds = kard
-    with pytest.raises(SystemExit):  # argparse: not one of the registry's spotters
-        cli(["train", str(ds.root), "--out", str(tmp_path / "m.npz"), "--spotter",
-             "proposals", "--classes", "drink,walk", "--no-progress"])
-    assert "invalid choice: 'proposals'" in capsys.readouterr().err
+    for name in ("proposals", "voting"):
+        with pytest.raises(SystemExit) as stop:
+            cli(["train", str(ds.root), "--out", str(tmp_path / "m.npz"), "--spotter",
+                 name, "--classes", "drink,walk", "--no-progress"])
+        err = capsys.readouterr().err
+        assert stop.value.code == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"argument --spotter: spotter {name!r} was retired (issue 24: the decoding " \
+               f"spotter" in err and "use 'decoding'" in err
 
 
 def test_a_bare_capture_path_is_replay(cli: Cli, tmp_path: Path) -> None:
