@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,24 +29,31 @@ from edge_app.spotting import DecodingSpotter
 Cli = Callable[[Sequence[str]], int]
 
 
+@pytest.fixture
+def small(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """Segments-only training of the decoding spotter at small settings (seconds, not
+    minutes): smaller pools, 10 Hz, the tuner on 10 synthetic streams within 20 s of each."""
+    from edge_app.spotting import decoding
+
+    settings = {"pools": {"class_rows": 800, "background_rows": 800, "compress": "random"},
+                "tune_synthetic": 10, "rate_hz": 10.0, "tune_budget_s": 20.0}
+    monkeypatch.setattr(decoding, "SEGMENTS_ONLY", settings)
+    return settings
+
+
 def _actions(out: str) -> list[str]:
     return [ln for ln in out.splitlines() if "(confidence" in ln]
 
 
 def test_a_model_trained_on_segments_only_decodes_synthetic_streams(
         cli: Cli, kard: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str],
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        small: dict[str, Any]) -> None:
     """KARD has no continuous recordings: ``--spotter auto`` trains the decoding spotter on
     synthetic streams chained from the segments (three subjects, four actions; smaller pools,
     10 Hz, the tuner on 10 of the streams instead of 60 within 20 s of each: all of KARD at
     the real settings takes about 20 minutes), the model records its durations and objects
     and the training data's digest, and the runtime runs it: through the contact path it finds
     the sample's drink with its cup (subject 10: a person the model never saw)."""
-    from edge_app.spotting import decoding
-
-    small = {"pools": {"class_rows": 800, "background_rows": 800, "compress": "random"},
-             "tune_synthetic": 10, "rate_hz": 10.0, "tune_budget_s": 20.0}
-    monkeypatch.setattr(decoding, "SEGMENTS_ONLY", small)
     _, ds = kard
     model = tmp_path / "kard.npz"
     classes = {"drink", "walk", "phone_call", "sit_down"}
@@ -125,8 +133,10 @@ def test_a_bare_capture_path_is_replay(cli: Cli, tmp_path: Path) -> None:
 
 
 def test_a_model_of_another_joint_set_is_refused_before_recognition(
-        cli: Cli, msr: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """An msr20 model cannot take the sample's kard15 skeletons: one line, exit 1."""
+        cli: Cli, msr: Imported, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        small: dict[str, Any]) -> None:
+    """An msr20 model (segments only: its decoding spotter at small settings) cannot take the
+    sample's kard15 skeletons: one line, exit 1."""
     _, ds = msr
     model = tmp_path / "msr20.npz"
     assert cli(["train", str(ds.root), "--joints", "native", "--classes", "AS1", "--out",
