@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -88,3 +89,17 @@ def florence(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) ->
 @pytest.fixture(scope="session")
 def kard(shared_datasets: Path, tmp_path_factory: pytest.TempPathFactory) -> Imported:
     return _import(shared_datasets, tmp_path_factory, "KARD", import_kard)
+
+
+@pytest.fixture(autouse=True)
+def small_segments_only_training(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
+    """Every test that trains a model on segments only (no continuous recordings) trains its
+    decoding spotter at small settings (seconds, not minutes): smaller pools, 10 Hz, the tuner
+    on 10 synthetic streams within 20 s of each. The product's own (decoding.SEGMENTS_ONLY)
+    take about 20 minutes on all of KARD; benchmarks/segments_only_streams.py measures them."""
+    from edge_app.spotting import decoding
+
+    settings = {"pools": {"class_rows": 800, "background_rows": 800, "compress": "random"},
+                "tune_synthetic": 10, "rate_hz": 10.0, "tune_budget_s": 20.0}
+    monkeypatch.setattr(decoding, "SEGMENTS_ONLY", settings)
+    return settings
