@@ -197,6 +197,7 @@ def test_cli_writes_a_dataset_that_reads_back_the_same_for_a_seed(
     assert a.objects == src.objects
     notes = str(a.meta["notes"])
     assert "two hand-made sequences" in notes and "seed 3" in notes and "noise on" in notes
+    assert "fx=" in notes and "{k." not in notes  # the camera written out, not its format
     for s in src.sequences:
         assert a.joints(s.id).shape == src.joints(s.id).shape
         np.testing.assert_array_equal(a.joints(s.id), b.joints(s.id))

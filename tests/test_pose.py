@@ -133,8 +133,23 @@ def test_lifting_takes_the_foreground_at_a_depth_edge() -> None:
     assert np.isnan(joints[3]).all() and c[3] == 0.0  # 1.5 m behind the body's median
 
 
-def _depths_reference(xy: np.ndarray, depth: np.ndarray, opts: LiftOptions
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def test_lifting_finds_the_body_a_few_pixels_off_its_edge() -> None:
+    """A keypoint 10 px right of the body's edge: its 9x9 window holds only the wall, the 33x33
+    search finds the body's 6 columns (1.5 m) and passes over the wall (3 m, beyond the body's
+    median + 0.5 m); the confidence says how few of its pixels are the body's."""
+    depth = np.full((512, 512), 3000, np.uint16)
+    depth[:, :256] = 1500
+    xy = np.array([[100.0, 200.0], [150.0, 300.0], [266.0, 200.0]], np.float32)
+    conf = np.full(3, 0.9, np.float32)
+    joints, c = lift(xy, conf, depth, K)
+    assert joints[2, 2] == pytest.approx(1.5)
+    assert c[2] == pytest.approx(0.9 * (6 / 33) / 0.5)
+    off, c_off = lift(xy, conf, depth, K, LiftOptions(search_px=0))
+    assert np.isnan(off[2]).all() and c_off[2] == 0.0  # no search: fell off the body
+
+
+def _depths_reference(xy: np.ndarray, depth: np.ndarray, opts: LiftOptions,
+                      max_mm: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
     """keypoint_depths_m written the plain way: one window at a time, numpy's percentile and
     median (the vectorised version must give the same numbers)."""
     h, w = depth.shape
@@ -148,7 +163,7 @@ def _depths_reference(xy: np.ndarray, depth: np.ndarray, opts: LiftOptions
         if not (0 <= u < w and 0 <= v < h):
             continue
         win = depth[max(v - k, 0):v + k + 1, max(u - k, 0):u + k + 1]
-        valid = win[win > 0].astype(np.float32)
+        valid = win[(win > 0) & (win <= max_mm)].astype(np.float32)
         frac[j] = valid.size / float((2 * k + 1) ** 2)
         if valid.size:
             near = np.percentile(valid, 10.0)
@@ -170,8 +185,9 @@ def test_lifting_windows_match_the_one_at_a_time_reference() -> None:
         half = rng.random(17) < 0.2
         xy[half] = np.floor(xy[half]) + 0.5  # ties round to even, as round() does
         opts = LiftOptions(window_px=int(rng.integers(1, 6)))
-        z, frac = keypoint_depths_m(xy, depth, opts)
-        z_ref, frac_ref = _depths_reference(xy, depth, opts)
+        max_mm = float(rng.choice([np.inf, 2000.0, 850.0]))  # the search's cut behind the body
+        z, frac = keypoint_depths_m(xy, depth, opts, max_mm=max_mm)
+        z_ref, frac_ref = _depths_reference(xy, depth, opts, max_mm)
         np.testing.assert_array_equal(frac, frac_ref)
         np.testing.assert_array_equal(z, z_ref)  # NaN in the same places, same values
 

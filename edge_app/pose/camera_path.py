@@ -244,7 +244,7 @@ def notes(opts: CameraPathOptions, src: str) -> list[str]:
     return [
         f"camera path of {src} (edge-app dataset camera-path, seed {opts.seed}, noise "
         f"{'on' if opts.noise else 'off'}): joints mapped to MoveNet's COCO-17 (face points on "
-        "an adult head, hips at the hip joints), projected with fx={k.fx:g} fy={k.fy:g} "
+        f"an adult head, hips at the hip joints), projected with fx={k.fx:g} fy={k.fy:g} "
         f"cx={k.cx:g} cy={k.cy:g} {k.width}x{k.height}",
         "2D error: COCO OKS sigma x the person's scale (AR(1), tau "
         f"{SLOW_ERROR_TAU_S} s) + MoveNet jitter {JITTER_PER_SIGMA} sigma x shoulder breadth "
