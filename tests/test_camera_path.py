@@ -209,3 +209,36 @@ def test_cli_writes_a_dataset_that_reads_back_the_same_for_a_seed(
 def test_intrinsics_from_the_shipped_sample() -> None:
     sample = Path(__file__).resolve().parents[1] / "edge_app" / "data" / "sample.mcap"
     assert load_intrinsics(sample) == KINECT_640
+
+
+def test_train_augment_camera_path(cli: Callable[[Sequence[str]], int], florence: object,
+                                   tmp_path: Path) -> None:
+    """``train --augment-camera-path``: the recogniser trains on every segment and on its
+    camera-path copy (the same label and subject, other joints); the spotter and the data digest
+    keep the segments as they are; a recipe or another joint set is refused in one line."""
+    from edge_app import modelfile
+    from edge_app.commands.camera_copies import SUFFIX, camera_path_copies
+    from edge_app.errors import UsageError
+    from edge_app.recognition.evaluation import load_samples
+
+    _, ds = florence  # type: ignore[misc]
+    samples = [s for s in load_samples(ds) if s.subject == "1"][:6]
+    copies, lost = camera_path_copies(samples, "canonical15", show=False)
+    assert lost == 0 and [c.id for c in copies] == [s.id + SUFFIX for s in samples]
+    for s, c in zip(samples, copies, strict=True):
+        assert (c.label, c.subject, c.fps) == (s.label, s.subject, s.fps)
+        assert c.joints.shape == s.joints.shape and not np.array_equal(c.joints, s.joints)
+        err_m = np.linalg.norm(np.nanmean(c.joints - s.joints, axis=0), axis=-1)
+        assert np.nanmedian(err_m) < 0.15  # the same motion, off by the path's error
+    with pytest.raises(UsageError, match="canonical15"):
+        camera_path_copies(samples, "kinect_v1")
+    model = tmp_path / "m.npz"
+    assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
+                "--augment-camera-path", "--exclude-subjects", "10", "--no-progress"]) == 0
+    m = modelfile.load(model, expect_joint_set="canonical15")
+    training = m.provenance.training
+    aug = training["augment_camera_path"]
+    assert aug["copies"] + aug["lost"] == training["n_segments"] and aug["copies"] > 0
+    assert m.recogniser.n_train_segments_ == training["n_segments"] + aug["copies"]
+    assert cli(["train", "--recipe", "models/recipes/recogniser_everyday.yaml", "--out",
+                str(tmp_path / "r.npz"), "--augment-camera-path"]) == 1

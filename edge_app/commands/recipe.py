@@ -25,7 +25,7 @@ from edge_app.spotting.synthetic_streams import Piece
 
 RECIPE_FORMAT = "edge-app-recipe/1"
 KEYS = {"format", "name", "root", "joint_set", "variant", "held_out_subjects", "datasets",
-        "background", "spotter"}
+        "background", "spotter", "augment_camera_path"}
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,7 @@ class Recipe:
     spotter: str
     spotter_settings: dict[str, Any]
     text: dict[str, Any]
+    augment_camera_path: bool = False  # the recogniser also on camera-path copies
 
 
 def _need(d: dict[str, Any], key: str, kind: type, where: str) -> Any:
@@ -99,7 +100,14 @@ def read_recipe(path: str | os.PathLike[str]) -> Recipe:
                   tuple(_dataset(x, f"{where}: datasets[{i}]")
                         for i, x in enumerate(_need(d, "datasets", list, where))),
                   background, _need(spot, "kind", str, f"{where}: spotter"),
-                  dict(spot.get("settings") or {}), d)
+                  dict(spot.get("settings") or {}), d,
+                  _flag(d, "augment_camera_path", where))
+
+
+def _flag(d: dict[str, Any], key: str, where: str) -> bool:
+    if key in d and not isinstance(d[key], bool):
+        raise UsageError(f"{where}: '{key}' must be true or false, got {d[key]!r}")
+    return bool(d.get(key, False))
 
 
 @dataclass(frozen=True)

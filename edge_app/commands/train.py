@@ -75,6 +75,11 @@ def add_parser(sub: Any) -> None:
                         "segments.csv — of two or more subjects, else from synthetic streams "
                         "chained from the segments: slower); auto (default): decoding")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
+    p.add_argument("--augment-camera-path", action="store_true",
+                   help="also train the recogniser on each training segment as the robot's "
+                        "camera path makes it (MoveNet keypoints, 2D error, depth lifting; "
+                        "edge-app dataset camera-path): for Kinect-skeleton data used on a "
+                        "robot's RGB-D camera; the spotter trains on the segments as they are")
     add_common_model_options(p)
     add_engine_options(p)
     p.set_defaults(handler=run)
@@ -87,9 +92,11 @@ def run(args: argparse.Namespace) -> int:
         if args.datasets:
             raise UsageError(f"--recipe {args.recipe} names its datasets; drop "
                              f"{' '.join(args.datasets)} (or drop --recipe)")
-        if args.augment_views:
-            raise UsageError(f"--augment-views {args.augment_views} applies to training on "
-                             "DATASET folders; a --recipe names its own settings")
+        if args.augment_views or args.augment_camera_path:
+            flag = ("--augment-camera-path" if args.augment_camera_path
+                    else f"--augment-views {args.augment_views}")
+            raise UsageError(f"{flag} applies to training on DATASET folders; a --recipe "
+                             "names its own settings")
         from edge_app.commands.train_recipe import run_recipe
 
         return run_recipe(args)
@@ -119,32 +126,48 @@ def _run_datasets(args: argparse.Namespace) -> int:
     progress.stage(f"train: describing {len(samples)} segments", show)
     describe_all(samples, make_classifier("eigenjoints", joint_set))  # names a bad segment
     kind = spotter_kind(_spotter_choice(args.spotter))
+    segments, samples, augmented = samples, *_camera_copies(args, samples, joint_set, show)
     with Engine(engine_options(args), show) as engine:
         variant, selection = _variant(args, samples, joint_set, show, engine)
         with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
-            part, summary = kind.train(samples, recs, joint_set, stepper(bar), engine=engine)
+            part, summary = kind.train(segments, recs, joint_set, stepper(bar), engine=engine)
     make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
                    search=args.search, augment_views=args.augment_views)
     progress.stage(f"train: fitting the recogniser ({variant})", show)
     model = fit_model(make, samples, recs, lambda s: float(s.fps or fps[0]))
-    ids = hashlib.sha256("\n".join(sorted(s.id for s in samples)).encode()).hexdigest()
+    ids = hashlib.sha256("\n".join(sorted(s.id for s in segments)).encode()).hexdigest()
     training = {"datasets": identity, "classes": name, "variant": args.variant,
                 "chosen_variant": variant, "excluded_subjects": sorted(held),
-                "n_segments": len(samples), "segment_ids_sha256": ids, "spotter": kind.name,
+                "n_segments": len(segments), "segment_ids_sha256": ids, "spotter": kind.name,
                 "spotter_training": {k: v for k, v in summary.items() if k != "report"}}
+    if augmented is not None:
+        training["augment_camera_path"] = augmented
     if selection is not None:
         training["selection"] = selection.to_json()
     save(args.out, model, SpotterPart(kind.name, kind.version, part), training=training,
-         samples=samples)
-    counts = collections.Counter(s.label for s in samples)
-    print(f"trained {variant} on {len(samples)} segments, {len(counts)} classes, joint set "
-          f"{joint_set} → {args.out}")
+         samples=segments)
+    counts = collections.Counter(s.label for s in segments)
+    copies = "" if augmented is None else f" (+{augmented['copies']} camera-path copies)"
+    print(f"trained {variant} on {len(segments)} segments{copies}, {len(counts)} classes, "
+          f"joint set {joint_set} → {args.out}")
     f1 = summary.get("inner_f1")
     print(f"spotter: {kind.name} (trained on {summary['trained_on']}"
           + ("" if f1 is None else f"; inner F1@0.5 {f1:.3f}") + ")")
     print(f"use it: edge-app run --source URI --model {args.out}  (or edge-app --replay "
           f"CAPTURE with models.recogniser: {args.out} in the config)")
     return 0
+
+
+def _camera_copies(args: argparse.Namespace, samples: list[Sample], joint_set: str,
+                   show: bool) -> tuple[list[Sample], dict[str, int] | None]:
+    """The recogniser's training segments: ``samples`` and, with --augment-camera-path, their
+    camera-path copies; and what the model file records of those."""
+    if not args.augment_camera_path:
+        return samples, None
+    from edge_app.commands.camera_copies import camera_path_copies
+
+    copies, lost = camera_path_copies(samples, joint_set, show=show)
+    return samples + copies, {"copies": len(copies), "lost": lost, "seed": 0}
 
 
 def _spotter_name(name: str) -> str:

@@ -16,6 +16,7 @@ import numpy as np
 
 from drivers.skeleton_dataset import Segment
 from edge_app import __version__, progress
+from edge_app.commands.camera_copies import camera_path_copies
 from edge_app.commands.recipe import (
     Inputs,
     Recipe,
@@ -57,20 +58,26 @@ def run_recipe(args: argparse.Namespace) -> int:
                 settings=recipe.spotter_settings, distractors=data.distractors,
                 isolated=[s for s in train if s.id.split("/")[0] not in with_recs],
                 engine=engine)
+        fitted = train + (_copies(train, recipe, "training", show)
+                          if recipe.augment_camera_path else [])
         variant, selection = recipe.variant, None
         if variant == AUTO:
             progress.stage(f"train: auto: choosing the variant by leave-one-subject-out over "
                            f"{len({s.subject for s in train})} training subjects", show)
-            selection = select_variant(train, recipe.joint_set, engine=engine)
+            selection = select_variant(fitted, recipe.joint_set, engine=engine)
             variant = selection.variant
     progress.stage(f"train: fitting the recogniser ({variant})", show)
     fps_of = lambda s: data.rates[s.id.split("/")[0]]  # noqa: E731
-    model = fit_model(partial(make_classifier, variant, recipe.joint_set), train, train_recs,
+    model = fit_model(partial(make_classifier, variant, recipe.joint_set), fitted, train_recs,
                       fps_of)
     progress.stage(f"train: measuring on the held-out subjects ({len(test)} segments)", show)
     figures = held_out_figures(model, kind, part, test, data, recipe)
+    figures["held_out_camera_path"] = camera_path_figures(
+        model, _copies(test, recipe, "held-out", show), len(test))
     training = {"datasets": data.identity, "held_out_subjects": list(recipe.held_out),
                 "n_train": len(train), "n_test": len(test),
+                "augment_camera_path": recipe.augment_camera_path,
+                "n_fitted": len(fitted),
                 "train_counts": dict(sorted(Counter(s.label for s in train).items())),
                 "spotter_training": summary, "variant": recipe.variant,
                 "chosen_variant": variant, **figures,
@@ -100,6 +107,21 @@ def held_out_figures(model: NBNNClassifier, kind: SpotterKind, part: Any, test: 
             "held_out_stream": stream, "held_out_stream_spotter": kind.name}
 
 
+def _copies(samples: list[Sample], recipe: Recipe, which: str, show: bool) -> list[Sample]:
+    progress.stage(f"train: camera-path copies of the {len(samples)} {which} segments", show)
+    return camera_path_copies(samples, recipe.joint_set, show=show)[0]
+
+
+def camera_path_figures(model: NBNNClassifier, copies: list[Sample], n_test: int
+                        ) -> dict[str, Any]:
+    """Held-out accuracy on the test segments' camera-path copies; one the path lost a joint of
+    in every frame counts as wrong (the runtime reports no action for it)."""
+    pred = model.predict([s.joints for s in copies]) if copies else np.array([])
+    hits = int(np.sum(pred == np.array([s.label for s in copies])))
+    return {"accuracy": round(hits / max(1, n_test), 4), "n_test": n_test,
+            "n_describable": len(copies)}
+
+
 def _stream_figures(model: NBNNClassifier, kind: SpotterKind, part: Any,
                     recs: list[Recording], data: Inputs) -> dict[str, float]:
     results = []
@@ -118,6 +140,9 @@ def _report(figures: dict[str, Any], recipe: Recipe) -> None:
           f"{100 * figures['held_out_accuracy']:.1f}%; per dataset " +
           ", ".join(f"{k} {100 * v:.1f}%"
                     for k, v in figures["held_out_accuracy_per_dataset"].items()))
+    cam = figures["held_out_camera_path"]
+    print(f"held-out camera-path copies: {100 * cam['accuracy']:.1f}% "
+          f"({cam['n_describable']} of {cam['n_test']} describable)")
     st = figures["held_out_stream"]
     if st:
         print(f"held-out continuous recordings ({figures['held_out_stream_spotter']} spotter): "
