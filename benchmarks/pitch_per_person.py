@@ -52,6 +52,7 @@ from edge_app.datasets.utkinect import import_utkinect
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.descriptor import FeatureConfig
 from edge_app.recognition.evaluation import Sample, splits
+from edge_app.recognition.geometry import levelled, up_from_attitude
 from edge_app.recognition.search import ExactSearch
 from edge_app.recognition.selection import (
     _factor,
@@ -70,6 +71,7 @@ DATASETS = {"flo": ("Florence3D", import_florence3d, "Florence3D"),
             "kard": ("KARD", import_kard, "KARD")}
 PITCHES_DEG = (0, 10, 20, 30)
 SEED = 26
+LEVEL_ERROR_DEG = 2.0  # sd of a calibration's pitch and roll error (the floor fit's)
 
 
 def subject_views(samples: Sequence[Sample]) -> dict[str, CameraView]:
@@ -84,6 +86,20 @@ def subject_views(samples: Sequence[Sample]) -> dict[str, CameraView]:
 def per_person_pitch(samples: Sequence[Sample]) -> list[Sample]:
     views = subject_views(samples)
     return [replace(s, joints=seen_from(s.joints, views[s.subject])) for s in samples]
+
+
+def levelled_by_calibration(pitched: Sequence[Sample], views: dict[str, CameraView]
+                            ) -> tuple[list[Sample], dict[str, tuple[float, float]]]:
+    """What the runtime does with a calibration (``recognition.level``): each subject's
+    skeletons levelled by its camera's attitude as the calibration measured it, pitch and roll
+    off by N(0, LEVEL_ERROR_DEG) drawn per subject; and those errors (degrees)."""
+    errors, ups = {}, {}
+    for i, (subject, v) in enumerate(sorted(views.items(), key=lambda x: (len(x[0]), x[0]))):
+        e = np.random.default_rng([SEED, 1000 + i]).normal(0.0, LEVEL_ERROR_DEG, 2)
+        errors[subject] = (float(e[0]), float(e[1]))
+        ups[subject] = up_from_attitude(v.pitch_rad + math.radians(e[0]),
+                                        v.roll_rad + math.radians(e[1]))
+    return [replace(s, joints=levelled(s.joints, ups[s.subject])) for s in pitched], errors
 
 
 @dataclass
@@ -230,7 +246,9 @@ def measure_dataset(root: Path, variant: str, n_views: int, inner: bool) -> dict
                            "subjects": {k: v.to_json() for k, v in views.items()},
                            "fit_check": check_fit_path(pitched, variant, js, n_views)}
     log(f"  check on one fold: {out['fit_check']}")
-    for key, data in (("untilted", samples), ("pitched", pitched)):
+    level, errors = levelled_by_calibration(pitched, views)
+    out["level_errors_deg"] = errors
+    for key, data in (("untilted", samples), ("pitched", pitched), ("levelled", level)):
         log(f"  {key}")
         out[key] = evaluate_set(data, variant, js, n_views, inner)
     return out
@@ -288,6 +306,7 @@ def render(res: dict[str, Any]) -> str:
                      "untilted, chosen %", "untilted inner off / on %", "per-person pitch %",
                      f"pitch, N={n} %", "pitch, chosen %", "pitch inner off / on %",
                      "untilted − pitch (chosen), points (target ≤ 2)"], rows), ""]
+    lines += levelled_table(res)
     rows = [[res[k]["name"], ", ".join(f"{s}: {v['pitch_deg']:.0f}° {v['height_m']:.2f} m"
                                        for s, v in res[k]["subjects"].items())]
             for k in res["order"]]
@@ -310,6 +329,33 @@ def render(res: dict[str, Any]) -> str:
                   " %" for k in res["order"])
               + f". Total wall time {res['total_wall_s'] / 60:.0f} min."]
     return "\n".join(lines) + "\n"
+
+
+def levelled_table(res: dict[str, Any]) -> list[str]:
+    """The per-person pitch levelled by each subject's calibration (when measured)."""
+    keys = [k for k in res["order"] if "levelled" in res[k]]
+    if not keys:
+        return []
+    rows = []
+    for k in keys:
+        r = res[k]
+        u, lv = r["untilted"], r["levelled"]
+        best = lv["chosen"]["accuracy"] if "chosen" in lv else lv["off"]["accuracy"]
+        gap = u["off"]["accuracy"] - best
+        err = np.abs(np.array(list(r["level_errors_deg"].values())))
+        rows.append([r["name"], pct(u["off"]["accuracy"]), pct(r["pitched"]["off"]["accuracy"]),
+                     pct(lv["off"]["accuracy"]), pct(lv["on"]["accuracy"]), _chosen(lv),
+                     f"{err.mean():.1f} / {err.max():.1f}",
+                     f"{100 * gap:+.1f} ({'met' if gap <= 0.02 + 1e-9 else 'missed'})"])
+    return ["*Levelled by the calibration*: the per-person pitch with each subject's skeletons "
+            "turned back to a level camera's view by `geometry.levelled` (what the runtime does "
+            "with a calibration file, `recognition.level: calibration`), the camera's pitch and "
+            f"roll as its calibration measured them: off by N(0, {LEVEL_ERROR_DEG:g}°) each, "
+            "drawn per subject.", "",
+            table(["dataset", "untilted %", "per-person pitch %", "levelled %",
+                   f"levelled, N={res['augment_views']} %", "levelled, chosen %",
+                   "attitude error mean / max °",
+                   "untilted − levelled (chosen), points (target ≤ 2)"], rows), ""]
 
 
 def main() -> int:

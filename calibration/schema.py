@@ -162,6 +162,11 @@ class Calibration:
         return _apply(self.T_camera_base, points_m)
 
     @property
+    def up_camera(self) -> npt.NDArray[np.float64]:
+        """Up (3,), the base frame's +z, in the camera optical frame (level: (0, -1, 0))."""
+        return np.asarray(self.T_base_camera, dtype=np.float64)[2, :3].copy()
+
+    @property
     def camera_height_m(self) -> float:
         """Height of the camera's optical centre above the floor (base z)."""
         return float(np.asarray(self.T_base_camera)[2, 3])

@@ -63,6 +63,10 @@ recognition:
   spotter: auto
   decoding:
     lag_s: null           # seconds after an action's end before it is reported (null: the model's, 0.4 s for the shipped one)
+  # 'calibration': with a calibration file, skeletons are turned into the view of a level camera
+  # at the same place (the camera's pitch and roll from T_base_camera removed, the person's own
+  # lean kept) before recognition, as the models were trained on level cameras; 'off': as seen
+  level: calibration
 
 events:
   console: true           # human-readable lines on stdout

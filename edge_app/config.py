@@ -156,6 +156,9 @@ class RecognitionConfig:
     # the spotter of object-free actions (auto: the model file's), with its settings block
     spotter: Literal["auto", "decoding"] = "auto"
     decoding: DecodingConfig = field(default_factory=DecodingConfig)
+    # skeletons turned to a level camera's view with the calibration's camera attitude before
+    # recognition ("calibration"; without a calibration file nothing is turned), or not ("off")
+    level: Literal["calibration", "off"] = "calibration"
     blas_threads: int | None = positive(None)  # older name of threads.blas (still read)
 
 

@@ -6,7 +6,9 @@ Joints: metres, optical frame (x right, y down, z forward), (..., J, 3).
   left-handed one).
 - ``gravity_rotation``: rows are the frame's axes in camera coordinates: y down (−``up_cam``), x
   the heading made horizontal (default the camera's x), z = x × y; a level camera: identity.
-- ``tilted``: a level camera's skeletons as a pitched and rolled one would see them (benchmarks).
+- ``tilted``: a level camera's skeletons as a pitched and rolled one would see them (benchmarks);
+  ``levelled``: the inverse, a camera's skeletons as the level camera at its place would see them
+  (the runtime, with the calibration's up direction).
 - ``to_body_frame``: a segment in its own frame (``body_up``, ``body_heading``), so any camera
   tilt, roll or yaw gives the same features.
 """
@@ -94,6 +96,15 @@ def tilted(joints: npt.ArrayLike, pitch_rad: float, roll_rad: float = 0.0) -> Fl
     arr = np.asarray(joints, dtype=np.float32)
     r = gravity_rotation(up_from_attitude(pitch_rad, roll_rad)).astype(np.float32)
     return (arr @ r).astype(np.float32)
+
+
+def levelled(joints: npt.ArrayLike, up_cam: npt.ArrayLike) -> FloatArray:
+    """Joints (..., J, 3) of a camera whose up direction is ``up_cam`` (3,) as a level camera at
+    the same place, facing the same way, would see them (pitch and roll removed; the body's own
+    lean kept; NaN joints stay NaN). ``levelled(tilted(j, p, r), up_from_attitude(p, r)) == j``."""
+    arr = np.asarray(joints, dtype=np.float32)
+    r = gravity_rotation(up_cam).astype(np.float32)
+    return (arr @ r.T).astype(np.float32)
 
 
 def _track(joints: FloatArray, names: tuple[str, ...], *wanted: str) -> FloatArray | None:

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
+
+from calibration.geometry import attitude_from_up
 from calibration.schema import Calibration
 from drivers import capabilities, create_source
 from drivers.errors import DriverError
@@ -207,7 +212,8 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
     spotter = make_spotter(cfg, trained, model_name)
     stages.append(SegmentationStage(spotter, model_version(Path(model_name).stem),
                                     contact_segmenter=ContactSegmenter(model),
-                                    arbiter=Arbiter(model.object_actions_)))
+                                    arbiter=Arbiter(model.object_actions_),
+                                    up_camera=_up_camera(cfg, cal, notes)))
     if cfg.monitor is not None and cfg.monitor.rules:
         from edge_app.monitor import ActivityMonitor
 
@@ -237,6 +243,17 @@ def build(cfg: Config, ov: Overrides, notifier: Notifier | None = None) -> Built
                  on_first_frame=first_frame, blas_threads=budget.blas,
                  opencv_threads=budget.opencv)
     return Built(rt, uri, model_name, model, console, notes)
+
+
+def _up_camera(cfg: Config, cal: Calibration | None, notes: list[str]
+               ) -> npt.NDArray[np.float64] | None:
+    """The calibration's up direction when skeletons are levelled (``recognition.level``)."""
+    if cal is None or cfg.recognition.level == "off":
+        return None
+    pitch, roll = attitude_from_up(cal.up_camera)
+    notes.append(f"recognition: skeletons levelled by the calibration's camera attitude "
+                 f"(pitch {math.degrees(pitch):.1f}°, roll {math.degrees(roll):.1f}°)")
+    return cal.up_camera
 
 
 def make_spotter(cfg: Config, model: TrainedModel, model_name: str = "") -> Spotter:

@@ -6,10 +6,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
+import numpy as np
+import numpy.typing as npt
+
 from drivers.types import Frame, Skeleton
 from edge_app.detection import Detection2D
 from edge_app.events.schema import Event
 from edge_app.monitor import ActivityMonitor
+from edge_app.recognition.geometry import levelled
 from edge_app.spotting import ContactSegmenter, SpottedAction, Spotter
 from edge_app.spotting.arbitration import Arbiter
 
@@ -72,9 +76,13 @@ class SegmentationStage:
 
     def __init__(self, spotter: Spotter, model_name: str = "",
                  contact_segmenter: ContactSegmenter | None = None,
-                 arbiter: Arbiter | None = None) -> None:
+                 arbiter: Arbiter | None = None, up_camera: npt.ArrayLike | None = None
+                 ) -> None:
+        """``up_camera``: up (3,) in the camera frame (the calibration's); given, skeletons are
+        levelled (``geometry.levelled``) before the spotter and the contact segmenter see them."""
         self.spotter = spotter
         self.model_name = model_name
+        self.up_camera = None if up_camera is None else np.asarray(up_camera, np.float64)
         self.contact_segmenter = contact_segmenter  # object actions of contact spans
         self.arbiter = arbiter or Arbiter({})
         self._track: int | None = None  # the person of the latest frame (for finish())
@@ -95,6 +103,10 @@ class SegmentationStage:
         frame = ctx.frame
         if ctx.skeletons is not frame.skeletons:  # a tracker stage supplied them
             frame = replace(frame, skeletons=ctx.skeletons)
+        if self.up_camera is not None and frame.skeletons:
+            frame = replace(frame, skeletons=tuple(
+                replace(s, joints_m=levelled(s.joints_m, self.up_camera))
+                for s in frame.skeletons))
         track = ctx.skeletons[0].track_id if ctx.skeletons else self._track
         self._track = track
         out: list[Event] = []
@@ -141,7 +153,7 @@ class SegmentationStage:
         return out
 
     def info(self) -> dict[str, Any]:
-        return {"model": self.model_name,
+        return {"model": self.model_name, "levelled": self.up_camera is not None,
                 "windows": {k: self.arbiter.counts[k]
                              for k in ("report", "merged", "straddles", "in_contact")}}
 
