@@ -3,7 +3,9 @@
 
 Sections: the recogniser (arrays ``recogniser.*``), the spotter (``{kind, version, payload}``,
 arrays ``spotter.*``) and the provenance (versions, date, training, recipe, digests). Every field
-is required; ``edge-app-nbnn/1`` files are read through :func:`migrate_v1`.
+is required; ``edge-app-nbnn/1`` files are read through :func:`migrate_v1`. An ensemble
+recogniser (``auto``'s top-k) keeps its first member there and the others under ``ensemble``
+(``{variants, members, train_sha256}``, arrays ``ensemble.I.*``); a file without it has one.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy.typing as npt
 
 from edge_app import __version__
 from edge_app.errors import ModelFormatError
+from edge_app.recognition.ensemble import EnsembleClassifier, Recogniser
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.state import RecogniserState, field_of
@@ -63,7 +66,7 @@ class Provenance:
 class TrainedModel:
     """A model file: recogniser, spotter section (None: none) and provenance."""
 
-    recogniser: NBNNClassifier
+    recogniser: Recogniser
     spotter: SpotterPart | None
     provenance: Provenance
 
@@ -90,21 +93,32 @@ def _train_digest(train: npt.NDArray[Any]) -> str:
     return hashlib.sha256(np.ascontiguousarray(train).tobytes()).hexdigest()
 
 
-def save(path: str | os.PathLike[str], recogniser: NBNNClassifier,
+def save(path: str | os.PathLike[str], recogniser: Recogniser,
          spotter: SpotterPart | None = None, *, training: dict[str, Any] | None = None,
          recipe: dict[str, Any] | None = None, samples: Sequence[Sample] | None = None
          ) -> Path:
     """Write the model atomically; ``samples``: the training data (its digest is kept)."""
     path = Path(path)
-    state = recogniser.to_state()
+    members = (recogniser.members if isinstance(recogniser, EnsembleClassifier)
+               else [recogniser])
+    state = members[0].to_state()
     arrays: dict[str, Any] = {f"recogniser.{k}": v for k, v in state.arrays.items()}
+    ensemble = None
+    if isinstance(recogniser, EnsembleClassifier):
+        others = [m.to_state() for m in members[1:]]
+        for i, st in enumerate(others, 1):
+            arrays.update({f"ensemble.{i}.{k}": v for k, v in st.arrays.items()})
+        ensemble = {"variants": list(recogniser.variants),
+                    "members": [st.to_json() for st in others],
+                    "train_sha256": [_train_digest(st.arrays["train"]) for st in others]}
     section = None
     if spotter is not None:
         kind = spotter_kind(spotter.kind)
         part_arrays, payload = kind.write(spotter.part)
         arrays.update({f"spotter.{k}": v for k, v in part_arrays.items()})
         section = {"kind": kind.name, "version": kind.version, "payload": payload}
-    meta = {"format": MODEL_FORMAT, "recogniser": state.to_json(), "spotter": section,
+    meta = {"format": MODEL_FORMAT, "recogniser": state.to_json(), "ensemble": ensemble,
+            "spotter": section,
             "provenance": {
                 "package_version": __version__,
                 "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
@@ -224,8 +238,34 @@ def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
                                "again or rebuild it")
     if samples is not None:
         check_data(prov, samples, where)
-    return TrainedModel(NBNNClassifier.from_state(state, where), _spotter(arrays, meta, where),
+    first = NBNNClassifier.from_state(state, where)
+    return TrainedModel(_ensemble(first, arrays, meta, where), _spotter(arrays, meta, where),
                         prov)
+
+
+def _ensemble(first: NBNNClassifier, arrays: Arrays, meta: dict[str, Any], where: str
+              ) -> Recogniser:
+    """The recogniser: ``first``, or with the ``ensemble`` section its ensemble (each
+    member's training descriptors checked against their sha256)."""
+    ens = meta.get("ensemble")  # absent or None: one classifier (every file before issue 26)
+    if ens is None:
+        return first
+    w = f"{where}: ensemble"
+    variants = field_of(ens, "variants", lambda v: [str(x) for x in v], w)
+    states = field_of(ens, "members", list, w)
+    digests = field_of(ens, "train_sha256", lambda v: [str(x) for x in v], w)
+    if not len(variants) == len(states) + 1 == len(digests) + 1:
+        raise ModelFormatError(f"{w}: {len(variants)} variants for {len(states) + 1} members; "
+                               "the file is damaged: rebuild it with 'edge-app train'")
+    members = [first]
+    for i, (d, digest) in enumerate(zip(states, digests, strict=True), 1):
+        st = RecogniserState.from_json(d, _section(arrays, f"ensemble.{i}."), f"{w} member {i}")
+        if _train_digest(st.arrays["train"]) != digest:
+            raise ModelFormatError(f"{w} member {i}: its training descriptors do not match "
+                                   "their sha256; the file is damaged: copy it again or "
+                                   "rebuild it")
+        members.append(NBNNClassifier.from_state(st, f"{w} member {i}"))
+    return EnsembleClassifier(members, variants)
 
 
 def check_data(prov: Provenance, samples: Sequence[Sample], where: str = "the model") -> None:

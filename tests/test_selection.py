@@ -18,6 +18,7 @@ from edge_app import modelfile
 from edge_app.recognition import selection as S
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.descriptor import FeatureConfig, describe_prepared, prepare
+from edge_app.recognition.ensemble import EnsembleClassifier
 from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample, run_protocol, splits
 from edge_app.recognition.geometry import mirror
@@ -112,6 +113,8 @@ def test_inner_selection_never_sees_a_test_subject() -> None:
         assert set(fold["test_subjects"]) == test_subjects
         assert not set(fold["inner_subjects"]) & test_subjects
         assert set(fold["inner_scores"]) >= {"co", "co/mirror", "nf+td+co/body"}
+        assert fold["members"][0] == fold["chosen_variant"]  # the ensemble's ranking is inner
+        assert set(fold["members"]) <= set(fold["inner_scores"])
     doc = res.to_json()
     assert doc["chosen_variant"] == [f["chosen_variant"] for f in res.folds]
     assert doc["n_test"] == len(samples)
@@ -236,8 +239,15 @@ def test_train_defaults_to_auto(cli: Cli, florence: Imported, tmp_path: Path,
     chosen = parse_variant(training["chosen_variant"])
     assert training["selection"]["chosen_variant"] == training["chosen_variant"]
     assert training["selection"]["inner_subjects"] == ["1", "2", "3", "4", "5"]
-    assert loaded.mirror == chosen.mirror
-    assert loaded.features_ == chosen.features
+    members = training["selection"]["members"]
+    assert members[0] == training["chosen_variant"] and training["members"] == members
+    assert set(members) <= set(training["selection"]["inner_scores"])
+    parts = loaded.members if isinstance(loaded, EnsembleClassifier) else [loaded]
+    assert len(parts) == len(members)  # the top-k ensemble the inner folds chose, or one
+    for part, name in zip(parts, members, strict=True):
+        assert part.mirror == parse_variant(name).mirror
+        assert part.features_ == parse_variant(name).features
+    assert parts[0].features_ == chosen.features
 
 
 def test_leave_one_view_out_fits_each_inner_pca_on_the_other_views_rows() -> None:

@@ -27,6 +27,7 @@ from edge_app.files import check_out_folder
 from edge_app.modelfile import SpotterPart, save
 from edge_app.parallel import Engine, add_engine_options, engine_options
 from edge_app.recognition.data import load_training_samples
+from edge_app.recognition.ensemble import make_recogniser
 from edge_app.recognition.evaluation import Sample, describe_all, select_classes
 from edge_app.recognition.selection import FRAMES, GRID, select_variant
 from edge_app.recognition.variants import AUTO, VARIANTS, make_classifier
@@ -131,13 +132,15 @@ def _run_datasets(args: argparse.Namespace) -> int:
         variant, selection = _variant(args, samples, joint_set, show, engine)
         with progress.bar(None, f"train: {kind.name} spotter", "step", show) as bar:
             part, summary = kind.train(segments, recs, joint_set, stepper(bar), engine=engine)
-    make = partial(make_classifier, variant, joint_set, n_components=args.n_components,
+    members = selection.members if selection is not None and selection.members else (variant,)
+    make = partial(make_recogniser, members, joint_set, n_components=args.n_components,
                    search=args.search, augment_views=args.augment_views)
-    progress.stage(f"train: fitting the recogniser ({variant})", show)
+    progress.stage(f"train: fitting the recogniser ({' | '.join(members)})", show)
     model = fit_model(make, samples, recs, lambda s: float(s.fps or fps[0]))
     ids = hashlib.sha256("\n".join(sorted(s.id for s in segments)).encode()).hexdigest()
     training = {"datasets": identity, "classes": name, "variant": args.variant,
-                "chosen_variant": variant, "excluded_subjects": sorted(held),
+                "chosen_variant": variant, "members": list(members),
+                "excluded_subjects": sorted(held),
                 "n_segments": len(segments), "segment_ids_sha256": ids, "spotter": kind.name,
                 "spotter_training": {k: v for k, v in summary.items() if k != "report"}}
     if augmented is not None:

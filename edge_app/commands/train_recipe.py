@@ -27,10 +27,10 @@ from edge_app.commands.recipe import (
 )
 from edge_app.modelfile import MODEL_FORMAT, SpotterPart, save
 from edge_app.parallel import Engine, engine_options
+from edge_app.recognition.ensemble import Recogniser, make_recogniser
 from edge_app.recognition.evaluation import Sample
-from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.selection import select_variant
-from edge_app.recognition.variants import AUTO, make_classifier
+from edge_app.recognition.variants import AUTO
 from edge_app.spotting.recordings import Recording, fit_model
 from edge_app.spotting.registry import SpotterKind, spotter_kind
 from edge_app.spotting.stream_eval import score
@@ -66,9 +66,10 @@ def run_recipe(args: argparse.Namespace) -> int:
                            f"{len({s.subject for s in train})} training subjects", show)
             selection = select_variant(fitted, recipe.joint_set, engine=engine)
             variant = selection.variant
-    progress.stage(f"train: fitting the recogniser ({variant})", show)
+    members = selection.members if selection is not None and selection.members else (variant,)
+    progress.stage(f"train: fitting the recogniser ({' | '.join(members)})", show)
     fps_of = lambda s: data.rates[s.id.split("/")[0]]  # noqa: E731
-    model = fit_model(partial(make_classifier, variant, recipe.joint_set), fitted, train_recs,
+    model = fit_model(partial(make_recogniser, members, recipe.joint_set), fitted, train_recs,
                       fps_of)
     progress.stage(f"train: measuring on the held-out subjects ({len(test)} segments)", show)
     figures = held_out_figures(model, kind, part, test, data, recipe)
@@ -80,7 +81,7 @@ def run_recipe(args: argparse.Namespace) -> int:
                 "n_fitted": len(fitted),
                 "train_counts": dict(sorted(Counter(s.label for s in train).items())),
                 "spotter_training": summary, "variant": recipe.variant,
-                "chosen_variant": variant, **figures,
+                "chosen_variant": variant, "members": list(members), **figures,
                 **({"selection": selection.to_json()} if selection is not None else {})}
     out = save(args.out, model, SpotterPart(kind.name, kind.version, part),
                training=training, recipe=recipe.text, samples=train)
@@ -93,7 +94,7 @@ def run_recipe(args: argparse.Namespace) -> int:
     return 0
 
 
-def held_out_figures(model: NBNNClassifier, kind: SpotterKind, part: Any, test: list[Sample],
+def held_out_figures(model: Recogniser, kind: SpotterKind, part: Any, test: list[Sample],
                      data: Inputs, recipe: Recipe) -> dict[str, Any]:
     """Held-out accuracy (no object cue; per dataset) and the spotter's F1@0.5 on recordings."""
     pred = model.predict([s.joints for s in test])
@@ -112,7 +113,7 @@ def _copies(samples: list[Sample], recipe: Recipe, which: str, show: bool) -> li
     return camera_path_copies(samples, recipe.joint_set, show=show)[0]
 
 
-def camera_path_figures(model: NBNNClassifier, copies: list[Sample], n_test: int
+def camera_path_figures(model: Recogniser, copies: list[Sample], n_test: int
                         ) -> dict[str, Any]:
     """Held-out accuracy on the test segments' camera-path copies; one the path lost a joint of
     in every frame counts as wrong (the runtime reports no action for it)."""
@@ -122,7 +123,7 @@ def camera_path_figures(model: NBNNClassifier, copies: list[Sample], n_test: int
             "n_describable": len(copies)}
 
 
-def _stream_figures(model: NBNNClassifier, kind: SpotterKind, part: Any,
+def _stream_figures(model: Recogniser, kind: SpotterKind, part: Any,
                     recs: list[Recording], data: Inputs) -> dict[str, float]:
     results = []
     for r in recs:
@@ -156,7 +157,7 @@ def _models_folder() -> Path:
     return models.folder()
 
 
-def _register(recipe: Recipe, args: argparse.Namespace, out: Path, model: NBNNClassifier,
+def _register(recipe: Recipe, args: argparse.Namespace, out: Path, model: Recogniser,
               variant: str, selection: Any, figures: dict[str, Any], n_train: int,
               n_test: int) -> None:
     import models

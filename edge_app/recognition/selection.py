@@ -36,13 +36,13 @@ from edge_app.errors import EdgeAppError
 from edge_app.parallel import SERIAL, Engine
 from edge_app.recognition import eigenjoints as ej
 from edge_app.recognition.descriptor import FeatureConfig, block_sizes, describe_prepared, prepare
+from edge_app.recognition.ensemble import Recogniser, ensemble_name, make_recogniser
 from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.geometry import mirror
-from edge_app.recognition.nbnn import NBNNClassifier
 from edge_app.recognition.search import ExactSearch
 from edge_app.recognition.transform import block_scale
-from edge_app.recognition.variants import CLASSIFIER, make_classifier, parse_variant
+from edge_app.recognition.variants import CLASSIFIER, parse_variant
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -50,6 +50,7 @@ F32 = npt.NDArray[np.float32]
 CHANNEL_SETS = ("eigenjoints", "nf", "td", "co", "nf+td+co", "nf+td+co/fcc0.5", "nf+td+co/fcc2")
 TOGGLES = ("", "/mirror", "/body", "/body/mirror")
 FRAMES = (15, 30)  # tried on the winner at the default 20 frames
+ENSEMBLE_SIZES = (1, 2, 3, 5, 8)  # the top-k ensembles tried (k = 1: the winner alone)
 DEFAULT = "eigenjoints"  # used when a training set has one subject (no inner folds)
 
 # The grid, simplest first (ties go to the earlier candidate): every channel set with and without
@@ -77,12 +78,16 @@ class Selection:
     seconds: float
     note: str = ""
     hold_out: str = "subject"  # what an inner fold holds out: "subject", or "view" (cross-view)
+    members: tuple[str, ...] = ()  # the top-k ensemble chosen (``variant`` first; one: alone)
+    ensemble_scores: dict[str, float] = field(default_factory=dict)  # k → inner accuracy
 
     def to_json(self) -> dict[str, Any]:
         return {"chosen_variant": self.variant, "inner_accuracy": self.inner_accuracy,
                 "inner_scores": self.scores, "inner_subjects": list(self.subjects),
                 "inner_hold_out": self.hold_out, "n_samples": self.n_samples,
-                "seconds": round(self.seconds, 2), "note": self.note}
+                "seconds": round(self.seconds, 2), "note": self.note,
+                "members": list(self.members or (self.variant,)),
+                "ensemble_inner_scores": self.ensemble_scores}
 
 
 # -- the linear structure of the descriptor -------------------------------------------------
@@ -258,8 +263,22 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
                  hold_out: str = "subject", engine: Engine = SERIAL) -> dict[str, float]:
     """Pooled leave-one-subject-out accuracy of each candidate over these samples' subjects
     (every sample is tested once, by a model fitted on the other subjects' samples);
-    ``hold_out="view"``: leave-one-view-out over their cameras instead. Each (candidate, inner
-    fold) cell is one task of ``engine``; the prepared rows are computed once, before them."""
+    ``hold_out="view"``: leave-one-view-out over their cameras instead."""
+    costs, label_code = inner_costs(samples, joint_set, candidates, n_components, progress,
+                                    hold_out, engine)
+    return {name: cost_accuracy(c, label_code) for name, c in costs.items()}
+
+
+def inner_costs(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
+                n_components: int = 128,
+                progress: Callable[[str], None] | None = None,
+                hold_out: str = "subject", engine: Engine = SERIAL
+                ) -> tuple[dict[str, F64], npt.NDArray[np.intp]]:
+    """Each candidate's (n_samples, n_classes) normalised class costs of every sample (each
+    row divided by its mean over the classes its inner fold trains; +inf for the others), each
+    sample tested by a model fitted on the other subjects' (views') samples; and the samples'
+    class indices (sorted labels). Each (candidate, inner fold) cell is one task of
+    ``engine``; the prepared rows are computed once, before them."""
     _check_hold_out(hold_out)
     subjects = sorted({getattr(s, hold_out) for s in samples}, key=lambda x: (len(x), x))
     if len(subjects) < 2:
@@ -273,15 +292,19 @@ def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence
                             hold_out),
                     label_code, subj_code, len(joint_names(joint_set)), n_components)
     cells = [(name, h) for name in candidates for h in range(len(subjects))]
-    correct = engine.map(_cell, cells, shared, label="auto: candidate × inner fold")
-    scores: dict[str, float] = {}
-    for (name, _), right in zip(cells, correct, strict=True):
-        scores[name] = scores.get(name, 0.0) + right
-    for name in candidates:
-        scores[name] /= len(label_code)
-        if progress:
-            progress(f"{name}: inner LOSO {100 * scores[name]:.1f}%")
-    return scores
+    got = engine.map(_cell, cells, shared, label="auto: candidate × inner fold")
+    costs = {name: np.full((len(samples), len(classes)), np.inf) for name in candidates}
+    for (name, h), c in zip(cells, got, strict=True):
+        costs[name][subj_code == h] = c
+    if progress:
+        for name in candidates:
+            progress(f"{name}: inner LOSO {100 * cost_accuracy(costs[name], label_code):.1f}%")
+    return costs, label_code
+
+
+def cost_accuracy(costs: F64, label_code: npt.NDArray[np.intp]) -> float:
+    """Share of rows whose lowest cost is their class's."""
+    return float(np.mean(np.argmin(costs, axis=1) == label_code))
 
 
 def _groups(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
@@ -332,10 +355,10 @@ def _check_map(sample: Sample, joint_set: str, prep: FeatureConfig, rows: _Rows)
             raise AssertionError(f"selection.channel_map disagrees with describe ({cfg})")
 
 
-def _cell(shared: _Cells, cell: tuple[str, int]) -> int:
-    """One (candidate, inner fold h) cell: how many of fold h's samples the candidate gets
-    right, each tested on its original rows by NBNN against the other folds' rows (and their
-    mirror images), projected as fitted on them."""
+def _cell(shared: _Cells, cell: tuple[str, int]) -> F64:
+    """One (candidate, inner fold h) cell: the normalised class costs (n_h, n_classes) of fold
+    h's samples, each tested on its original rows by NBNN against the other folds' rows (and
+    their mirror images), projected as fitted on them; classes the fold lacks cost +inf."""
     name, h = cell
     var = parse_variant(name)
     cfg = var.features
@@ -362,21 +385,25 @@ def _cell(shared: _Cells, cell: tuple[str, int]) -> int:
                                                                   - offset)
     counts = orig.counts[test_samples]
     seg = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-    per_seg = np.add.reduceat(dist, seg, axis=0) / counts[:, None]
-    pred = present[np.argmin(per_seg, axis=1)]
-    return int(np.sum(pred == shared.label_code[test_samples]))
+    per_seg = np.add.reduceat(dist, seg, axis=0).astype(np.float64) / counts[:, None]
+    out = np.full((len(test_samples), int(shared.label_code.max()) + 1), np.inf)
+    out[:, present] = per_seg / np.maximum(per_seg.mean(axis=1, keepdims=True), 1e-12)
+    return out
 
 
 def select_variant(samples: Sequence[Sample], joint_set: str,
                    candidates: Sequence[str] = GRID, frames: Sequence[int] = FRAMES,
                    n_components: int | None = None,
                    progress: Callable[[str], None] | None = None,
-                   hold_out: str = "subject", engine: Engine = SERIAL) -> Selection:
+                   hold_out: str = "subject", engine: Engine = SERIAL,
+                   sizes: Sequence[int] = ENSEMBLE_SIZES) -> Selection:
     """The candidate with the best inner leave-one-subject-out accuracy on ``samples`` (a
     training set; pass nothing of its test subjects), then the winner at each of ``frames``
-    frames per segment. One subject: ``DEFAULT``, with a note. ``hold_out="view"`` (the
-    cross-view protocol, whose test is an unseen camera): leave-one-view-out over the training
-    views instead. ``engine`` runs the (candidate, inner fold) cells (``inner_scores``)."""
+    frames per segment, and the top-k ensemble of ``sizes`` whose inner accuracy is best
+    (``members``; ``sizes=(1,)``: the winner alone). One subject: ``DEFAULT``, with a note.
+    ``hold_out="view"`` (the cross-view protocol, whose test is an unseen camera): leave-one-
+    view-out over the training views instead. ``engine`` runs the (candidate, inner fold)
+    cells (``inner_costs``)."""
     t0 = time.perf_counter()
     k = CLASSIFIER["n_components"] if n_components is None else n_components
     _check_hold_out(hold_out)
@@ -386,14 +413,35 @@ def select_variant(samples: Sequence[Sample], joint_set: str,
                          time.perf_counter() - t0,
                          note=f"{len(subjects)} {hold_out}: no inner folds; {DEFAULT} used",
                          hold_out=hold_out)
-    scores = inner_scores(samples, joint_set, candidates, k, progress, hold_out, engine)
-    first = _best(scores)
-    more = [m for m in (with_frames(first, n) for n in frames) if m not in scores]
+    costs, label_code = inner_costs(samples, joint_set, candidates, k, progress, hold_out,
+                                    engine)
+    first = _best({c: cost_accuracy(v, label_code) for c, v in costs.items()})
+    more = [m for m in (with_frames(first, n) for n in frames) if m not in costs]
     if more:
-        scores.update(inner_scores(samples, joint_set, more, k, progress, hold_out, engine))
+        costs.update(inner_costs(samples, joint_set, more, k, progress, hold_out, engine)[0])
+    scores = {c: cost_accuracy(v, label_code) for c, v in costs.items()}
     best = _best(scores)
+    members, by_k = ensemble_choice(costs, scores, label_code, sizes)
     return Selection(best, scores[best], scores, subjects, len(samples),
-                     time.perf_counter() - t0, hold_out=hold_out)
+                     time.perf_counter() - t0, hold_out=hold_out, members=members,
+                     ensemble_scores=by_k)
+
+
+def ensemble_choice(costs: dict[str, F64], scores: dict[str, float],
+                    label_code: npt.NDArray[np.intp], sizes: Sequence[int] = ENSEMBLE_SIZES
+                    ) -> tuple[tuple[str, ...], dict[str, float]]:
+    """The top-k candidates (ranked by inner score, ties to the earlier) whose averaged
+    normalised inner costs score best over the same inner folds (ties: the smaller k), and
+    each k's inner accuracy. Choosing k by the same folds as the ranking favours larger k a
+    little; the benchmark ``ensemble_topk`` measures the choice on held-out subjects."""
+    order = list(scores)
+    ranked = sorted(order, key=lambda c: (-scores[c], order.index(c)))
+    by_k: dict[str, float] = {}
+    for size in sorted({min(max(1, n), len(ranked)) for n in sizes}):
+        mean = np.mean([costs[c] for c in ranked[:size]], axis=0)
+        by_k[str(size)] = cost_accuracy(mean, label_code)
+    best_k = max(by_k, key=lambda n: (by_k[n], -int(n)))
+    return tuple(ranked[:int(best_k)]), by_k
 
 
 def _best(scores: dict[str, float]) -> str:
@@ -425,10 +473,12 @@ class Chooser:
     classifier: tuple[tuple[str, Any], ...]
 
     def __call__(self, train: list[Sample], engine: Engine = SERIAL
-                 ) -> tuple[str, Callable[[], NBNNClassifier], dict[str, Any]]:
+                 ) -> tuple[str, Callable[[], Recogniser], dict[str, Any]]:
+        """(the chosen variant or ensemble's name, its factory, the selection's details)."""
         classifier = dict(self.classifier)
         sel = select_variant(train, self.joint_set, self.candidates, self.frames,
                              classifier.get("n_components"), self.progress, self.hold_out,
                              engine)
-        return (sel.variant, partial(make_classifier, sel.variant, self.joint_set, **classifier),
-                sel.to_json())
+        members = sel.members or (sel.variant,)
+        return (ensemble_name(members),
+                partial(make_recogniser, members, self.joint_set, **classifier), sel.to_json())

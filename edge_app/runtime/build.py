@@ -25,7 +25,7 @@ from edge_app.events.jsonl import ConsoleSink, JsonlSink
 from edge_app.events.schema import Sink
 from edge_app.modelfile import TrainedModel
 from edge_app.notify import Notifier
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.ensemble import Recogniser
 from edge_app.runtime.checks import check_loadable, load_calibration, load_model
 from edge_app.runtime.loop import Runtime
 from edge_app.runtime.stages import MonitorStage, SegmentationStage, Stage
@@ -58,12 +58,12 @@ class Built:
     runtime: Runtime
     uri: str
     model_name: str
-    model: NBNNClassifier
+    model: Recogniser
     console: ConsoleSink | None
     notes: list[str] = field(default_factory=list)
 
 
-def check_model_fits(model: NBNNClassifier, model_name: str, frame: Frame) -> None:
+def check_model_fits(model: Recogniser, model_name: str, frame: Frame) -> None:
     """Refuse to start when the source's joints do not map onto the model's joint set."""
     if not frame.skeletons:
         return

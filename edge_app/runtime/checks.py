@@ -14,7 +14,7 @@ from edge_app.errors import EdgeAppError, ModelFormatError
 from edge_app.modelfile import TrainedModel
 from edge_app.modelfile import load as load_model_file
 from edge_app.monitor.rules import Producible, unmatchable
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.ensemble import Recogniser
 
 T = TypeVar("T")
 
@@ -32,7 +32,7 @@ def load_model(name: str) -> TrainedModel:
         raise ModelFormatError(f"models.recogniser: {exc}") from None
 
 
-def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
+def check_loadable(cfg: Config, model: Recogniser | None = None) -> int:
     """Load what ``run`` loads (``model``: already loaded) and check what refers to it; a
     ConfigError lists every problem. Returns the number of actions the model recognises."""
     n_actions, problems = loadable_problems(cfg, model)
@@ -41,7 +41,7 @@ def check_loadable(cfg: Config, model: NBNNClassifier | None = None) -> int:
     return n_actions
 
 
-def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
+def loadable_problems(cfg: Config, model: Recogniser | None = None
                       ) -> tuple[int, list[str]]:
     """The number of actions (0: no model) and every problem :func:`check_loadable` finds."""
     problems: list[str] = []
@@ -79,7 +79,7 @@ def loadable_problems(cfg: Config, model: NBNNClassifier | None = None
     return len(actions), problems
 
 
-def _model(name: str) -> NBNNClassifier:
+def _model(name: str) -> Recogniser:
     try:
         return load_model(name).recogniser
     except EdgeAppError as exc:

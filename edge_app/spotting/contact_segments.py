@@ -21,7 +21,7 @@ import numpy as np
 from drivers.joints import joint_names
 from drivers.types import Frame
 from edge_app.errors import SegmentError
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.ensemble import Recogniser
 from edge_app.spotting.interface import ContactSpan, SkeletonBuffer, SpottedAction
 
 OPEN = 2**62  # the end of a contact span that has not ended yet
@@ -52,7 +52,7 @@ class ContactSegmenter:
     class scores lower yields nothing (a touch that was no action).
     """
 
-    def __init__(self, model: NBNNClassifier, min_confidence: float = 0.05,
+    def __init__(self, model: Recogniser, min_confidence: float = 0.05,
                  default_s: float = 3.0, move_m: float = 0.08, wait_s: float = 3.0) -> None:
         self.model = model
         self.min_confidence = min_confidence

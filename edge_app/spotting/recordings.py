@@ -11,8 +11,8 @@ import numpy as np
 import numpy.typing as npt
 
 from drivers.types import Frame
+from edge_app.recognition.ensemble import Recogniser
 from edge_app.recognition.evaluation import Sample
-from edge_app.recognition.nbnn import NBNNClassifier
 
 BACKGROUND = "_background"  # the recogniser's class of unlabelled stretches
 
@@ -72,8 +72,8 @@ def mean_durations_s(samples: Sequence[Sample], fps: Fps) -> dict[str, float]:
     return {k: float(np.mean(v)) for k, v in durations.items()}
 
 
-def fit_model(make_model: Callable[[], NBNNClassifier], samples: Sequence[Sample],
-              recs: Sequence[Recording], fps: Fps) -> NBNNClassifier:
+def fit_model(make_model: Callable[[], Recogniser], samples: Sequence[Sample],
+              recs: Sequence[Recording], fps: Fps) -> Recogniser:
     """NBNN on the samples (with their object annotations and frame rates: the model learns
     each action's mean duration) plus a background class from the recordings' unlabelled
     stretches."""

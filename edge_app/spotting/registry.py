@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy.typing as npt
 
-from edge_app.recognition.nbnn import NBNNClassifier
+from edge_app.recognition.ensemble import Recogniser
 from edge_app.spotting.decoding import DecodingSpotter, train_decoding
 from edge_app.spotting.interface import Spotter, SpottingError
 from edge_app.spotting.stream_model import StreamModel
@@ -41,11 +41,11 @@ class SpotterKind:
     model_part: type
     read: Callable[[Arrays, dict[str, Any], str], Any]
     write: Callable[[Any], tuple[Arrays, dict[str, Any]]]
-    make: Callable[[NBNNClassifier, Any, Any], Spotter]
+    make: Callable[[Recogniser, Any, Any], Spotter]
     train: Trainer
 
 
-def _make_decoding(recogniser: NBNNClassifier, part: StreamModel, settings: Any) -> Spotter:
+def _make_decoding(recogniser: Recogniser, part: StreamModel, settings: Any) -> Spotter:
     """The decoding spotter on ``part`` (the recogniser is not used) with the config's
     ``recognition.decoding`` block."""
     return DecodingSpotter(part, lag_s=getattr(settings, "lag_s", None))
