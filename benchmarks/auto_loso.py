@@ -79,7 +79,8 @@ def summary(key: str, name: str, r: dict[str, Any]) -> dict[str, Any]:
     """What auto_loso.json keeps of one evaluation: accuracy, each fold's choice and time."""
     (res,) = r["doc"]["results"]
     return {"key": key, "dataset": name, "n_test": res["n_test"], "accuracy": res["accuracy"],
-            "folds": [{"chosen_variant": f["chosen_variant"], "seconds": f.get("seconds", 0.0)}
+            "folds": [{"chosen_variant": f["chosen_variant"], "seconds": f.get("seconds", 0.0),
+                       "members": f.get("members", [f["chosen_variant"]])}
                       for f in res["folds"]],
             "wall_s": r["wall_s"], "cpu_s": r["cpu_s"], "load": list(r["load"])}
 
@@ -87,8 +88,10 @@ def summary(key: str, name: str, r: dict[str, Any]) -> dict[str, Any]:
 def row(d: dict[str, Any]) -> list[str]:
     chosen = Counter(f["chosen_variant"] for f in d["folds"])
     inner = sum(f["seconds"] for f in d["folds"])
+    sizes = Counter(len(f.get("members", [0])) for f in d["folds"])
     return [d["dataset"], f"{d['n_test']}", f"{len(d['folds'])}", f"{100 * d['accuracy']:.1f}",
             ", ".join(f"`{v}` ×{n}" for v, n in chosen.most_common()),
+            ", ".join(f"{k}×{n}" for k, n in sorted(sizes.items())),
             f"{inner:.0f}", f"{d['wall_s']:.0f} / {d['cpu_s']:.0f}",
             ", ".join(f"{x:.1f}" for x in d["load"])]
 
@@ -109,7 +112,8 @@ def render(res: dict[str, Any]) -> str:
         + (" These runs were made by a shell loop over the same command lines (GNU time "
            "around each), and the table was written from their JSON with `--reuse`."
            if res["reused"] else ""), "",
-        table(["dataset", "test sequences", "folds", "accuracy %", "chosen (folds)", "inner s",
+        table(["dataset", "test sequences", "folds", "accuracy %", "chosen (folds)",
+               "ensemble size k (folds)", "inner s",
                "wall / CPU s", "load 1/5/15 min"], [row(d) for d in res["datasets"]]), "", ""])
 
 
