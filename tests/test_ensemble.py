@@ -16,7 +16,7 @@ from edge_app.errors import ModelFormatError
 from edge_app.recognition.ensemble import EnsembleClassifier, combine, make_recogniser
 from edge_app.recognition.evaluation import load_samples
 from edge_app.recognition.nbnn import NBNNClassifier
-from edge_app.recognition.selection import ensemble_choice
+from edge_app.recognition.selection import ensemble_choice, ranking
 from edge_app.recognition.variants import make_classifier
 
 
@@ -43,15 +43,22 @@ def test_ensemble_choice_ranks_by_inner_score_and_picks_k_by_the_same_folds() ->
     }
     scores = {c: float(np.mean(np.argmin(v, axis=1) == y_true)) for c, v in costs.items()}
     assert scores == {"x": 0.75, "y": 0.5, "z": 0.5}
-    members, by_k = ensemble_choice(costs, scores, y_true, sizes=(1, 2, 3, 5))
+    ranked = ranking(scores, "x", ["x", "y", "z"])
+    assert ranked == ["x", "y", "z"]
+    members, by_k = ensemble_choice(costs, ranked, y_true, sizes=(1, 2, 3, 5))
     assert members == ("x", "y")
     assert by_k == {"1": 0.75, "2": 1.0, "3": 0.5}  # k = 5 is capped at the 3 candidates
     # x+z gets two of four: no better than x alone, which stays alone
-    members, _ = ensemble_choice({"x": costs["x"], "z": costs["z"]}, {"x": 0.75, "z": 0.5},
-                                 y_true, sizes=(1, 2))
+    members, _ = ensemble_choice({"x": costs["x"], "z": costs["z"]}, ["x", "z"], y_true,
+                                 sizes=(1, 2))
     assert members == ("x",)
     tie = {"x": costs["x"], "w": costs["x"] * 2.0}  # the same ranking twice: a tie, k = 1
-    assert ensemble_choice(tie, {"x": 0.75, "w": 0.75}, y_true, sizes=(1, 2))[0] == ("x",)
+    assert ensemble_choice(tie, ["x", "w"], y_true, sizes=(1, 2))[0] == ("x",)
+    # the pool: the winner at its frame count first, its other frame counts left out
+    sc = {"co": 0.9, "td": 0.8, "nf": 0.85, "co/n15": 0.95, "co/n30": 0.7}
+    assert ranking(sc, "co/n15", ["co", "td", "nf", "co/n15", "co/n30"]) == ["co/n15", "nf",
+                                                                             "td"]
+    assert ranking(sc, "nf", ["co", "td", "nf"]) == ["nf", "co", "td"]
 
 
 @pytest.fixture(scope="module")

@@ -421,21 +421,32 @@ def select_variant(samples: Sequence[Sample], joint_set: str,
         costs.update(inner_costs(samples, joint_set, more, k, progress, hold_out, engine)[0])
     scores = {c: cost_accuracy(v, label_code) for c, v in costs.items()}
     best = _best(scores)
-    members, by_k = ensemble_choice(costs, scores, label_code, sizes)
+    members, by_k = ensemble_choice(costs, ranking(scores, best, candidates), label_code, sizes)
     return Selection(best, scores[best], scores, subjects, len(samples),
                      time.perf_counter() - t0, hold_out=hold_out, members=members,
                      ensemble_scores=by_k)
 
 
-def ensemble_choice(costs: dict[str, F64], scores: dict[str, float],
+def ranking(scores: dict[str, float], best: str, candidates: Sequence[str]) -> list[str]:
+    """The ensemble's pool in order: ``best`` (the winner, at its chosen frame count), then the
+    other ``candidates`` by inner score (ties to the earlier); the frame-count variants tried on
+    the winner are the winner again, not other members."""
+    pool = [c for c in candidates if c != best and with_base(c) != with_base(best)]
+    return [best, *sorted(pool, key=lambda c: (-scores[c], candidates.index(c)))]
+
+
+def with_base(name: str) -> str:
+    """``name`` without its frame count (``co/n15/mirror`` → ``co/mirror``)."""
+    return "/".join(m for m in name.split("/") if not (m[:1] == "n" and m[1:].isdigit()))
+
+
+def ensemble_choice(costs: dict[str, F64], ranked: Sequence[str],
                     label_code: npt.NDArray[np.intp], sizes: Sequence[int] = ENSEMBLE_SIZES
                     ) -> tuple[tuple[str, ...], dict[str, float]]:
-    """The top-k candidates (ranked by inner score, ties to the earlier) whose averaged
-    normalised inner costs score best over the same inner folds (ties: the smaller k), and
-    each k's inner accuracy. Choosing k by the same folds as the ranking favours larger k a
-    little; the benchmark ``ensemble_topk`` measures the choice on held-out subjects."""
-    order = list(scores)
-    ranked = sorted(order, key=lambda c: (-scores[c], order.index(c)))
+    """The first k of ``ranked`` (:func:`ranking`) whose averaged normalised inner costs score
+    best over the inner folds that ranked them (ties: the smaller k), and each k's inner
+    accuracy. The held-out subjects' figure of this choice is ``benchmarks/ensemble_topk.py``'s
+    "k chosen inside" column."""
     by_k: dict[str, float] = {}
     for size in sorted({min(max(1, n), len(ranked)) for n in sizes}):
         mean = np.mean([costs[c] for c in ranked[:size]], axis=0)
