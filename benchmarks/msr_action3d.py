@@ -124,13 +124,18 @@ def speed(samples: list[Sample], joint_set: str) -> dict[str, Any]:
         assert sk_predict(one[0]) == model.predict(one)[0]
         t_sk = float(np.median([median_time(lambda s=s: sk_predict(s), repeat=5)
                                 for s in segs40[:30]]))
-        flann = V.make_classifier(variant, joint_set, search="flann")
-        flann.fit([s.joints for s in train], [s.label for s in train])
-        t_flann = float(np.median([median_time(lambda s=s, f=flann: f.predict([s]), repeat=10)
+        flann = FlannSearch(model.train_, model.class_starts_, trees=4, checks=128)
+
+        def flann_predict(seg: np.ndarray, model: NBNNClassifier = model,
+                          flann: FlannSearch = flann) -> str:
+            d = flann.min_sq_dist(model.transform(seg)).mean(axis=0)
+            return str(model.classes_[int(np.argmin(d))])
+
+        t_flann = float(np.median([median_time(lambda s=s: flann_predict(s), repeat=10)
                                    for s in segs40[:30]]))
         truth = np.array([s.label for s in test])
         acc_exact = float(np.mean(model.predict([s.joints for s in test]) == truth))
-        acc_flann = float(np.mean(flann.predict([s.joints for s in test]) == truth))
+        acc_flann = float(np.mean([flann_predict(s.joints) == s.label for s in test]))
         out[variant] = {"train_rows": int(model.train_.shape[0]),
                         "dims": int(model.train_.shape[1]),
                         "exact_ms": 1e3 * t_exact, "sklearn_ms": 1e3 * t_sk,
@@ -142,10 +147,40 @@ def speed(samples: list[Sample], joint_set: str) -> dict[str, Any]:
     return out
 
 
+class FlannSearch:
+    """Approximate search: a randomized KD-tree forest per class (FLANN, as the paper used).
+    Retired from the product (issue 24: slower than exact search at every size it uses, see
+    the crossover table); kept here for this comparison."""
+
+    def __init__(self, data: np.ndarray, starts: np.ndarray, trees: int = 4,
+                 checks: int = 128) -> None:
+        import cv2
+
+        cv2.setRNGSeed(0)
+        bounds = [*np.asarray(starts).tolist(), data.shape[0]]
+        self.checks = checks
+        self._indexes = []
+        self._parts = []
+        for lo, hi in itertools.pairwise(bounds):
+            part = np.ascontiguousarray(data[lo:hi], dtype=np.float32)
+            self._parts.append(part)  # FLANN keeps a pointer: the array must stay alive
+            self._indexes.append(cv2.flann_Index(  # type: ignore[attr-defined]
+                part, {"algorithm": 1, "trees": trees}))
+
+    def min_sq_dist(self, queries: np.ndarray) -> np.ndarray:
+        q = np.ascontiguousarray(queries, dtype=np.float32)
+        cols = []
+        for index in self._indexes:
+            _, dist = index.knnSearch(q, 1, params={"checks": self.checks})
+            cols.append(dist[:, 0])
+        return np.stack(cols, axis=1).astype(np.float32)
+
+
+
 def crossover(model: NBNNClassifier) -> list[dict[str, float]]:
     """Exact vs FLANN search time for one 20-frame query as the training set grows (the real
     training descriptors, replicated with small noise so neighbours stay realistic)."""
-    from edge_app.recognition.search import ExactSearch, FlannSearch
+    from edge_app.recognition.search import ExactSearch
 
     rng = np.random.default_rng(0)
     base = model.train_

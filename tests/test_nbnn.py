@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from edge_app.errors import ModelFormatError, NotFittedError, SegmentError
 from edge_app.recognition.descriptor import FeatureConfig
 from edge_app.recognition.errors import RecognitionError
 from edge_app.recognition.nbnn import NBNNClassifier, margin_confidence
-from edge_app.recognition.search import ExactSearch, FlannSearch
+from edge_app.recognition.search import ExactSearch
 
 CFG = FeatureConfig(channels=("fcc", "fcp", "fci", "fcn", "td"), co=True, center="hip_center",
                     scale="torso", frames="uniform", n_frames=10)
@@ -72,22 +73,20 @@ def test_exact_search_chunking_gives_same_answer() -> None:
     np.testing.assert_allclose(big, ref, rtol=1e-4, atol=1e-4)
 
 
-def test_flann_is_close_to_exact() -> None:
-    rng = np.random.default_rng(4)
-    data = rng.normal(size=(2000, 16)).astype(np.float32)
-    starts = np.array([0, 1000])
-    q = rng.normal(size=(50, 16)).astype(np.float32)
-    exact = ExactSearch(data, starts).min_sq_dist(q)
-    approx = FlannSearch(data, starts, trees=4, checks=512).min_sq_dist(q)
-    assert np.all(approx >= exact - 1e-3)  # approximate NN is never closer than the true NN
-    assert np.mean(np.isclose(approx, exact, rtol=1e-4)) > 0.8
-
-
-def test_flann_backend_predicts_like_exact() -> None:
+def test_flann_was_retired_and_older_files_load_with_exact_search() -> None:
+    """A recogniser state from before FLANN's retirement (its flann_trees/flann_checks kept,
+    search "flann") loads as exact search and predicts as the exact model; asking for FLANN
+    now is an error that says so."""
     segs, labels = _toy()
     exact = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels)
-    flann = NBNNClassifier(features=CFG, n_components=16, search="flann").fit(segs, labels)
-    assert (exact.predict(segs) == flann.predict(segs)).mean() >= 0.9
+    state = exact.to_state()
+    old = replace(state, params={**state.params, "search": "flann", "flann_trees": 4,
+                                 "flann_checks": 128})
+    back = NBNNClassifier.from_state(old)
+    assert back.search == "exact"
+    np.testing.assert_array_equal(back.predict(segs), exact.predict(segs))
+    with pytest.raises(RecognitionError, match="FLANN was retired"):
+        NBNNClassifier(features=CFG, search="flann").fit(segs, labels)
 
 
 def test_confidence_is_relative_margin() -> None:

@@ -42,8 +42,9 @@ def add_common_model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--joints", default=None, metavar="SET",
                    help="joint set to work in: 'native' (the dataset's) or e.g. canonical15")
     p.add_argument("--n-components", type=int, default=128, help="PCA size (0: no PCA)")
-    p.add_argument("--search", choices=("exact", "flann"), default="exact",
-                   help="nearest-neighbour backend")
+    p.add_argument("--search", choices=("exact",), default="exact",
+                   help="nearest-neighbour search: exact (FLANN was retired, issue 24: slower "
+                        "than exact search at every size the models use)")
     p.add_argument("--augment-views", type=int, default=0, metavar="N",
                    help="also train on N copies of each training segment seen from a robot's "
                         "camera drawn for it (0.8-1.5 m high, pitched 0-35°, rolled ±5°; "

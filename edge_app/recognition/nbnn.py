@@ -32,8 +32,8 @@ class NBNNClassifier:
 
     Parameters: features (FeatureConfig), joint_set (name; segments must be of it),
     normalisation ("block": each channel scaled to unit total variance, then its weight),
-    n_components (PCA size, 0 = no PCA), search ("exact" or "flann"),
-    flann_trees, flann_checks, max_train_frames (subsample training descriptors per class, 0 = all),
+    n_components (PCA size, 0 = no PCA), search ("exact"; FLANN was retired),
+    max_train_frames (subsample training descriptors per class, 0 = all),
     object_penalty (the object cue's distance factor − 1), mirror (fit also on left/right-mirrored
     copies of the training segments, ``geometry.mirror``), augment_views (fit also on that many
     copies of each training segment seen from a robot's camera drawn for it, with seed
@@ -50,7 +50,6 @@ class NBNNClassifier:
 
     def __init__(self, features: FeatureConfig | None = None, joint_set: str = "canonical15",
                  normalisation: str = "block", n_components: int = 128, search: str = "exact",
-                 flann_trees: int = 4, flann_checks: int = 128,
                  max_train_frames: int = 0, object_penalty: float = 0.25,
                  mirror: bool = False, augment_views: int = 0, augment_seed: int = 0) -> None:
         self.features = features
@@ -58,8 +57,6 @@ class NBNNClassifier:
         self.normalisation = normalisation
         self.n_components = n_components
         self.search = search
-        self.flann_trees = flann_trees
-        self.flann_checks = flann_checks
         self.max_train_frames = max_train_frames
         self.object_penalty = object_penalty
         self.mirror = mirror
@@ -70,8 +67,7 @@ class NBNNClassifier:
     def get_params(self) -> dict[str, Any]:
         return {"features": self.features, "joint_set": self.joint_set,
                 "normalisation": self.normalisation, "n_components": self.n_components,
-                "search": self.search, "flann_trees": self.flann_trees,
-                "flann_checks": self.flann_checks, "max_train_frames": self.max_train_frames,
+                "search": self.search, "max_train_frames": self.max_train_frames,
                 "object_penalty": self.object_penalty, "mirror": self.mirror,
                 "augment_views": self.augment_views, "augment_seed": self.augment_seed}
 
@@ -82,8 +78,9 @@ class NBNNClassifier:
         if self.normalisation not in NORMALISATIONS:
             raise RecognitionError(f"normalisation={self.normalisation!r}; allowed: "
                              f"{', '.join(NORMALISATIONS)}")
-        if self.search not in ("exact", "flann"):
-            raise RecognitionError(f"search={self.search!r}; allowed: exact, flann")
+        if self.search != "exact":
+            raise RecognitionError(f"search={self.search!r}; allowed: exact (FLANN was retired, "
+                                   "issue 24: slower than exact search at these sizes)")
         if self.n_components < 0:
             raise RecognitionError(f"n_components={self.n_components}; must be >= 0 (0 = no PCA)")
         if self.augment_views < 0:
@@ -235,9 +232,7 @@ class NBNNClassifier:
 
     def _search(self) -> ClassSearch:
         if getattr(self, "_index", None) is None:
-            opts = ({"trees": self.flann_trees, "checks": self.flann_checks}
-                    if self.search == "flann" else {})
-            self._index = make_search(self.search, self.train_, self.class_starts_, **opts)
+            self._index = make_search(self.search, self.train_, self.class_starts_)
         assert self._index is not None
         return self._index
 
@@ -328,6 +323,12 @@ class NBNNClassifier:
         """A fitted recogniser from :meth:`to_state`'s output (``where`` names the file in
         errors); arrays that do not fit the features and joint set are an error."""
         params = dict(state.params)
+        # FLANN was retired (issue 24): a file's FLANN settings go, its search is exact (the
+        # same nearest neighbours or nearer ones)
+        params.pop("flann_trees", None)
+        params.pop("flann_checks", None)
+        if params.get("search") == "flann":
+            params["search"] = "exact"
         try:
             params["features"] = FeatureConfig.from_json(params["features"])
         except (KeyError, TypeError, ValueError) as exc:

@@ -2,7 +2,6 @@
 
 ``ExactSearch``: one BLAS matrix product per query chunk (memory bounded by ``max_elems``) and a
 per-class minimum with ``np.minimum.reduceat`` over class-sorted training rows.
-``FlannSearch``: one ``cv2.flann`` KD-tree forest per class (approximate).
 ``HnswSearch``: one ``hnswlib`` graph per class (approximate; ``ExactSearch`` is its reference).
 """
 
@@ -53,33 +52,6 @@ class ExactSearch:
         return out
 
 
-class FlannSearch:
-    """Approximate search: a randomized KD-tree forest per class (FLANN, as the paper used)."""
-
-    def __init__(self, data: FloatArray, starts: npt.NDArray[np.intp], trees: int = 4,
-                 checks: int = 128) -> None:
-        import cv2
-
-        cv2.setRNGSeed(0)
-        bounds = [*np.asarray(starts).tolist(), data.shape[0]]
-        self.checks = checks
-        self._indexes = []
-        self._parts = []
-        for lo, hi in itertools.pairwise(bounds):
-            part = np.ascontiguousarray(data[lo:hi], dtype=np.float32)
-            self._parts.append(part)  # FLANN keeps a pointer: the array must stay alive
-            self._indexes.append(cv2.flann_Index(  # type: ignore[attr-defined]
-                part, {"algorithm": 1, "trees": trees}))
-
-    def min_sq_dist(self, queries: FloatArray) -> FloatArray:
-        q = np.ascontiguousarray(queries, dtype=np.float32)
-        cols = []
-        for index in self._indexes:
-            _, dist = index.knnSearch(q, 1, params={"checks": self.checks})
-            cols.append(dist[:, 0])
-        return np.stack(cols, axis=1).astype(np.float32)
-
-
 class HnswSearch:
     """An hnswlib graph per class (L2); ``m``: links per node, ``ef_construction``/``ef``:
     candidate lists; built single-threaded with a fixed seed (the same data, the same index)."""
@@ -109,15 +81,13 @@ class HnswSearch:
         return out
 
 
-SEARCHES = ("exact", "flann", "hnsw")
+SEARCHES = ("exact", "hnsw")  # FLANN was retired (issue 24; benchmarks/msr_action3d.py keeps it)
 
 
 def make_search(kind: str, data: FloatArray, starts: npt.NDArray[np.intp],
                 **options: int) -> ClassSearch:
     if kind == "exact":
         return ExactSearch(data, starts)
-    if kind == "flann":
-        return FlannSearch(data, starts, **options)
     if kind == "hnsw":
         return HnswSearch(data, starts, **options)
     raise ValueError(f"search={kind!r}; allowed: {', '.join(SEARCHES)}")
