@@ -61,8 +61,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--variant", nargs="+", default=None, metavar="NAME",
                    help=f"variants to compare (default nf+td+co, while 'edge-app train' makes "
                         f"{AUTO} in canonical15 by default: a note says so); known: {AUTO} "
-                        "(chosen in "
-                        "each fold's training subjects by leave-one-subject-out), "
+                        "(chosen in each fold's training subjects by leave-one-subject-out: "
+                        "the top-k ensemble of the inner ranking, k chosen there too), "
                         f"{', '.join(VARIANTS)}, with /modifiers (e.g. co/body/mirror)")
     p.add_argument("--object-cue", default="none", metavar="none|oracle|noisy:P",
                    help="test-time object cue: none, the annotated object, or the annotation "
@@ -217,6 +217,9 @@ def _print_table(args: argparse.Namespace, protocol: str, identity: list[dict[st
             counts = Counter(f["chosen_variant"] for f in r.folds)
             print(f"{'':<10} auto chose " + ", ".join(f"{v} ({n} fold{'s' * (n > 1)})"
                                                      for v, n in counts.most_common()))
+            sizes = Counter(len(f.get("members", [None])) for f in r.folds)
+            print(f"{'':<10} ensemble of k: " + ", ".join(
+                f"k={k} ({n} fold{'s' * (n > 1)})" for k, n in sorted(sizes.items())))
 
 
 def _write_outputs(args: argparse.Namespace, protocol: str, identity: list[dict[str, object]],
