@@ -170,7 +170,8 @@ META = {"command": "python benchmarks/x.py", "machine": "2 cores (test)",
 
 
 def auto_loso_json() -> dict[str, object]:
-    folds = [{"chosen_variant": v, "seconds": 10.0} for v in ("td", "co", "td")]
+    folds = [{"chosen_variant": v, "seconds": 10.0, "members": m}
+             for v, m in (("td", ["td", "co"]), ("co", ["co"]), ("td", ["td"]))]
     return {"meta": META, "reused": False, "datasets": [
         {"key": "kard", "dataset": "KARD", "n_test": 540, "accuracy": 0.998, "folds": folds,
          "wall_s": 884.2, "cpu_s": 430.4, "load": [4.8, 5.5, 5.1]}]}
@@ -222,8 +223,8 @@ def test_a_hand_made_json_renders_the_committed_sections_tables(name: str, modul
 
 def test_hand_computed_cells_of_the_small_sections() -> None:
     (_, kard), = [t for t in parse_tables(auto_loso.render(auto_loso_json()))]
-    assert kard == ["KARD", "540", "3", "99.8", "`td` ×2, `co` ×1", "30", "884 / 430",
-                    "4.8, 5.5, 5.1"]
+    assert kard == ["KARD", "540", "3", "99.8", "`td` ×2, `co` ×1", "1×2, 2×1", "30",
+                    "884 / 430", "4.8, 5.5, 5.1"]
     images, crops, _ = parse_tables(detector.render(detector_json()))
     assert images[1][3] == "47.6" and images[1][8] == "0.28"
     assert crops[1][-2:] == ["33 / 112", "met"]  # 11.96 ms mean CPU <= 12
