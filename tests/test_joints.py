@@ -67,11 +67,21 @@ def test_nan_only_reaches_joints_that_use_it(sk: tuple[str, np.ndarray], data: s
     x[:, j] = np.nan
     out = adapt(x, name)
     uses = adapter_matrix(name)[:, j] > 0
-    # a joint with a later recipe that does without j (a head from the other ear) is kept
-    later = dict(_fallbacks(name, CANONICAL))
+    # a joint with a later recipe that does without j (a head from the other ear) is kept;
+    # canonical15 itself is passed through as it is (no recipe runs: a lost neck stays lost)
+    later = dict(_fallbacks(name, CANONICAL)) if name != CANONICAL else {}
     rescued = np.array([any(j not in alt for alt in later.get(r, ())) for r in range(len(uses))])
     assert np.isnan(out[:, uses & ~rescued]).all()
     assert np.isfinite(out[:, ~uses | rescued]).all()
+
+
+def test_a_lost_canonical_neck_stays_lost() -> None:
+    """The case hypothesis found (2026-12-22, in CI): canonical15 → canonical15 with the neck
+    NaN and the shoulders known is the input, not a neck made from the shoulders."""
+    x = np.zeros((1, 15, 3), np.float32)
+    x[:, 1] = np.nan
+    out = adapt(x, CANONICAL)
+    assert np.isnan(out[:, 1]).all() and np.isfinite(np.delete(out, 1, axis=1)).all()
 
 
 @fast
