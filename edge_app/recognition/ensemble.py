@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from edge_app.recognition.errors import RecognitionError
-from edge_app.recognition.nbnn import NBNNClassifier, margin_confidence
+from edge_app.recognition.nbnn import NBNNClassifier, best_actions, margin_confidence
 
 FloatArray = npt.NDArray[np.float32]
 Descriptors = tuple[FloatArray, ...]  # one per member
@@ -105,22 +105,16 @@ class EnsembleClassifier:
         return combine([m.scores_from_descriptors([d[i] for d in descs], objects)
                         for i, m in enumerate(self.members)])
 
-    def _actions(self) -> npt.NDArray[np.intp]:
-        return self.members[0]._actions()
-
     def predict(self, segments: Sequence[npt.ArrayLike],
                 objects: Sequence[str | None] | None = None) -> npt.NDArray[np.str_]:
-        act = self._actions()
-        scores = self.decision_scores(segments, objects)[:, act]
-        return self.classes_[act[np.argmin(scores, axis=1)]]
+        return best_actions(self.classes_, self.decision_scores(segments, objects))[0]
 
     def predict_with_confidence(self, segments: Sequence[npt.ArrayLike],
                                 objects: Sequence[str | None] | None = None
                                 ) -> tuple[npt.NDArray[np.str_], FloatArray]:
         """Labels and the margin (d2 − d1) / d2 of the combined costs."""
-        act = self._actions()
-        scores = self.decision_scores(segments, objects)[:, act]
-        return self.classes_[act[np.argmin(scores, axis=1)]], margin_confidence(scores)
+        labels, scores = best_actions(self.classes_, self.decision_scores(segments, objects))
+        return labels, margin_confidence(scores)
 
 
 def ensemble_name(variants: Sequence[str]) -> str:

@@ -280,28 +280,18 @@ class NBNNClassifier:
                            for d in descs]).astype(np.float32)
         return self.apply_objects(scores, objects)
 
-    def _actions(self) -> npt.NDArray[np.intp]:
-        """Columns of the real actions: a class named "_…" (the spotter's ``_background``)
-        is scored but never predicted."""
-        return np.array([i for i, c in enumerate(self.classes_) if not str(c).startswith("_")],
-                        np.intp)
-
     def predict(self, segments: Sequence[npt.ArrayLike],
                 objects: Sequence[str | None] | None = None) -> npt.NDArray[np.str_]:
         self._check_fitted()
-        act = self._actions()
-        scores = self.decision_scores(segments, objects)[:, act]
-        return self.classes_[act[np.argmin(scores, axis=1)]]
+        return best_actions(self.classes_, self.decision_scores(segments, objects))[0]
 
     def predict_with_confidence(self, segments: Sequence[npt.ArrayLike],
                                 objects: Sequence[str | None] | None = None
                                 ) -> tuple[npt.NDArray[np.str_], FloatArray]:
         """Labels and confidence = (d2 − d1) / d2 in [0, 1], d1 ≤ d2 the two best action
         distances."""
-        act = self._actions()
-        scores = self.decision_scores(segments, objects)[:, act]
-        return self.classes_[act[np.argmin(scores, axis=1)]], margin_confidence(scores)
-
+        labels, scores = best_actions(self.classes_, self.decision_scores(segments, objects))
+        return labels, margin_confidence(scores)
 
     # -- persistence (the file itself is edge_app.modelfile's) ----------------------------
     def to_state(self) -> RecogniserState:
@@ -377,6 +367,15 @@ def _object_actions(objects: Sequence[str | None] | None, labels: Sequence[str]
         if obj is not None:
             pairs.setdefault(obj, set()).add(lab)
     return {o: sorted(v) for o, v in sorted(pairs.items())}
+
+
+def best_actions(classes: npt.NDArray[np.str_], scores: FloatArray
+                 ) -> tuple[npt.NDArray[np.str_], FloatArray]:
+    """The lowest-cost real action of each row of (n, C) ``scores`` and the rows' (n, A) action
+    columns: a class named "_…" (the spotter's ``_background``) is scored, never predicted."""
+    act = np.array([i for i, c in enumerate(classes) if not str(c).startswith("_")], np.intp)
+    picked = scores[:, act]
+    return classes[act[np.argmin(picked, axis=1)]], picked
 
 
 def margin_confidence(scores: FloatArray) -> FloatArray:
