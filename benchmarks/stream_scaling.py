@@ -49,12 +49,13 @@ from benchmarks.common import (
 NAME = "stream_scaling"
 JS = "canonical15"
 SUBJECTS = ("1", "2", "3", "4")
-# (rate, budget), None: CHOSEN's own (the rows committed before a94aea0 ran when it was
-# 15 Hz); "15hz": the internal rate at CHOSEN's budget; "full-rate": every frame at CHOSEN's
-# budget; "before": every frame, every held-out second (this issue's starting point)
-SETTINGS: dict[str, tuple[float | None, float | None]] = {
-    "chosen": (None, None), "15hz": (15.0, None), "full-rate": (0.0, None),
-    "before": (0.0, 0.0)}
+# (rate, budget, tuning rate), None: CHOSEN's own (the rows committed before a94aea0 ran when
+# it was 15 Hz); "15hz": the internal rate at CHOSEN's budget; "full-rate": every frame at
+# CHOSEN's budget; "before": every frame, every held-out second (this issue's starting point);
+# "tune15": every frame, the tuner's evaluations decoding the held-out streams at 15 Hz
+SETTINGS: dict[str, tuple[float | None, float | None, float | None]] = {
+    "chosen": (None, None, None), "15hz": (15.0, None, None), "full-rate": (0.0, None, None),
+    "before": (0.0, 0.0, None), "tune15": (0.0, None, 15.0)}
 
 
 def _kard(cache: Path) -> Path:
@@ -93,17 +94,18 @@ def _data(root: Path, minutes: float) -> tuple[list[Any], list[Any]]:
     return samples, recs
 
 
-def _options(rate: float | None, budget: float | None) -> Any:
+def _options(rate: float | None, budget: float | None, tune_rate: float | None = None) -> Any:
     from edge_app.spotting import stream_training as st
 
     known = {f.name for f in fields(st.StreamTraining)}
-    given: dict[str, Any] = {k: v for k, v in (("rate_hz", rate), ("tune_budget_s", budget))
-             if v is not None and k in known}
+    given: dict[str, Any] = {k: v for k, v in (("rate_hz", rate), ("tune_budget_s", budget),
+                                               ("tune_rate_hz", tune_rate))
+                             if v is not None and k in known}
     return replace(st.CHOSEN, **given)
 
 
 def _row(root: Path, minutes: float, rate: float | None, budget: float | None, job: str,
-         jobs: int | None = None) -> dict[str, Any]:
+         jobs: int | None = None, tune_rate: float | None = None) -> dict[str, Any]:
     """One measurement (in this process): 'loso' or 'train' (the tuner's decodings on a
     local cluster of ``jobs`` workers, None: here)."""
     from drivers.skeleton_dataset import Segment
@@ -117,7 +119,7 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     )
 
     samples, recs = _data(root, minutes)
-    opt = _options(rate, budget)
+    opt = _options(rate, budget, tune_rate)
     cache = DescriptorCache()
     stages: dict[str, float] = {}
     results = []
@@ -134,8 +136,8 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
             t = time.perf_counter()
             for r in (x for x in recs if x.subject == held):
                 s = cache.at_rate(r, model.rate_hz, model.features, JS)
-                costs = model.costs(cache.get(s, model.features, JS))
-                dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
+                costs = model.scores(cache.get(s, model.features, JS))
+                dets = decode(s.times_ns, s.seqs, costs, model.columns, model.decoder)
                 results.append((dets, [Segment(r.name, *g) for g in r.segments]))
             stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
     out = {"minutes": minutes, "job": job, "jobs": jobs or 1,
@@ -157,10 +159,11 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
 
 def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, job: str
            ) -> dict[str, Any]:
-    rate, budget = SETTINGS[setting]
+    rate, budget, tune_rate = SETTINGS[setting]
     cmd = [sys.executable, __file__, "--row", f"{minutes},{job}", "--root", str(root)]
     cmd += ["--rate", str(rate)] if rate is not None else []
     cmd += ["--budget", str(budget)] if budget is not None else []
+    cmd += ["--tune-rate", str(tune_rate)] if tune_rate is not None else []
     cmd += ["--jobs", str(args.jobs)] if args.jobs else []
     log(f"{setting} {minutes:g} min {job}: " + " ".join(cmd[1:]))
     got = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
@@ -224,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--row", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
     p.add_argument("--budget", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--tune-rate", type=float, help=argparse.SUPPRESS)
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="the tuner's decodings on a local dask cluster of N worker processes "
                         "(default: in the training's process)")
@@ -232,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.row:
         minutes, job = args.row.split(",")
         print(json.dumps(_row(Path(args.root), float(minutes), args.rate, args.budget, job,
-                              args.jobs)))
+                              args.jobs, args.tune_rate)))
         return 0
     if not args.render:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -147,3 +147,18 @@ def test_offline_decoding_and_judging_again_equal_the_online_decoder(seed: int) 
         assert decode(t, np.arange(t.size), c, classes, p) == want
         _, finals = decode_finals(t, np.arange(t.size), c, classes, base)
         assert [f.action for f in judge(finals, classes, p)] == want
+
+
+def test_the_tuners_decimated_streams_keep_their_costs_and_exact_boundaries() -> None:
+    """``tune_rate_hz``: a 30 fps held-out stream decoded at 15 Hz keeps every other frame with
+    that frame's costs; its truth is the same frame numbers (boundaries exact in time)."""
+    from edge_app.spotting.stream_training import decimated
+
+    s = from_joints("1", _walking(20), 30.0, [("drink", 3, 11)], name="r")
+    c = np.arange(60, dtype=np.float32).reshape(20, 3)
+    slow = from_joints("2", _walking(6), 7.5, [("walk", 1, 4)], name="s")
+    got = decimated([(s, c), (slow, c[:6])], 15.0)
+    (d, dc), (e, ec) = got
+    assert d.seqs.tolist() == list(range(0, 20, 2)) and np.array_equal(dc, c[::2])
+    assert np.array_equal(d.times_ns, s.times_ns[::2]) and d.segments == s.segments
+    assert e is slow and ec is not None and ec.shape == (6, 3)  # 7.5 fps: every frame kept

@@ -11,6 +11,7 @@ whatever the number of candidate segments.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -23,11 +24,18 @@ from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.search import SEARCHES, ClassSearch, make_search
 from edge_app.recognition.state import field_of
 from edge_app.recognition.transform import BlockPCA
+from edge_app.spotting.boundary import BOUNDARY_COLUMNS, BoundaryModel, boundary_features
 from edge_app.spotting.interface import SpottingError
 
 BACKGROUND = "_background"
 FloatArray = npt.NDArray[np.float32]
 ARRAY_NAMES = ("projection", "offset", "train", "class_starts")
+
+
+def action_columns(columns: Sequence[str]) -> list[str]:
+    """The actions among a score matrix's column names (not the background's, not the
+    boundary model's)."""
+    return [c for c in columns if c != BACKGROUND and c not in BOUNDARY_COLUMNS]
 
 
 @dataclass(frozen=True)
@@ -128,7 +136,9 @@ class DecoderParams:
     that one's end, is taken as its continuation: fixed, not reported again; 0: off),
     ``min_confidence`` (a final segment whose confidence — the relative margin of its mean
     costs — is below this is fixed but not reported; 0: off), ``verifier`` (a final segment
-    it rejects is fixed but not reported; None: off)."""
+    it rejects is fixed but not reported; None: off), ``boundary_weight`` (γ: a segment scores
+    γ × (its first frame's start log-odds + its last frame's end log-odds) of the model's
+    boundary model, ``spotting.boundary``; 0: off)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -140,15 +150,18 @@ class DecoderParams:
     refractory_s: float = 0.0
     min_confidence: float = 0.0
     verifier: SegmentVerifier | None = None
+    boundary_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.durations:
             raise SpottingError("decoder needs the duration of at least one action")
         if (self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0
-                or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1):
+                or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1
+                or self.boundary_weight < 0):
             raise SpottingError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
                              f"{self.duration_weight}, refractory_s={self.refractory_s}, "
-                             f"min_confidence={self.min_confidence}: tau must be positive, "
+                             f"min_confidence={self.min_confidence}, boundary_weight="
+                             f"{self.boundary_weight}: tau must be positive, "
                              "min_confidence in [0, 1], the others not negative")
 
     def to_json(self) -> dict[str, Any]:
@@ -159,7 +172,8 @@ class DecoderParams:
                               for k, d in self.durations.items()},
                 "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
                 "refractory_s": self.refractory_s, "min_confidence": self.min_confidence,
-                "verifier": None if self.verifier is None else self.verifier.to_json()}
+                "verifier": None if self.verifier is None else self.verifier.to_json(),
+                "boundary_weight": self.boundary_weight}
 
     @classmethod
     def from_json(cls, d: dict[str, Any], where: str = "decoder") -> DecoderParams:
@@ -187,7 +201,9 @@ class DecoderParams:
                        field_of(d, "rate_bias", float, where),
                        field_of(d, "refractory_s", float, where),
                        field_of(d, "min_confidence", float, where),
-                       field_of(d, "verifier", optional(SegmentVerifier.from_json), where))
+                       field_of(d, "verifier", optional(SegmentVerifier.from_json), where),
+                       # absent in files written before the boundary model: off
+                       float(d.get("boundary_weight", 0.0)))
         except SpottingError as exc:
             raise ModelFormatError(f"{where}: {exc}") from None
 
@@ -212,6 +228,7 @@ class StreamModel:
     search_options: dict[str, int] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)  # how it was trained (kept in the file)
     rate_hz: float = 0.0  # the frames it scores: at most this rate (keep_frames); 0: every one
+    boundary: BoundaryModel | None = None  # start/end scores per frame (spotting.boundary)
     _index: list[ClassSearch] = field(default_factory=list, init=False, repr=False,
                                       compare=False)
 
@@ -231,7 +248,12 @@ class StreamModel:
 
     @property
     def actions(self) -> list[str]:
-        return [c for c in self.classes if c != BACKGROUND]
+        return action_columns(self.classes)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The names of :meth:`scores`' columns: the classes, then the boundary model's."""
+        return self.classes + (BOUNDARY_COLUMNS if self.boundary is not None else ())
 
     def project(self, desc: npt.ArrayLike) -> FloatArray:
         out: FloatArray = (np.asarray(desc, np.float32) @ self.projection
@@ -254,6 +276,21 @@ class StreamModel:
             out[ok] = self.index().min_sq_dist(self.project(d[ok]))
         return out
 
+    def scores(self, desc: npt.ArrayLike) -> FloatArray:
+        """(n, len(columns)) per frame of descriptors (n, D): the class costs (:meth:`costs`),
+        then the boundary model's start and end log-odds when the model has one."""
+        costs = self.costs(desc)
+        if self.boundary is None:
+            return costs
+        d = np.asarray(desc, np.float32)
+        out = np.full((d.shape[0], 2), np.nan, np.float32)
+        ok = np.all(np.isfinite(d), axis=1)
+        if ok.any():
+            sizes = self.features.block_sizes(len(joint_names(self.joint_set)))
+            x = boundary_features(d[ok], self.project(d[ok]), sizes)
+            out[ok] = self.boundary.scores(x)
+        return np.concatenate([costs, out], axis=1)
+
     def with_decoder(self, decoder: DecoderParams) -> StreamModel:
         return replace(self, decoder=decoder, info=dict(self.info))
 
@@ -272,7 +309,8 @@ class StreamModel:
         return arrays, {"features": self.features.to_json(), "joint_set": self.joint_set,
                         "classes": list(self.classes), "decoder": self.decoder.to_json(),
                         "search": self.search, "search_options": self.search_options,
-                        "info": self.info, "rate_hz": self.rate_hz}
+                        "info": self.info, "rate_hz": self.rate_hz,
+                        "boundary": None if self.boundary is None else self.boundary.to_json()}
 
     @classmethod
     def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any],
@@ -295,7 +333,10 @@ class StreamModel:
                        field_of(meta, "search_options",
                                 lambda v: {str(k): int(x) for k, x in dict(v).items()}, where),
                        field_of(meta, "info", dict, where),
-                       field_of(meta, "rate_hz", float, where))
+                       field_of(meta, "rate_hz", float, where),
+                       # absent in files written before the boundary model: none
+                       None if meta.get("boundary") is None
+                       else BoundaryModel.from_json(meta["boundary"]))
         except SpottingError as exc:
             raise ModelFormatError(f"{where}: {exc}; rebuild the model with 'edge-app train'"
                                    ) from None

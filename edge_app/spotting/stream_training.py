@@ -28,10 +28,18 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from drivers.joints import joint_names
 from edge_app import progress as prog
 from edge_app.parallel import SERIAL, Engine, Shared
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
+from edge_app.spotting.boundary import (
+    BOUNDARY_COLUMNS,
+    BoundaryModel,
+    boundary_features,
+    boundary_labels,
+    fit_boundary,
+)
 from edge_app.spotting.decoder import Final, decode_finals, judge
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import PRF, prf
@@ -43,6 +51,7 @@ from edge_app.spotting.stream_model import (
     Duration,
     SegmentVerifier,
     StreamModel,
+    action_columns,
     fit_pools,
     keep_frames,
     verifier_feature_names,
@@ -59,6 +68,7 @@ from edge_app.spotting.verifier import (
 )
 
 OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
+BOUNDARY_WIDTH_S = 0.15  # a frame this near a segment's first / last is its start / end
 FloatArray = npt.NDArray[np.float32]
 
 
@@ -146,7 +156,13 @@ class StreamTraining:
     (``verifier_tune``); the number of subject groups; the internal frame rate (``rate_hz``:
     pools, tuning and the deployed spotter see at most this many frames a second; 0: every
     frame); the most seconds of held-out stream the tuner decodes per evaluation
-    (``tune_budget_s``: beyond it, an excerpt of each stream, :func:`within_budget`; 0: all)."""
+    (``tune_budget_s``: beyond it, an excerpt of each stream, :func:`within_budget`; 0: all);
+    whether a boundary model is fitted on the synthetic streams' exact boundaries
+    (``boundary``, ``spotting.boundary``; its weight in the decoder is tuned from 0, off);
+    the rate the tuner's evaluations decode the held-out streams at (``tune_rate_hz``: each
+    stream's frames kept by ``keep_frames``, with the costs they have in the whole stream;
+    the decoder's scores are per second, so its settings do not depend on the rate; 0: the
+    model's). The inner figures in the report are decoded at the model's rate."""
 
     pools: PoolOptions = field(default_factory=PoolOptions)
     synthetic_per_subject: int = 0
@@ -162,6 +178,8 @@ class StreamTraining:
     seed: int = 0
     rate_hz: float = 0.0
     tune_budget_s: float = 0.0
+    boundary: bool = False
+    tune_rate_hz: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         return {"pools": self.pools.to_json(), "synthetic_per_subject": self.synthetic_per_subject,
@@ -169,7 +187,8 @@ class StreamTraining:
                 "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
                 "verifier": self.verifier, "verifier_tune": self.verifier_tune,
                 "n_folds": self.n_folds, "rate_hz": self.rate_hz,
-                "tune_budget_s": self.tune_budget_s}
+                "tune_budget_s": self.tune_budget_s, "boundary": self.boundary,
+                "tune_rate_hz": self.tune_rate_hz}
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
@@ -192,7 +211,8 @@ GRID: dict[str, tuple[float, ...]] = {
     "bias": (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
     "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5),
     "refractory_s": (0.0, 1.0, 2.0, 4.0),
-    "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
+    "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3),
+    "boundary_weight": (0.0, 0.03, 0.1, 0.3, 1.0)}  # tuned only with a boundary model
 # tuned again on the verifier's nested F1 (a decoder that finds more, for the verifier to sort)
 EAGERNESS = ("bias", "rate_bias", "min_confidence")
 
@@ -343,9 +363,10 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
 class Decodings:
     """The final segments of held-out streams per decoding, the last ``keep`` decodings kept.
     Which segments become final depends only on ``tau``, ``duration_weight``, ``bias``,
-    ``rate_bias``, ``lag_s`` and the durations; the tuner's evaluations that differ only in
-    the reporting rules (``refractory_s``, ``min_confidence``, ``max_delay_s``, the verifier)
-    are judged on the kept decoding (``decoder.judge``) instead of decoding again.
+    ``rate_bias``, ``lag_s``, ``boundary_weight`` and the durations; the tuner's evaluations
+    that differ only in the reporting rules (``refractory_s``, ``min_confidence``,
+    ``max_delay_s``, the verifier) are judged on the kept decoding (``decoder.judge``) instead
+    of decoding again.
 
     With an engine of two or more slots, the streams given to :meth:`share` are sent to its
     workers once, and a decoding of them runs there, whole streams balanced by frames over the
@@ -378,7 +399,7 @@ class Decodings:
                ) -> list[list[Final]]:
         """Every final segment of each stream of ``val`` decoded with ``p``'s cut."""
         key = (id(val), len(val), p.tau, p.duration_weight, p.bias, p.rate_bias, p.lag_s,
-               tuple(sorted(p.durations.items())))
+               p.boundary_weight, tuple(sorted(p.durations.items())))
         hit = self._d.get(key)
         if hit is not None and hit[0] is val:
             self._d.move_to_end(key)
@@ -436,7 +457,7 @@ def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
     stream's detections' verifier features (n, F) are appended to it; decodings: the cache
     of earlier decodings to judge again (none: decode each stream)."""
     out: Results = []
-    width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
+    width = len(verifier_feature_names(action_columns(classes)))
     finals = (decodings or Decodings(keep=0)).finals(val, classes, params)
     for (s, _), fs in zip(val, finals, strict=True):
         kept = judge(fs, classes, params)
@@ -460,16 +481,32 @@ class PoolSource:
     decoder: DecoderParams
     cache: DescriptorCache
     seed: int = 0
+    boundary_streams: list[LabelledStream] = field(default_factory=list)
 
     def fit(self, subjects: set[str]) -> StreamModel:
-        """Pools of the streams of ``subjects``."""
+        """Pools of the streams of ``subjects``, and a boundary model of their
+        ``boundary_streams`` when there are any (their boundaries are exact)."""
         o = self.options
         streams = [s for s in self.streams if s.subject in subjects]
         descs = [self.cache.get(s, o.features, self.joint_set) for s in streams]
         labels = [s.frame_labels(set(self.vocabulary)) for s in streams]
         m = fit_pools(descs, labels, o.features, self.joint_set, self.decoder, o.n_components,
                       o.background_rows, o.class_rows, self.seed, o.compress)
-        return m.with_search(o.search) if o.search != "exact" else m
+        m = m.with_search(o.search) if o.search != "exact" else m
+        exact = [s for s in self.boundary_streams if s.subject in subjects]
+        return replace(m, boundary=self.fit_boundary(m, exact)) if exact else m
+
+    def fit_boundary(self, m: StreamModel, streams: Sequence[LabelledStream]
+                     ) -> BoundaryModel:
+        """The boundary model of ``streams`` in ``m``'s projection (labels:
+        ``boundary.boundary_labels`` of their exact segments)."""
+        sizes = m.features.block_sizes(len(joint_names(self.joint_set)))
+        feats, labels = [], []
+        for s in streams:
+            d = self.cache.get(s, m.features, self.joint_set)
+            feats.append(boundary_features(d, m.project(d), sizes))
+            labels.append(boundary_labels(s.times_ns, s.seqs, s.segments, BOUNDARY_WIDTH_S))
+        return fit_boundary(feats, labels, BOUNDARY_WIDTH_S, seed=self.seed)
 
 
 @dataclass(frozen=True)
@@ -498,17 +535,17 @@ def validation_folds(source: PoolSource, recordings: Sequence[LabelledStream],
     if len(groups) < 2:
         return Folds(groups, real, syn)
     every = {s for g in groups for s in g}
-    classes = list(pools_classes(set(source.vocabulary)))
+    classes = list(score_columns(source))
     o = source.options
     with prog.bar(len(groups), "stream training: inner folds", "fold", show) as b:
         for g in groups:
             b.set_postfix_str(f"held out {','.join(g)}")
             m = source.fit(every - set(g))
-            if list(m.classes) != classes:
+            if list(m.columns) != classes:
                 raise SpottingError(f"the inner fold without subjects {g} lacks frames of some "
-                                 f"actions: {list(m.classes)} vs {classes}")
+                                 f"actions: {list(m.columns)} vs {classes}")
             for into, streams in ((real, recordings), (syn, synthetic)):
-                into += [(s, m.costs(source.cache.get(s, o.features, source.joint_set)))
+                into += [(s, m.scores(source.cache.get(s, o.features, source.joint_set)))
                          for s in streams if s.subject in g]
             b.update(1)
     return Folds(groups, real, syn)
@@ -524,7 +561,20 @@ def tuning_set(folds: Folds, opt: StreamTraining) -> Validation:
     elif n and len(syn) > n:
         pick = np.random.default_rng(opt.seed).choice(len(syn), n, replace=False)
         syn = [syn[int(i)] for i in sorted(pick)]
-    return within_budget(folds.real + syn, opt.tune_budget_s, opt.seed)
+    val = within_budget(folds.real + syn, opt.tune_budget_s, opt.seed)
+    return decimated(val, opt.tune_rate_hz) if opt.tune_rate_hz > 0 else val
+
+
+def decimated(val: Validation, rate_hz: float) -> Validation:
+    """Each held-out stream's frames that ``keep_frames`` keeps at ``rate_hz``, with their
+    costs (the truth unchanged: frame numbers, so boundaries stay exact in time)."""
+    out: Validation = []
+    for s, c in val:
+        keep = keep_frames(s.times_ns, rate_hz)
+        out.append((s, c) if keep.all() else
+                   (replace(s, joints=s.joints[keep], times_ns=s.times_ns[keep],
+                            seqs=s.seqs[keep]), c[keep]))
+    return out
 
 
 def stream_seconds(s: LabelledStream) -> float:
@@ -591,14 +641,14 @@ def nested_verifier(val: Validation, classes: Sequence[str], params: DecoderPara
     rows: list[Row] = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
                         len(truth)) for (s, _), (dets, truth), x in zip(val, res, feats,
                                                                         strict=True)]
-    n_actions = len([c for c in classes if c != BACKGROUND])
+    n_actions = len(action_columns(classes))
     return choose_verifier(rows, n_actions), rows
 
 
 def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
                           classes: Sequence[str]) -> SegmentVerifier | None:
     """The chosen verifier fitted on every group's detections."""
-    actions = [c for c in classes if c != BACKGROUND]
+    actions = action_columns(classes)
     return fit_verifier(rows, nested.choice.threshold, actions,
                         columns(nested.choice.features, len(actions)))
 
@@ -654,14 +704,17 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     with report.timed("descriptors"):
         recordings, synth, pooled = at_rate([list(recordings), synth, pooled], opt.rate_hz,
                                             cache, opt.pools.features, joint_set, progress)
+    if opt.boundary and not synth:
+        raise SpottingError("the boundary model learns from synthetic streams' exact "
+                            "boundaries: set synthetic_per_subject ≥ 1 or boundary off")
     source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start, cache,
-                        opt.seed)
+                        opt.seed, synth if opt.boundary else [])
     subjects = {s.subject for s in samples} | {r.subject for r in recordings}
     with report.timed("inner_folds"):
         folds = validation_folds(source, recordings, synth,
                                  subject_groups(sorted(subjects), opt.n_folds), progress)
     with report.timed("tuning"):
-        params = _tune(folds, list(pools_classes(vocabulary)), start, opt, report, progress,
+        params = _tune(folds, list(score_columns(source)), start, opt, report, progress,
                        engine)
     report.params = params.to_json()
     prog.stage("stream training: final pools", progress)
@@ -726,7 +779,8 @@ def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTra
     val = tuning_set(folds, opt)
     if not val:
         return start
-    grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)}
+    grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)
+            and (opt.boundary or k != "boundary_weight")}
     decodings = Decodings(engine=engine)
     decodings.share(val, folds.real, folds.synthetic)
     params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
@@ -777,4 +831,11 @@ def _with_verifier(val: Validation, classes: list[str], params: DecoderParams, f
 
 
 def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
+    """The pools' classes: the actions and the background, sorted."""
     return tuple(sorted([*vocabulary, BACKGROUND]))
+
+
+def score_columns(source: PoolSource) -> tuple[str, ...]:
+    """The score columns of the models ``source`` fits (``StreamModel.columns``)."""
+    extra = BOUNDARY_COLUMNS if source.boundary_streams else ()
+    return pools_classes(set(source.vocabulary)) + extra
