@@ -3,10 +3,12 @@
 The stream is cut into background frames and action segments. A segment of action c over
 frames j..i scores
 
-    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias)  +  λ · ln p_c(duration)  +  bias
+    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias + β (ln q_c(k) − ln q_bg(k)))
+        +  λ · ln p_c(duration)  +  bias
 
 (w_k: the frame's duration in seconds, so a score does not depend on the frame rate; d: the
-frame's nearest-neighbour cost per class; p_c: the action's log-normal duration model, zero
+frame's nearest-neighbour cost per class; q: the model's frame classifier's probabilities,
+β its ``frame_weight``, 0 without one; p_c: the action's log-normal duration model, zero
 outside its allowed range); background frames score 0. The best cut of the frames so far is
 found by dynamic programming over segment ends (F[i] = max(F[i−1], max_{c,j} F[j−1] + score)),
 one step per frame, reading each segment's evidence from running sums.
@@ -26,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.spotting.boundary import BOUNDARY_COLUMNS
+from edge_app.spotting.frame_classifier import CLIP, PREFIX
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.stream_model import (
     BACKGROUND,
@@ -169,13 +171,7 @@ class OnlineDecoder:
         self._prev: tuple[int, int] | None = None  # (action, end t_ns) of the last final one
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
-        has_bd = all(c in names for c in BOUNDARY_COLUMNS)
-        if params.boundary_weight > 0 and not has_bd:
-            raise SpottingError(f"boundary_weight={params.boundary_weight} but the scores have "
-                                f"no {list(BOUNDARY_COLUMNS)} columns (a model without a "
-                                "boundary model): rebuild the model with 'edge-app train'")
-        self._bd = ([names.index(c) for c in BOUNDARY_COLUMNS]
-                    if has_bd and params.boundary_weight > 0 else None)
+        self._lp = self._frame_columns(names, params.frame_weight)
         dur = [params.durations[c] for c in self.actions]
         self._mu = np.array([d.mu for d in dur])[:, None]
         self._sd = np.array([d.sd for d in dur])[:, None]
@@ -193,7 +189,6 @@ class OnlineDecoder:
         # each action won (lowest action cost, below the background's)
         self._cost = _Rows(4 * na)
         self._f = _Rows(1)  # F before each frame
-        self._bnd = _Rows(2)  # γ × the start and end log-odds of each frame (0: no model)
         self._back: collections.deque[tuple[int, int] | None] = collections.deque()
         # per frame: the last frame up to it where the best cut ends a segment (−1: none), so
         # the cut is walked segment by segment, not frame by frame
@@ -222,29 +217,43 @@ class OnlineDecoder:
         return self.gate.rejected
 
     # -- the dynamic programme ----------------------------------------------------------------
+    def _frame_columns(self, names: list[str], weight: float
+                       ) -> tuple[npt.NDArray[np.intp], int] | None:
+        """The frame classifier's columns of the actions and of the background (None: weight
+        0, off)."""
+        if weight <= 0:
+            return None
+        missing = [PREFIX + c for c in [*self.actions, BACKGROUND] if PREFIX + c not in names]
+        if missing:
+            raise SpottingError(f"frame_weight={weight} but the scores have no {missing} "
+                                "columns (a model without a frame classifier): rebuild the "
+                                "model with 'edge-app train'")
+        return (np.array([names.index(PREFIX + c) for c in self.actions], np.intp),
+                names.index(PREFIX + BACKGROUND))
+
     def evidence(self, w_s: npt.NDArray[np.float64], costs: npt.NDArray[np.float64]
-                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64],
-                            npt.NDArray[np.float64]]:
-        """Per frame, from frame lengths w_s (T,) s and scores (T, C) (costs, and the boundary
-        columns if any): the evidence of each action (T, A), the running-sum increments
-        (T, 4A) (costs, valid, relative margin, won) and γ × the start and end log-odds (T, 2);
-        NaN scores give none."""
+                 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Per frame, from frame lengths w_s (T,) s and scores (T, C) (the costs, and the frame
+        classifier's log-probabilities if any): the evidence of each action (T, A) and the
+        running-sum increments (T, 4A) (costs, valid, relative margin, won); NaN costs give
+        none."""
         ca = costs[:, self._act]
         bg = costs[:, self._bg:self._bg + 1]
         ok = np.isfinite(ca) & np.isfinite(bg)
         margin = bg - np.where(ok, ca, 0.0)
-        r = np.where(ok, w_s[:, None] * (margin / self.params.tau + self.params.rate_bias), 0.0)
+        per_s = margin / self.params.tau + self.params.rate_bias
+        if self._lp is not None:
+            cols, bg_col = self._lp
+            lp = np.clip(costs[:, cols] - costs[:, bg_col:bg_col + 1], -CLIP, CLIP)
+            per_s = per_s + self.params.frame_weight * np.where(np.isfinite(lp), lp, 0.0)
+        r = np.where(ok, w_s[:, None] * per_s, 0.0)
         rel = np.where(ok, margin / np.maximum(np.where(ok, bg, 1.0), 1e-9), 0.0)
         lowest = np.where(ok, ca, np.inf)
         k = np.argmin(lowest, axis=1)
         won = np.zeros_like(ca)
         rows = np.flatnonzero(ok.any(axis=1))
         won[rows, k[rows]] = (ca[rows, k[rows]] < bg[rows, 0]).astype(np.float64)
-        bnd = np.zeros((costs.shape[0], 2))
-        if self._bd is not None:
-            b = costs[:, self._bd]
-            bnd = self.params.boundary_weight * np.where(np.isfinite(b), b, 0.0)
-        return r, np.concatenate([np.where(ok, ca, 0.0), ok, rel, won], axis=1), bnd
+        return r, np.concatenate([np.where(ok, ca, 0.0), ok, rel, won], axis=1)
 
     def push(self, t_ns: int, seq: int, costs: npt.ArrayLike) -> list[SpottedAction]:
         """Add one frame's costs (C,) (NaN: no evidence at this frame); the segments that
@@ -252,21 +261,18 @@ class OnlineDecoder:
         if self._last_t_ns is not None and t_ns <= self._last_t_ns:
             raise SpottingError(f"frame times must increase: {t_ns} after {self._last_t_ns}")
         w = 0.0 if self._last_t_ns is None else min((t_ns - self._last_t_ns) / 1e9, MAX_FRAME_S)
-        r, inc, bnd = self.evidence(np.array([w]), np.asarray(costs, np.float64)[None, :])
-        return self.step(t_ns, seq, w, r[0], inc[0], bnd[0])
+        r, inc = self.evidence(np.array([w]), np.asarray(costs, np.float64)[None, :])
+        return self.step(t_ns, seq, w, r[0], inc[0])
 
     def step(self, t_ns: int, seq: int, w_s: float, r: npt.NDArray[np.float64],
-             inc: npt.NDArray[np.float64], bnd: npt.NDArray[np.float64] | None = None
-             ) -> list[SpottedAction]:
-        """Add one frame whose evidence (A,), increments (4A,) and weighted boundary scores
-        (2,) are already computed (:meth:`evidence`; ``w_s``: its length in s); the segments
-        that became final."""
+             inc: npt.NDArray[np.float64]) -> list[SpottedAction]:
+        """Add one frame whose evidence (A,) and increments (4A,) are already computed
+        (:meth:`evidence`; ``w_s``: its length in s); the segments that became final."""
         self._last_t_ns = t_ns
         self._t.append((t_ns, seq, w_s))
         self._cum.append(self._sum_r)
         self._cost.append(self._sum_c)
         self._f.append((self._f_last,))
-        self._bnd.append((0.0, 0.0) if bnd is None else bnd)
         self._sum_r = self._sum_r + r
         self._sum_c = self._sum_c + inc
         self._count += 1
@@ -300,9 +306,6 @@ class OnlineDecoder:
             s += f[lo:li + 1]
             s += self._weighted_prior(dur_s)
             s += self._bias
-            if self._bd is not None:
-                b = self._bnd.view()
-                s += b[lo:li + 1, :1] + b[li, 1]
             st = s.T  # action-major, as the ties are broken: the first action, then start
             k, jj = np.unravel_index(int(np.argmax(st)), st.shape)
             if st[k, jj] > best:
@@ -402,7 +405,7 @@ class OnlineDecoder:
         for _ in range(max(0, d)):
             self._back.popleft()
             self._link.popleft()
-        for rows in (self._t, self._cum, self._cost, self._f, self._bnd):
+        for rows in (self._t, self._cum, self._cost, self._f):
             rows.drop_before(min(absolute, rows.base + rows.n))
 
     def _prune(self, now_ns: int) -> None:
@@ -480,10 +483,10 @@ def decode_finals(times_ns: Sequence[int] | npt.NDArray[np.int64],
         k = int(np.flatnonzero(np.diff(t) <= 0)[0])
         raise SpottingError(f"frame times must increase: {t[k + 1]} after {t[k]}")
     w = np.minimum(np.diff(t, prepend=t[:1]) / 1e9, MAX_FRAME_S)
-    r, inc, bnd = dec.evidence(w, c)
+    r, inc = dec.evidence(w, c)
     out: list[SpottedAction] = []
     for i in range(t.size):
-        out += dec.step(int(t[i]), int(q[i]), float(w[i]), r[i], inc[i], bnd[i])
+        out += dec.step(int(t[i]), int(q[i]), float(w[i]), r[i], inc[i])
     out += dec.finish()
     assert dec.finals is not None
     return out, dec.finals
@@ -494,7 +497,7 @@ def judge(finals: Sequence[Final], classes: Sequence[str], params: DecoderParams
     """The final segments ``params``' reporting rules report (:class:`Gate`): the decoding of
     settings that differ from the decoded ones only in ``refractory_s``, ``min_confidence``,
     ``max_delay_s`` or the verifier, without decoding again."""
-    gate = Gate(action_columns(list(classes)), params,
+    gate = Gate(action_columns(classes), params,
                 int((params.lag_s if lag_s is None else lag_s) * 1e9))
     return [f for f in finals if gate.admit(f)]
 

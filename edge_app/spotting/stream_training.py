@@ -28,19 +28,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from drivers.joints import joint_names
 from edge_app import progress as prog
 from edge_app.parallel import SERIAL, Engine, Shared
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
-from edge_app.spotting.boundary import (
-    BOUNDARY_COLUMNS,
-    BoundaryModel,
-    boundary_features,
-    boundary_labels,
-    fit_boundary,
-)
 from edge_app.spotting.decoder import Final, decode_finals, judge
+from edge_app.spotting.frame_classifier import (
+    FrameClassifier,
+    fit_frame_classifier,
+    frame_columns,
+)
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.recordings import Recording
@@ -68,7 +65,6 @@ from edge_app.spotting.verifier import (
 )
 
 OTHER = "_other"  # frames of an action outside the model's vocabulary: neither pool
-BOUNDARY_WIDTH_S = 0.15  # a frame this near a segment's first / last is its start / end
 FloatArray = npt.NDArray[np.float32]
 
 
@@ -157,8 +153,8 @@ class StreamTraining:
     pools, tuning and the deployed spotter see at most this many frames a second; 0: every
     frame); the most seconds of held-out stream the tuner decodes per evaluation
     (``tune_budget_s``: beyond it, an excerpt of each stream, :func:`within_budget`; 0: all);
-    whether a boundary model is fitted on the synthetic streams' exact boundaries
-    (``boundary``, ``spotting.boundary``; its weight in the decoder is tuned from 0, off);
+    whether a frame classifier is fitted beside the pools (``frame_classifier``,
+    ``spotting.frame_classifier``; its weight in the decoder is tuned from 0, off);
     the rate the tuner's evaluations decode the held-out streams at (``tune_rate_hz``: each
     stream's frames kept by ``keep_frames``, with the costs they have in the whole stream;
     the decoder's scores are per second, so its settings do not depend on the rate; 0: the
@@ -178,7 +174,7 @@ class StreamTraining:
     seed: int = 0
     rate_hz: float = 0.0
     tune_budget_s: float = 0.0
-    boundary: bool = False
+    frame_classifier: bool = False
     tune_rate_hz: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
@@ -187,7 +183,7 @@ class StreamTraining:
                 "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
                 "verifier": self.verifier, "verifier_tune": self.verifier_tune,
                 "n_folds": self.n_folds, "rate_hz": self.rate_hz,
-                "tune_budget_s": self.tune_budget_s, "boundary": self.boundary,
+                "tune_budget_s": self.tune_budget_s, "frame_classifier": self.frame_classifier,
                 "tune_rate_hz": self.tune_rate_hz}
 
 
@@ -212,7 +208,7 @@ GRID: dict[str, tuple[float, ...]] = {
     "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5),
     "refractory_s": (0.0, 1.0, 2.0, 4.0),
     "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3),
-    "boundary_weight": (0.0, 0.03, 0.1, 0.3, 1.0)}  # tuned only with a boundary model
+    "frame_weight": (0.0, 0.03, 0.1, 0.3, 1.0)}  # tuned only with a frame classifier
 # tuned again on the verifier's nested F1 (a decoder that finds more, for the verifier to sort)
 EAGERNESS = ("bias", "rate_bias", "min_confidence")
 
@@ -363,7 +359,7 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
 class Decodings:
     """The final segments of held-out streams per decoding, the last ``keep`` decodings kept.
     Which segments become final depends only on ``tau``, ``duration_weight``, ``bias``,
-    ``rate_bias``, ``lag_s``, ``boundary_weight`` and the durations; the tuner's evaluations
+    ``rate_bias``, ``lag_s``, ``frame_weight`` and the durations; the tuner's evaluations
     that differ only in the reporting rules (``refractory_s``, ``min_confidence``,
     ``max_delay_s``, the verifier) are judged on the kept decoding (``decoder.judge``) instead
     of decoding again.
@@ -399,7 +395,7 @@ class Decodings:
                ) -> list[list[Final]]:
         """Every final segment of each stream of ``val`` decoded with ``p``'s cut."""
         key = (id(val), len(val), p.tau, p.duration_weight, p.bias, p.rate_bias, p.lag_s,
-               p.boundary_weight, tuple(sorted(p.durations.items())))
+               p.frame_weight, tuple(sorted(p.durations.items())))
         hit = self._d.get(key)
         if hit is not None and hit[0] is val:
             self._d.move_to_end(key)
@@ -481,11 +477,11 @@ class PoolSource:
     decoder: DecoderParams
     cache: DescriptorCache
     seed: int = 0
-    boundary_streams: list[LabelledStream] = field(default_factory=list)
+    frame_classifier: bool = False
 
     def fit(self, subjects: set[str]) -> StreamModel:
-        """Pools of the streams of ``subjects``, and a boundary model of their
-        ``boundary_streams`` when there are any (their boundaries are exact)."""
+        """Pools of the streams of ``subjects``, and (``frame_classifier``) a frame classifier
+        of the same frames."""
         o = self.options
         streams = [s for s in self.streams if s.subject in subjects]
         descs = [self.cache.get(s, o.features, self.joint_set) for s in streams]
@@ -493,20 +489,19 @@ class PoolSource:
         m = fit_pools(descs, labels, o.features, self.joint_set, self.decoder, o.n_components,
                       o.background_rows, o.class_rows, self.seed, o.compress)
         m = m.with_search(o.search) if o.search != "exact" else m
-        exact = [s for s in self.boundary_streams if s.subject in subjects]
-        return replace(m, boundary=self.fit_boundary(m, exact)) if exact else m
+        if not self.frame_classifier:
+            return m
+        return replace(m, frames=self.fit_frames(m, descs, labels))
 
-    def fit_boundary(self, m: StreamModel, streams: Sequence[LabelledStream]
-                     ) -> BoundaryModel:
-        """The boundary model of ``streams`` in ``m``'s projection (labels:
-        ``boundary.boundary_labels`` of their exact segments)."""
-        sizes = m.features.block_sizes(len(joint_names(self.joint_set)))
-        feats, labels = [], []
-        for s in streams:
-            d = self.cache.get(s, m.features, self.joint_set)
-            feats.append(boundary_features(d, m.project(d), sizes))
-            labels.append(boundary_labels(s.times_ns, s.seqs, s.segments, BOUNDARY_WIDTH_S))
-        return fit_boundary(feats, labels, BOUNDARY_WIDTH_S, seed=self.seed)
+    def fit_frames(self, m: StreamModel, descs: Sequence[FloatArray],
+                   labels: Sequence[npt.NDArray[np.str_]]) -> FrameClassifier:
+        """The frame classifier of the pools' frames (descriptors, labels; OTHER dropped) in
+        ``m``'s projection."""
+        x = np.concatenate(descs)
+        y = np.concatenate(labels)
+        keep = np.isin(y, m.classes)
+        return fit_frame_classifier(m.frame_features(x[keep]), y[keep], m.classes,
+                                    seed=self.seed)
 
 
 @dataclass(frozen=True)
@@ -704,11 +699,8 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
     with report.timed("descriptors"):
         recordings, synth, pooled = at_rate([list(recordings), synth, pooled], opt.rate_hz,
                                             cache, opt.pools.features, joint_set, progress)
-    if opt.boundary and not synth:
-        raise SpottingError("the boundary model learns from synthetic streams' exact "
-                            "boundaries: set synthetic_per_subject ≥ 1 or boundary off")
     source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start, cache,
-                        opt.seed, synth if opt.boundary else [])
+                        opt.seed, opt.frame_classifier)
     subjects = {s.subject for s in samples} | {r.subject for r in recordings}
     with report.timed("inner_folds"):
         folds = validation_folds(source, recordings, synth,
@@ -780,7 +772,7 @@ def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTra
     if not val:
         return start
     grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)
-            and (opt.boundary or k != "boundary_weight")}
+            and (opt.frame_classifier or k != "frame_weight")}
     decodings = Decodings(engine=engine)
     decodings.share(val, folds.real, folds.synthetic)
     params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
@@ -837,5 +829,5 @@ def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
 
 def score_columns(source: PoolSource) -> tuple[str, ...]:
     """The score columns of the models ``source`` fits (``StreamModel.columns``)."""
-    extra = BOUNDARY_COLUMNS if source.boundary_streams else ()
-    return pools_classes(set(source.vocabulary)) + extra
+    classes = pools_classes(set(source.vocabulary))
+    return classes + (frame_columns(classes) if source.frame_classifier else ())
