@@ -111,8 +111,8 @@ def _held_out(m: StreamModel, streams: list[LabelledStream], cache: DescriptorCa
               fps: float) -> dict[str, Any]:
     results = []
     for s in streams:
-        c = m.scores(cache.get(s, m.features, m.joint_set))
-        dets = decode(s.times_ns, s.seqs, c, m.columns, m.decoder)
+        c = m.costs(cache.get(s, m.features, m.joint_set))
+        dets = decode(s.times_ns, s.seqs, c, m.classes, m.decoder)
         results.append((dets, [Segment(s.subject, lab, a, b) for lab, a, b in s.segments]))
     sc = score(results, fps)
     return {"f1": sc.f1, "precision": sc.precision, "recall": sc.recall,

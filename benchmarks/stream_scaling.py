@@ -136,8 +136,8 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
             t = time.perf_counter()
             for r in (x for x in recs if x.subject == held):
                 s = cache.at_rate(r, model.rate_hz, model.features, JS)
-                costs = model.scores(cache.get(s, model.features, JS))
-                dets = decode(s.times_ns, s.seqs, costs, model.columns, model.decoder)
+                costs = model.costs(cache.get(s, model.features, JS))
+                dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
                 results.append((dets, [Segment(r.name, *g) for g in r.segments]))
             stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
     out = {"minutes": minutes, "job": job, "jobs": jobs or 1,

@@ -172,10 +172,10 @@ def _decoding(shared: _Shared, fold: tuple[list[int], list[int]]
     waits: dict[str, Results] = {str(w): [] for w in WAITS}
     for r in test_recs:
         s = cache.at_rate(streams[r], model.rate_hz, model.features, shared.joint_set)
-        costs = model.scores(cache.get(s, model.features, shared.joint_set))
-        out.append((decode(s.times_ns, s.seqs, costs, model.columns, model.decoder), recs[r]))
+        costs = model.costs(cache.get(s, model.features, shared.joint_set))
+        out.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder), recs[r]))
         for w in WAITS:
-            waits[str(w)].append((decode(s.times_ns, s.seqs, costs, model.columns,
+            waits[str(w)].append((decode(s.times_ns, s.seqs, costs, model.classes,
                                            model.decoder, lag_s=w), recs[r]))
         if shared.bar is not None:
             shared.bar.update(1)

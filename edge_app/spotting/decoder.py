@@ -3,12 +3,10 @@
 The stream is cut into background frames and action segments. A segment of action c over
 frames j..i scores
 
-    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias + β (ln q_c(k) − ln q_bg(k)))
-        +  λ · ln p_c(duration)  +  bias
+    Σ_k w_k ((d_bg(k) − d_c(k)) / tau + rate_bias)  +  λ · ln p_c(duration)  +  bias
 
 (w_k: the frame's duration in seconds, so a score does not depend on the frame rate; d: the
-frame's nearest-neighbour cost per class; q: the model's frame classifier's probabilities,
-β its ``frame_weight``, 0 without one; p_c: the action's log-normal duration model, zero
+frame's nearest-neighbour cost per class; p_c: the action's log-normal duration model, zero
 outside its allowed range); background frames score 0. The best cut of the frames so far is
 found by dynamic programming over segment ends (F[i] = max(F[i−1], max_{c,j} F[j−1] + score)),
 one step per frame, reading each segment's evidence from running sums.
@@ -28,14 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from edge_app.spotting.frame_classifier import CLIP, PREFIX
 from edge_app.spotting.interface import SpottedAction, SpottingError
-from edge_app.spotting.stream_model import (
-    BACKGROUND,
-    DecoderParams,
-    action_columns,
-    verifier_feature_names,
-)
+from edge_app.spotting.stream_model import BACKGROUND, DecoderParams, verifier_feature_names
 
 MAX_FRAME_S = 0.25  # a gap in the stream counts as at most this much evidence
 
@@ -157,7 +149,7 @@ class OnlineDecoder:
         names = [str(c) for c in classes]
         if BACKGROUND not in names:
             raise SpottingError(f"decoder needs a {BACKGROUND!r} cost column; got {names}")
-        self.actions = action_columns(names)
+        self.actions = [c for c in names if c != BACKGROUND]
         missing = [c for c in self.actions if c not in params.durations]
         if missing or len(self.actions) < 2:
             raise SpottingError(f"decoder needs two or more actions, each with a duration "
@@ -171,7 +163,6 @@ class OnlineDecoder:
         self._prev: tuple[int, int] | None = None  # (action, end t_ns) of the last final one
         self._act = np.array([names.index(c) for c in self.actions], np.intp)
         self._bg = names.index(BACKGROUND)
-        self._lp = self._frame_columns(names, params.frame_weight)
         dur = [params.durations[c] for c in self.actions]
         self._mu = np.array([d.mu for d in dur])[:, None]
         self._sd = np.array([d.sd for d in dur])[:, None]
@@ -217,36 +208,16 @@ class OnlineDecoder:
         return self.gate.rejected
 
     # -- the dynamic programme ----------------------------------------------------------------
-    def _frame_columns(self, names: list[str], weight: float
-                       ) -> tuple[npt.NDArray[np.intp], int] | None:
-        """The frame classifier's columns of the actions and of the background (None: weight
-        0, off)."""
-        if weight <= 0:
-            return None
-        missing = [PREFIX + c for c in [*self.actions, BACKGROUND] if PREFIX + c not in names]
-        if missing:
-            raise SpottingError(f"frame_weight={weight} but the scores have no {missing} "
-                                "columns (a model without a frame classifier): rebuild the "
-                                "model with 'edge-app train'")
-        return (np.array([names.index(PREFIX + c) for c in self.actions], np.intp),
-                names.index(PREFIX + BACKGROUND))
-
     def evidence(self, w_s: npt.NDArray[np.float64], costs: npt.NDArray[np.float64]
                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Per frame, from frame lengths w_s (T,) s and scores (T, C) (the costs, and the frame
-        classifier's log-probabilities if any): the evidence of each action (T, A) and the
-        running-sum increments (T, 4A) (costs, valid, relative margin, won); NaN costs give
-        none."""
+        """Per frame, from frame lengths w_s (T,) s and costs (T, C): the evidence of each
+        action (T, A) and the running-sum increments (T, 4A) (costs, valid, relative margin,
+        won); NaN costs give none."""
         ca = costs[:, self._act]
         bg = costs[:, self._bg:self._bg + 1]
         ok = np.isfinite(ca) & np.isfinite(bg)
         margin = bg - np.where(ok, ca, 0.0)
-        per_s = margin / self.params.tau + self.params.rate_bias
-        if self._lp is not None:
-            cols, bg_col = self._lp
-            lp = np.clip(costs[:, cols] - costs[:, bg_col:bg_col + 1], -CLIP, CLIP)
-            per_s = per_s + self.params.frame_weight * np.where(np.isfinite(lp), lp, 0.0)
-        r = np.where(ok, w_s[:, None] * per_s, 0.0)
+        r = np.where(ok, w_s[:, None] * (margin / self.params.tau + self.params.rate_bias), 0.0)
         rel = np.where(ok, margin / np.maximum(np.where(ok, bg, 1.0), 1e-9), 0.0)
         lowest = np.where(ok, ca, np.inf)
         k = np.argmin(lowest, axis=1)
@@ -497,7 +468,7 @@ def judge(finals: Sequence[Final], classes: Sequence[str], params: DecoderParams
     """The final segments ``params``' reporting rules report (:class:`Gate`): the decoding of
     settings that differ from the decoded ones only in ``refractory_s``, ``min_confidence``,
     ``max_delay_s`` or the verifier, without decoding again."""
-    gate = Gate(action_columns(classes), params,
+    gate = Gate([c for c in classes if c != BACKGROUND], params,
                 int((params.lag_s if lag_s is None else lag_s) * 1e9))
     return [f for f in finals if gate.admit(f)]
 

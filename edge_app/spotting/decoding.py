@@ -44,7 +44,7 @@ class DecodingSpotter:
                                 f"{type(model).__name__}; load the model file with "
                                 "edge_app.modelfile.load and pass its spotter part")
         self.model = model
-        self.decoder = OnlineDecoder(self.model.columns, self.model.decoder, lag_s)
+        self.decoder = OnlineDecoder(self.model.classes, self.model.decoder, lag_s)
         # the search index (hnsw graphs: seconds for the shipped model's pools) is built here,
         # at start-up, not at the first skeleton in the running loop
         self.model.index()
@@ -73,12 +73,12 @@ class DecodingSpotter:
         if self._kept_ns is not None and frame.t_ns - self._kept_ns < self._min_gap_ns:
             return  # between the internal rate's frames (stream_model.keep_frames)
         self._kept_ns = frame.t_ns
-        costs = np.full(len(m.columns), np.nan)
+        costs = np.full(len(m.classes), np.nan)
         if frame.skeletons:
             times = np.array([r[0] for r in self._rows], np.float64) / 1e9
             desc = frame_descriptors(np.stack([r[1] for r in self._rows]), times,
                                      m.joint_set, m.features, last=1)
-            costs = m.scores(desc)[0]
+            costs = m.costs(desc)[0]
         yield from self.decoder.push(frame.t_ns, frame.seq, costs)
 
     def finish(self) -> Iterator[SpottedAction]:

@@ -11,7 +11,6 @@ whatever the number of candidate segments.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -24,23 +23,11 @@ from edge_app.recognition.frame_features import FrameFeatureConfig
 from edge_app.recognition.search import SEARCHES, ClassSearch, make_search
 from edge_app.recognition.state import field_of
 from edge_app.recognition.transform import BlockPCA
-from edge_app.spotting.frame_classifier import (
-    PREFIX,
-    FrameClassifier,
-    frame_columns,
-    frame_features,
-)
 from edge_app.spotting.interface import SpottingError
 
 BACKGROUND = "_background"
 FloatArray = npt.NDArray[np.float32]
 ARRAY_NAMES = ("projection", "offset", "train", "class_starts")
-
-
-def action_columns(columns: Sequence[str]) -> list[str]:
-    """The actions among a score matrix's column names (not the background's, not the frame
-    classifier's)."""
-    return [c for c in columns if c != BACKGROUND and not c.startswith(PREFIX)]
 
 
 @dataclass(frozen=True)
@@ -141,9 +128,7 @@ class DecoderParams:
     that one's end, is taken as its continuation: fixed, not reported again; 0: off),
     ``min_confidence`` (a final segment whose confidence — the relative margin of its mean
     costs — is below this is fixed but not reported; 0: off), ``verifier`` (a final segment
-    it rejects is fixed but not reported; None: off), ``frame_weight`` (β: each frame adds
-    w_k β (log p_c − log p_bg) to action c's evidence, p of the model's frame classifier,
-    ``spotting.frame_classifier``; 0: off)."""
+    it rejects is fixed but not reported; None: off)."""
 
     durations: dict[str, Duration]
     tau: float = 0.5
@@ -155,18 +140,15 @@ class DecoderParams:
     refractory_s: float = 0.0
     min_confidence: float = 0.0
     verifier: SegmentVerifier | None = None
-    frame_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.durations:
             raise SpottingError("decoder needs the duration of at least one action")
         if (self.tau <= 0 or self.lag_s < 0 or self.duration_weight < 0
-                or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1
-                or self.frame_weight < 0):
+                or self.refractory_s < 0 or not 0 <= self.min_confidence <= 1):
             raise SpottingError(f"tau={self.tau}, lag_s={self.lag_s}, duration_weight="
                              f"{self.duration_weight}, refractory_s={self.refractory_s}, "
-                             f"min_confidence={self.min_confidence}, frame_weight="
-                             f"{self.frame_weight}: tau must be positive, "
+                             f"min_confidence={self.min_confidence}: tau must be positive, "
                              "min_confidence in [0, 1], the others not negative")
 
     def to_json(self) -> dict[str, Any]:
@@ -177,8 +159,7 @@ class DecoderParams:
                               for k, d in self.durations.items()},
                 "max_delay_s": self.max_delay_s, "rate_bias": self.rate_bias,
                 "refractory_s": self.refractory_s, "min_confidence": self.min_confidence,
-                "verifier": None if self.verifier is None else self.verifier.to_json(),
-                "frame_weight": self.frame_weight}
+                "verifier": None if self.verifier is None else self.verifier.to_json()}
 
     @classmethod
     def from_json(cls, d: dict[str, Any], where: str = "decoder") -> DecoderParams:
@@ -206,9 +187,7 @@ class DecoderParams:
                        field_of(d, "rate_bias", float, where),
                        field_of(d, "refractory_s", float, where),
                        field_of(d, "min_confidence", float, where),
-                       field_of(d, "verifier", optional(SegmentVerifier.from_json), where),
-                       # absent in files written before the frame classifier: off
-                       float(d.get("frame_weight", 0.0)))
+                       field_of(d, "verifier", optional(SegmentVerifier.from_json), where))
         except SpottingError as exc:
             raise ModelFormatError(f"{where}: {exc}") from None
 
@@ -233,7 +212,6 @@ class StreamModel:
     search_options: dict[str, int] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)  # how it was trained (kept in the file)
     rate_hz: float = 0.0  # the frames it scores: at most this rate (keep_frames); 0: every one
-    frames: FrameClassifier | None = None  # log p per class (spotting.frame_classifier)
     _index: list[ClassSearch] = field(default_factory=list, init=False, repr=False,
                                       compare=False)
 
@@ -253,12 +231,7 @@ class StreamModel:
 
     @property
     def actions(self) -> list[str]:
-        return action_columns(self.classes)
-
-    @property
-    def columns(self) -> tuple[str, ...]:
-        """The names of :meth:`scores`' columns: the classes, then the frame classifier's."""
-        return self.classes + (frame_columns(self.classes) if self.frames is not None else ())
+        return [c for c in self.classes if c != BACKGROUND]
 
     def project(self, desc: npt.ArrayLike) -> FloatArray:
         out: FloatArray = (np.asarray(desc, np.float32) @ self.projection
@@ -281,26 +254,6 @@ class StreamModel:
             out[ok] = self.index().min_sq_dist(self.project(d[ok]))
         return out
 
-    def scores(self, desc: npt.ArrayLike) -> FloatArray:
-        """(n, len(columns)) per frame of descriptors (n, D): the class costs (:meth:`costs`),
-        then the frame classifier's log-probabilities when the model has one (NaN rows:
-        NaN)."""
-        costs = self.costs(desc)
-        if self.frames is None:
-            return costs
-        d = np.asarray(desc, np.float32)
-        out = np.full(costs.shape, np.nan, np.float32)
-        ok = np.all(np.isfinite(d), axis=1)
-        if ok.any():
-            out[ok] = self.frames.log_proba(self.frame_features(d[ok]))
-        return np.concatenate([costs, out], axis=1)
-
-    def frame_features(self, desc: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """The frame classifier's features (``frame_classifier.frame_features``) of
-        descriptors (n, D) in this model's projection."""
-        sizes = self.features.block_sizes(len(joint_names(self.joint_set)))
-        return frame_features(desc, self.project(desc), sizes)
-
     def with_decoder(self, decoder: DecoderParams) -> StreamModel:
         return replace(self, decoder=decoder, info=dict(self.info))
 
@@ -319,8 +272,7 @@ class StreamModel:
         return arrays, {"features": self.features.to_json(), "joint_set": self.joint_set,
                         "classes": list(self.classes), "decoder": self.decoder.to_json(),
                         "search": self.search, "search_options": self.search_options,
-                        "info": self.info, "rate_hz": self.rate_hz,
-                        "frames": None if self.frames is None else self.frames.to_json()}
+                        "info": self.info, "rate_hz": self.rate_hz}
 
     @classmethod
     def from_file(cls, arrays: dict[str, npt.NDArray[Any]], meta: dict[str, Any],
@@ -343,10 +295,7 @@ class StreamModel:
                        field_of(meta, "search_options",
                                 lambda v: {str(k): int(x) for k, x in dict(v).items()}, where),
                        field_of(meta, "info", dict, where),
-                       field_of(meta, "rate_hz", float, where),
-                       # absent in files written before the frame classifier: none
-                       None if meta.get("frames") is None
-                       else FrameClassifier.from_json(meta["frames"]))
+                       field_of(meta, "rate_hz", float, where))
         except SpottingError as exc:
             raise ModelFormatError(f"{where}: {exc}; rebuild the model with 'edge-app train'"
                                    ) from None

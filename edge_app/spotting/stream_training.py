@@ -33,11 +33,6 @@ from edge_app.parallel import SERIAL, Engine, Shared
 from edge_app.recognition.evaluation import Sample
 from edge_app.recognition.frame_features import FrameFeatureConfig, frame_descriptors
 from edge_app.spotting.decoder import Final, decode_finals, judge
-from edge_app.spotting.frame_classifier import (
-    FrameClassifier,
-    fit_frame_classifier,
-    frame_columns,
-)
 from edge_app.spotting.interface import SpottedAction, SpottingError
 from edge_app.spotting.prf import PRF, prf
 from edge_app.spotting.recordings import Recording
@@ -48,7 +43,6 @@ from edge_app.spotting.stream_model import (
     Duration,
     SegmentVerifier,
     StreamModel,
-    action_columns,
     fit_pools,
     keep_frames,
     verifier_feature_names,
@@ -153,8 +147,6 @@ class StreamTraining:
     pools, tuning and the deployed spotter see at most this many frames a second; 0: every
     frame); the most seconds of held-out stream the tuner decodes per evaluation
     (``tune_budget_s``: beyond it, an excerpt of each stream, :func:`within_budget`; 0: all);
-    whether a frame classifier is fitted beside the pools (``frame_classifier``,
-    ``spotting.frame_classifier``; its weight in the decoder is tuned from 0, off);
     the rate the tuner's evaluations decode the held-out streams at (``tune_rate_hz``: each
     stream's frames kept by ``keep_frames``, with the costs they have in the whole stream;
     the decoder's scores are per second, so its settings do not depend on the rate; 0: the
@@ -174,7 +166,6 @@ class StreamTraining:
     seed: int = 0
     rate_hz: float = 0.0
     tune_budget_s: float = 0.0
-    frame_classifier: bool = False
     tune_rate_hz: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
@@ -183,8 +174,7 @@ class StreamTraining:
                 "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
                 "verifier": self.verifier, "verifier_tune": self.verifier_tune,
                 "n_folds": self.n_folds, "rate_hz": self.rate_hz,
-                "tune_budget_s": self.tune_budget_s, "frame_classifier": self.frame_classifier,
-                "tune_rate_hz": self.tune_rate_hz}
+                "tune_budget_s": self.tune_budget_s, "tune_rate_hz": self.tune_rate_hz}
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
@@ -207,8 +197,7 @@ GRID: dict[str, tuple[float, ...]] = {
     "bias": (-3.0, -2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0),
     "rate_bias": (-2.0, -1.0, -0.5, -0.25, 0.0, 0.25, 0.5),
     "refractory_s": (0.0, 1.0, 2.0, 4.0),
-    "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3),
-    "frame_weight": (0.0, 0.03, 0.1, 0.3, 1.0)}  # tuned only with a frame classifier
+    "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
 # tuned again on the verifier's nested F1 (a decoder that finds more, for the verifier to sort)
 EAGERNESS = ("bias", "rate_bias", "min_confidence")
 
@@ -359,10 +348,9 @@ def per_class_counts(results: Sequence[tuple[Sequence[SpottedAction],
 class Decodings:
     """The final segments of held-out streams per decoding, the last ``keep`` decodings kept.
     Which segments become final depends only on ``tau``, ``duration_weight``, ``bias``,
-    ``rate_bias``, ``lag_s``, ``frame_weight`` and the durations; the tuner's evaluations
-    that differ only in the reporting rules (``refractory_s``, ``min_confidence``,
-    ``max_delay_s``, the verifier) are judged on the kept decoding (``decoder.judge``) instead
-    of decoding again.
+    ``rate_bias``, ``lag_s`` and the durations; the tuner's evaluations that differ only in
+    the reporting rules (``refractory_s``, ``min_confidence``, ``max_delay_s``, the verifier)
+    are judged on the kept decoding (``decoder.judge``) instead of decoding again.
 
     With an engine of two or more slots, the streams given to :meth:`share` are sent to its
     workers once, and a decoding of them runs there, whole streams balanced by frames over the
@@ -395,7 +383,7 @@ class Decodings:
                ) -> list[list[Final]]:
         """Every final segment of each stream of ``val`` decoded with ``p``'s cut."""
         key = (id(val), len(val), p.tau, p.duration_weight, p.bias, p.rate_bias, p.lag_s,
-               p.frame_weight, tuple(sorted(p.durations.items())))
+               tuple(sorted(p.durations.items())))
         hit = self._d.get(key)
         if hit is not None and hit[0] is val:
             self._d.move_to_end(key)
@@ -453,7 +441,7 @@ def run_decoder(val: Validation, classes: Sequence[str], params: DecoderParams,
     stream's detections' verifier features (n, F) are appended to it; decodings: the cache
     of earlier decodings to judge again (none: decode each stream)."""
     out: Results = []
-    width = len(verifier_feature_names(action_columns(classes)))
+    width = len(verifier_feature_names([c for c in classes if c != BACKGROUND]))
     finals = (decodings or Decodings(keep=0)).finals(val, classes, params)
     for (s, _), fs in zip(val, finals, strict=True):
         kept = judge(fs, classes, params)
@@ -477,31 +465,16 @@ class PoolSource:
     decoder: DecoderParams
     cache: DescriptorCache
     seed: int = 0
-    frame_classifier: bool = False
 
     def fit(self, subjects: set[str]) -> StreamModel:
-        """Pools of the streams of ``subjects``, and (``frame_classifier``) a frame classifier
-        of the same frames."""
+        """Pools of the streams of ``subjects``."""
         o = self.options
         streams = [s for s in self.streams if s.subject in subjects]
         descs = [self.cache.get(s, o.features, self.joint_set) for s in streams]
         labels = [s.frame_labels(set(self.vocabulary)) for s in streams]
         m = fit_pools(descs, labels, o.features, self.joint_set, self.decoder, o.n_components,
                       o.background_rows, o.class_rows, self.seed, o.compress)
-        m = m.with_search(o.search) if o.search != "exact" else m
-        if not self.frame_classifier:
-            return m
-        return replace(m, frames=self.fit_frames(m, descs, labels))
-
-    def fit_frames(self, m: StreamModel, descs: Sequence[FloatArray],
-                   labels: Sequence[npt.NDArray[np.str_]]) -> FrameClassifier:
-        """The frame classifier of the pools' frames (descriptors, labels; OTHER dropped) in
-        ``m``'s projection."""
-        x = np.concatenate(descs)
-        y = np.concatenate(labels)
-        keep = np.isin(y, m.classes)
-        return fit_frame_classifier(m.frame_features(x[keep]), y[keep], m.classes,
-                                    seed=self.seed)
+        return m.with_search(o.search) if o.search != "exact" else m
 
 
 @dataclass(frozen=True)
@@ -530,17 +503,17 @@ def validation_folds(source: PoolSource, recordings: Sequence[LabelledStream],
     if len(groups) < 2:
         return Folds(groups, real, syn)
     every = {s for g in groups for s in g}
-    classes = list(score_columns(source))
+    classes = list(pools_classes(set(source.vocabulary)))
     o = source.options
     with prog.bar(len(groups), "stream training: inner folds", "fold", show) as b:
         for g in groups:
             b.set_postfix_str(f"held out {','.join(g)}")
             m = source.fit(every - set(g))
-            if list(m.columns) != classes:
+            if list(m.classes) != classes:
                 raise SpottingError(f"the inner fold without subjects {g} lacks frames of some "
-                                 f"actions: {list(m.columns)} vs {classes}")
+                                 f"actions: {list(m.classes)} vs {classes}")
             for into, streams in ((real, recordings), (syn, synthetic)):
-                into += [(s, m.scores(source.cache.get(s, o.features, source.joint_set)))
+                into += [(s, m.costs(source.cache.get(s, o.features, source.joint_set)))
                          for s in streams if s.subject in g]
             b.update(1)
     return Folds(groups, real, syn)
@@ -636,14 +609,14 @@ def nested_verifier(val: Validation, classes: Sequence[str], params: DecoderPara
     rows: list[Row] = [(str(group_of[s.subject]), not s.synthetic, x, hits(dets, truth),
                         len(truth)) for (s, _), (dets, truth), x in zip(val, res, feats,
                                                                         strict=True)]
-    n_actions = len(action_columns(classes))
+    n_actions = len([c for c in classes if c != BACKGROUND])
     return choose_verifier(rows, n_actions), rows
 
 
 def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
                           classes: Sequence[str]) -> SegmentVerifier | None:
     """The chosen verifier fitted on every group's detections."""
-    actions = action_columns(classes)
+    actions = [c for c in classes if c != BACKGROUND]
     return fit_verifier(rows, nested.choice.threshold, actions,
                         columns(nested.choice.features, len(actions)))
 
@@ -700,13 +673,13 @@ def train_stream_model(samples: Sequence[Sample], recordings: Sequence[LabelledS
         recordings, synth, pooled = at_rate([list(recordings), synth, pooled], opt.rate_hz,
                                             cache, opt.pools.features, joint_set, progress)
     source = PoolSource(pooled, frozenset(vocabulary), joint_set, opt.pools, start, cache,
-                        opt.seed, opt.frame_classifier)
+                        opt.seed)
     subjects = {s.subject for s in samples} | {r.subject for r in recordings}
     with report.timed("inner_folds"):
         folds = validation_folds(source, recordings, synth,
                                  subject_groups(sorted(subjects), opt.n_folds), progress)
     with report.timed("tuning"):
-        params = _tune(folds, list(score_columns(source)), start, opt, report, progress,
+        params = _tune(folds, list(pools_classes(vocabulary)), start, opt, report, progress,
                        engine)
     report.params = params.to_json()
     prog.stage("stream training: final pools", progress)
@@ -771,8 +744,7 @@ def _tune(folds: Folds, classes: list[str], start: DecoderParams, opt: StreamTra
     val = tuning_set(folds, opt)
     if not val:
         return start
-    grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)
-            and (opt.frame_classifier or k != "frame_weight")}
+    grid = {k: v for k, v in GRID.items() if k not in dict(opt.held)}
     decodings = Decodings(engine=engine)
     decodings.share(val, folds.real, folds.synthetic)
     params, report.inner["f1_tuned"], report.inner["evaluations"] = tune_decoder(
@@ -823,11 +795,4 @@ def _with_verifier(val: Validation, classes: list[str], params: DecoderParams, f
 
 
 def pools_classes(vocabulary: set[str]) -> tuple[str, ...]:
-    """The pools' classes: the actions and the background, sorted."""
     return tuple(sorted([*vocabulary, BACKGROUND]))
-
-
-def score_columns(source: PoolSource) -> tuple[str, ...]:
-    """The score columns of the models ``source`` fits (``StreamModel.columns``)."""
-    classes = pools_classes(set(source.vocabulary))
-    return classes + (frame_columns(classes) if source.frame_classifier else ())
