@@ -22,7 +22,7 @@ import pytest
 from conftest import Imported
 
 from edge_app import modelfile
-from edge_app.parallel import Engine, EngineOptions, map_tasks
+from edge_app.parallel import SERIAL, Engine, EngineOptions
 from edge_app.recognition.data import load_training_samples
 from edge_app.recognition.errors import RecognitionError
 
@@ -198,7 +198,7 @@ def _fold_square(shared: int, item: int) -> int:
 def test_the_engine_keeps_order_scatters_and_reraises_the_task_error() -> None:
     items = [5, 3, 9, 1, 7, 2]
     want = [10 * i * i for i in items]
-    assert map_tasks(_fold_square, items, shared=10) == want  # serial: no dask involved
+    assert SERIAL.map(_fold_square, items, 10) == want  # serial: no dask involved
     with Engine(EngineOptions(jobs=2), show=False) as engine:
         assert engine.distributed
         assert engine.map(_fold_square, items, 10, label="square") == want

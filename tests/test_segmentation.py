@@ -101,7 +101,7 @@ def test_spotted_actions_in_a_contact_span_take_its_object(kard: Imported) -> No
     assert seg.claim(act("wave", 21.0, 23.0)) == (True, None)
     joints = _held_then(0.0, ds.joints("a16_s10_e01"), ds.fps)
     found = [d for f in _frames(joints, ds.fps, ds.joint_set, t0_ns=s) for d in seg.push(f)]
-    assert found + list(seg.finish()) == [] and seg.claimed == 2
+    assert found + list(seg.finish()) == []
 
 
 def test_contact_at_stream_end_is_classified_on_what_there_is(kard: Imported) -> None:

@@ -11,9 +11,8 @@ from edge_app.parallel.engine import (
     Shared,
     add_engine_options,
     engine_options,
-    map_tasks,
 )
 from edge_app.parallel.errors import ParallelError
 
 __all__ = ["EXTRA", "SERIAL", "Engine", "EngineOptions", "ParallelError", "Shared",
-           "add_engine_options", "engine_options", "map_tasks"]
+           "add_engine_options", "engine_options"]

@@ -171,14 +171,6 @@ SERIAL = Engine()
 """The in-process engine (no options): what callers use when given no engine."""
 
 
-def map_tasks(fn: Callable[[Any, T], R], items: Sequence[T], *, jobs: int | None = None,
-              cluster: str | None = None, shared: Any = None, label: str = "task",
-              show: bool = True) -> list[R]:
-    """One :meth:`Engine.map` on an engine started for it and closed after."""
-    with Engine(EngineOptions(jobs, cluster), show) as engine:
-        return engine.map(fn, items, shared, label)
-
-
 def _import_distributed() -> Any:
     try:
         import distributed

@@ -23,7 +23,6 @@ class LatestQueue(Generic[T]):
         self._closed = False
         self._woken = False
         self.dropped = 0
-        self.put_count = 0
 
     def put(self, item: T, block: bool = False, stop: threading.Event | None = None) -> None:
         """Add ``item``. ``block``: wait for room instead of dropping (lossless replay); the
@@ -39,7 +38,6 @@ class LatestQueue(Generic[T]):
                 self._items.popleft()
                 self.dropped += 1
             self._items.append(item)
-            self.put_count += 1
             self._cond.notify()
 
     def get(self, timeout: float | None = None) -> T | None:

@@ -9,7 +9,6 @@ from edge_app.spotting.contact_segments import ContactSegmenter
 from edge_app.spotting.decoding import DecodingSpotter
 from edge_app.spotting.interface import (
     ContactSpan,
-    ContactSpotter,
     SkeletonBuffer,
     SpottedAction,
     Spotter,
@@ -17,5 +16,5 @@ from edge_app.spotting.interface import (
 )
 from edge_app.spotting.recordings import Recording
 
-__all__ = ["ContactSegmenter", "ContactSpan", "ContactSpotter", "DecodingSpotter", "Recording",
+__all__ = ["ContactSegmenter", "ContactSpan", "DecodingSpotter", "Recording",
            "SkeletonBuffer", "SpottedAction", "Spotter", "SpottingError"]

@@ -73,8 +73,6 @@ class ContactSegmenter:
         self._ref = names.index("neck") if "neck" in names else 0
         self._spans: list[_Span] = []
         self._pose0: dict[int, np.ndarray] = {}  # id(span): wrists - neck at its first frame
-        self.claimed = 0
-        self.fallbacks = 0
 
     def knows(self, obj: str) -> bool:
         """Whether the model has actions with this object (else contacts are only events)."""
@@ -102,7 +100,6 @@ class ContactSegmenter:
         for s in spans:
             if self.knows(s.obj) and d.label in self.actions[s.obj]:
                 s.claimed = True
-                self.claimed += 1
                 return True, s.obj
         for s in spans:
             if not self.knows(s.obj):
@@ -145,7 +142,6 @@ class ContactSegmenter:
         """The span is over: its fallback is reported unless the spotter claimed the span."""
         self._pose0.pop(id(s), None)
         if s.fallback is not None and not s.claimed:
-            self.fallbacks += 1
             yield replace(s.fallback, t_emit_ns=now_ns)
 
     def _length(self, s: _Span) -> int:

@@ -69,15 +69,6 @@ class Spotter(Protocol):
     def finish(self) -> Iterator[SpottedAction]: ...
 
 
-class ContactSpotter(Spotter, Protocol):
-    """A spotter driven by contact onsets as well as by frames; ``open_spans``: its candidate
-    segments not yet classified."""
-
-    def contact_started(self, obj: str, t_ns: int) -> None: ...
-
-    def open_spans(self) -> list[ContactSpan]: ...
-
-
 class SkeletonBuffer:
     """The first person's joints (J, 3) of the frames of the last ``horizon_ns`` (stream time), in
     ``joint_set``, oldest first; frames without a skeleton are not kept."""

@@ -40,14 +40,6 @@ class Duration:
     lo_s: float
     hi_s: float
 
-    def log_prob(self, seconds: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Unnormalised log density (−½ z²), −inf outside [lo_s, hi_s]."""
-        s = np.maximum(seconds, 1e-6)
-        z = (np.log(s) - self.mu) / self.sd
-        out: npt.NDArray[np.float64] = np.where((s >= self.lo_s) & (s <= self.hi_s),
-                                                -0.5 * z * z, -np.inf)
-        return out
-
     @classmethod
     def fit(cls, seconds: list[float], sd_floor: float = 0.3, widen: float = 1.5) -> Duration:
         """From training durations: their log mean and deviation (at least ``sd_floor``),
