@@ -3,16 +3,28 @@ size, stdout, an unwritable path refused in one line; the main job writing JSONL
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from edge_app.events import SCHEMA_VERSION, Event, EventError
+from edge_app.events import EVENT_TYPES, SCHEMA_VERSION, Event, EventError
 from edge_app.events.jsonl import JsonlSink
 
 Cli = Callable[[Sequence[str]], int]
+
+
+def _parsed(obj: dict[str, Any]) -> Event:
+    """An event read back from its JSON object: the schema's version, no unknown fields, a
+    known type (what a consumer of the events checks)."""
+    assert obj.get("schema") == SCHEMA_VERSION, obj.get("schema")
+    extra = set(obj) - {f.name for f in dataclasses.fields(Event)}
+    assert not extra, f"unknown fields {sorted(extra)}"
+    assert obj.get("type") in EVENT_TYPES, obj.get("type")
+    return Event(**obj)
 
 
 def test_event_round_trip_and_required_fields() -> None:
@@ -24,14 +36,10 @@ def test_event_round_trip_and_required_fields() -> None:
                 "seq_end", "label", "confidence", "object", "track_id", "source", "data"):
         assert key in d
     assert d["t_wall"].endswith("Z")
-    assert Event.from_dict(d) == ev
+    assert _parsed(d) == ev
     assert Event.new("alert").id != Event.new("alert").id
     with pytest.raises(EventError, match="event type 'jump' is not one of action, contact_start"):
         Event.new("jump")
-    with pytest.raises(EventError, match="schema"):
-        Event.from_dict({**d, "schema": "edge-app.event/0"})
-    with pytest.raises(EventError, match="unknown fields"):
-        Event.from_dict({**d, "colour": 1})
 
 
 def test_jsonl_appends_flushes_and_rotates(tmp_path: Path) -> None:
@@ -73,7 +81,7 @@ def test_main_job_writes_jsonl_to_stdout(cli: Cli, capsys: pytest.CaptureFixture
     assert cli(["run", "--source", f"replay:{utk}", "--frames", "260", "--events", "-",
                 "--stats", str(stats)]) == 0
     out = capsys.readouterr().out
-    evs = [Event.from_dict(json.loads(line)) for line in out.splitlines()]  # nothing else
+    evs = [_parsed(json.loads(line)) for line in out.splitlines()]  # nothing else
     actions = [e for e in evs if e.type == "action"]
     assert actions and actions[0].label == "walk" and actions[0].source == "replay"
     assert evs[-1].type == "heartbeat"

@@ -77,19 +77,6 @@ class Event:
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False)
 
-    @classmethod
-    def from_dict(cls, obj: dict[str, Any]) -> Event:
-        if obj.get("schema") != SCHEMA_VERSION:
-            raise EventError(f"event schema {obj.get('schema')!r} is not {SCHEMA_VERSION!r}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        extra = set(obj) - names
-        if extra:
-            raise EventError(f"event has unknown fields {sorted(extra)}")
-        if obj.get("type") not in EVENT_TYPES:
-            raise EventError(f"event type {obj.get('type')!r} is not one of "
-                             f"{', '.join(EVENT_TYPES)}")
-        return cls(**obj)
-
     def human(self, t0_ns: int = 0) -> str:
         """One line for a person reading the console; stream times relative to ``t0_ns``."""
         if self.type == "action":
