@@ -19,7 +19,7 @@ import tempfile
 import time
 import warnings
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from functools import partial
 from pathlib import Path
@@ -55,7 +55,8 @@ from edge_app.recognition.selection import (
     GRID,
     TOGGLES,
     chooser,
-    inner_scores,
+    cost_accuracy,
+    inner_costs,
     select_variant,
 )
 from edge_app.recognition.variants import make_classifier
@@ -65,6 +66,13 @@ DATASETS = (("KARD", "kard", import_kard, "KARD"),
             ("UTKinect", "utk", import_utkinect, "UTKinect-Action3D"))
 TILTS = (0, 10, 20, 30)
 TILT_VARIANTS = ("eigenjoints", "nf+td+co/fcc0.5", "eigenjoints/body", "nf+td+co/fcc0.5/body")
+
+
+def inner_scores(samples: list[Sample], js: str, candidates: Sequence[str]) -> dict[str, float]:
+    """Pooled leave-one-subject-out accuracy of each candidate over these samples' subjects
+    (``selection.inner_costs``, the linear-map engine ``auto`` uses)."""
+    costs, label_code = inner_costs(samples, js, candidates)
+    return {name: cost_accuracy(c, label_code) for name, c in costs.items()}
 
 
 def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
@@ -200,7 +208,7 @@ def render(res: dict[str, Any]) -> str:
               "`edge_app/recognition/variants.py`; `/mirror` also trains on left/right-mirrored "
               "copies, `/body` rotates each segment into its gravity-aligned body frame "
               "(`geometry.to_body_frame`). The per-variant figures come from "
-              "`selection.inner_scores` (the linear-map engine `auto` uses); the ordinary path "
+              "`selection.inner_costs` (the linear-map engine `auto` uses); the ordinary path "
               "(`run_protocol`, an NBNNClassifier per fold) gives "
               + "; ".join(f"{n}: " + ", ".join(
                   f"{v} {pct(a)}" + (" (the same)" if abs(a - res[n]["grid"]["scores"][v]) < 1e-9

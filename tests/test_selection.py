@@ -29,6 +29,14 @@ from edge_app.recognition.variants import (
     variant_config,
 )
 
+
+def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
+                 n_components: int = 128, hold_out: str = "subject") -> dict[str, float]:
+    """Each candidate's pooled inner accuracy (``selection.inner_costs`` scored)."""
+    costs, code = S.inner_costs(samples, joint_set, candidates, n_components, hold_out=hold_out)
+    return {name: S.cost_accuracy(c, code) for name, c in costs.items()}
+
+
 Cli = Callable[[Sequence[str]], int]
 
 
@@ -78,7 +86,7 @@ def test_engine_equals_the_ordinary_loso(variant: str) -> None:
     want = run_protocol(samples, splits(samples, "loso"),
                         partial(make_classifier, variant, "canonical15", n_components=16),
                         "ALL", variant).accuracy
-    got = S.inner_scores(samples, "canonical15", [variant], n_components=16)[variant]
+    got = inner_scores(samples, "canonical15", [variant], n_components=16)[variant]
     assert got == pytest.approx(want)
     assert got > 0.3  # three classes: better than chance, so the comparison means something
 
@@ -89,7 +97,7 @@ def test_engine_equals_the_ordinary_loso_on_florence(florence: Imported) -> None
     v = "nf+td+co/fcc2/n15/body/mirror"
     want = run_protocol(samples, splits(samples, "loso"), partial(make_classifier, v, js), "ALL",
                         v).accuracy
-    assert S.inner_scores(samples, js, [v])[v] == pytest.approx(want)
+    assert inner_scores(samples, js, [v])[v] == pytest.approx(want)
     assert want > 0.8
 
 
@@ -136,7 +144,7 @@ def test_cross_view_selection_holds_out_views_and_never_the_test_view() -> None:
     sel = S.select_variant([samples[i] for i in train], "canonical15", candidates=["co"],
                            frames=(), n_components=16, hold_out="view")
     # one inner fold per training view: view 1 tests against view 2's rows and back
-    want = S.inner_scores([samples[i] for i in train], "canonical15", ["co"], 16,
+    want = inner_scores([samples[i] for i in train], "canonical15", ["co"], 16,
                           hold_out="view")["co"]
     assert sel.scores["co"] == want and sel.subjects == ("1", "2")
     with pytest.raises(RecognitionError, match="use 'subject' or 'view'"):

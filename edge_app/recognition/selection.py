@@ -257,18 +257,6 @@ class _Cells:
     n_components: int
 
 
-def inner_scores(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
-                 n_components: int = 128,
-                 progress: Callable[[str], None] | None = None,
-                 hold_out: str = "subject", engine: Engine = SERIAL) -> dict[str, float]:
-    """Pooled leave-one-subject-out accuracy of each candidate over these samples' subjects
-    (every sample is tested once, by a model fitted on the other subjects' samples);
-    ``hold_out="view"``: leave-one-view-out over their cameras instead."""
-    costs, label_code = inner_costs(samples, joint_set, candidates, n_components, progress,
-                                    hold_out, engine)
-    return {name: cost_accuracy(c, label_code) for name, c in costs.items()}
-
-
 def inner_costs(samples: Sequence[Sample], joint_set: str, candidates: Sequence[str],
                 n_components: int = 128,
                 progress: Callable[[str], None] | None = None,
