@@ -5,7 +5,7 @@ confusion matrices."""
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -43,10 +43,9 @@ class Sample:
     view: str = ""  # camera of a multi-view dataset; "" when the dataset has none
 
 
-def load_samples(ds: SkeletonDataset, ids: Iterable[str] | None = None) -> list[Sample]:
+def load_samples(ds: SkeletonDataset) -> list[Sample]:
     """Every labelled sequence and labelled segment of a dataset, in file order."""
     info = {s.id: s for s in ds.sequences}
-    wanted = None if ids is None else set(ids)
     spans: dict[str, list[tuple[int | None, int | None, str]]] = {}
     for o in ds.objects:
         spans.setdefault(o.id, []).append((o.start, o.end, o.object))
@@ -67,8 +66,6 @@ def load_samples(ds: SkeletonDataset, ids: Iterable[str] | None = None) -> list[
     cache: dict[str, npt.NDArray[np.float32]] = {}
     out = []
     for seg in ds.labelled_segments():
-        if wanted is not None and seg.id not in wanted:
-            continue
         if seg.id not in cache:
             cache[seg.id] = ds.joints(seg.id)
         seq = info[seg.id]

@@ -295,21 +295,10 @@ def synthesise(samples: Sequence[Sample], background: dict[str, list[Piece]], pa
 
 def background_pieces(stream: LabelledStream, fps: float, min_frames: int = 4) -> list[Piece]:
     """The unlabelled stretches of a real stream, as pieces at ``fps``."""
-    lab = stream.frame_labels(set())  # every labelled frame is OTHER here
-    bg = lab == BACKGROUND
-    out = []
-    i = 0
-    while i < bg.size:
-        if not bg[i]:
-            i += 1
-            continue
-        j = i
-        while j < bg.size and bg[j]:
-            j += 1
-        if j - i >= min_frames:
-            out.append(Piece(stream.joints[i:j], fps))
-        i = j
-    return out
+    bg = stream.frame_labels(set()) == BACKGROUND  # every labelled frame is OTHER here
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bg.astype(np.int8), [0]])))
+    return [Piece(stream.joints[i:j], fps) for i, j in zip(edges[::2], edges[1::2], strict=True)
+            if j - i >= min_frames]
 
 
 Validation = list[tuple[LabelledStream, FloatArray]]  # a held-out stream and its costs

@@ -31,13 +31,8 @@ class Tuned(Generic[T]):
     evaluations: int
 
 
-def max_evaluations(grid: Grid, rounds: int = 2, exhaustive: bool = False) -> int:
-    """An upper bound of the evaluations :func:`tune` makes (a progress bar's total)."""
-    if exhaustive:
-        n = 1
-        for values in grid.values():
-            n *= len(values)
-        return n
+def max_evaluations(grid: Grid, rounds: int = 2) -> int:
+    """An upper bound of the coordinate ascent's evaluations (a progress bar's total)."""
     return 1 + rounds * sum(len(v) for v in grid.values())
 
 

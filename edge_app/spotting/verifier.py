@@ -16,7 +16,7 @@ costs directly). :data:`FEATURE_SETS` are the subsets training chooses from.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,8 +141,7 @@ def nested_score(rows: Sequence[Row], probs: Sequence[npt.NDArray[np.float64]],
 
 
 def choose_verifier(rows: Sequence[Row], n_actions: int,
-                    sets: Sequence[str] = tuple(FEATURE_SETS),
-                    on_evaluation: Callable[[], None] | None = None) -> NestedVerifier:
+                    sets: Sequence[str] = tuple(FEATURE_SETS)) -> NestedVerifier:
     """The feature set and threshold (of ``sets`` × :data:`THRESHOLDS`) with the best nested
     F1 over the real streams, by the tuner (every point; ties go to the smaller set and the
     lower threshold)."""
@@ -157,7 +156,7 @@ def choose_verifier(rows: Sequence[Row], n_actions: int,
 
     best = tune(VerifierChoice(sets[0], THRESHOLDS[0]),
                 {"features": tuple(sets), "threshold": THRESHOLDS}, objective,
-                exhaustive=True, on_evaluation=on_evaluation)
+                exhaustive=True)
     by_features = {name: max(v.f1 for c, v in scores.items() if c.features == name)
                    for name in sets}
     return NestedVerifier(best.settings, scores[best.settings], by_features)
