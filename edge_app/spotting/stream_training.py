@@ -21,7 +21,7 @@ import heapq
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from fractions import Fraction
 from typing import Any
 
@@ -128,9 +128,7 @@ class PoolOptions:
     search: str = "exact"
 
     def to_json(self) -> dict[str, Any]:
-        return {"features": self.features.to_json(), "n_components": self.n_components,
-                "background_rows": self.background_rows, "class_rows": self.class_rows,
-                "compress": self.compress, "search": self.search}
+        return {**asdict(self), "features": self.features.to_json()}
 
 
 @dataclass(frozen=True)
@@ -164,12 +162,9 @@ class StreamTraining:
     tune_budget_s: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
-        return {"pools": self.pools.to_json(), "synthetic_per_subject": self.synthetic_per_subject,
-                "synthetic_pools": self.synthetic_pools, "tune_synthetic": self.tune_synthetic,
-                "lag_s": self.lag_s, "max_delay_s": self.max_delay_s, "held": dict(self.held),
-                "verifier": self.verifier, "verifier_tune": self.verifier_tune,
-                "n_folds": self.n_folds, "rate_hz": self.rate_hz,
-                "tune_budget_s": self.tune_budget_s}
+        """Every setting but ``chain`` and ``seed``, in field order."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("chain", "seed")}
+        return {**d, "pools": self.pools.to_json(), "held": dict(self.held)}
 
 
 # The settings evaluate-stream and the shipped model's build use: chosen by the levers'
