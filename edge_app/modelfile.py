@@ -210,18 +210,12 @@ def _spotter(arrays: Arrays, meta: dict[str, Any], where: str) -> SpotterPart | 
     return SpotterPart(name, version, part)
 
 
-def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
-         samples: Sequence[Sample] | None = None) -> TrainedModel:
-    """Read a model file (``/1`` migrated); another joint set than ``expect_joint_set``, a
-    training-descriptor digest mismatch or other training ``samples`` are errors."""
+def load(path: str | os.PathLike[str]) -> TrainedModel:
+    """Read a model file (``/1`` migrated); a training-descriptor digest mismatch is an error."""
     where = str(path)
     arrays, meta = _open(Path(path))
     rec = field_of(meta, "recogniser", dict, where)
     state = RecogniserState.from_json(rec, _section(arrays, "recogniser."), where)
-    if expect_joint_set is not None and state.joint_set != expect_joint_set:
-        raise ModelFormatError(f"{where}: model was trained on joint set {state.joint_set!r}, "
-                               f"the skeletons here are {expect_joint_set!r}; use a model "
-                               f"trained on {expect_joint_set!r}")
     p = field_of(meta, "provenance", dict, where)
     prov = Provenance(training=field_of(p, "training", dict, where),
                       recipe=field_of(p, "recipe", lambda v: v if v is None else dict(v), where),
@@ -236,8 +230,6 @@ def load(path: str | os.PathLike[str], expect_joint_set: str | None = None,
         raise ModelFormatError(f"{where}: its training descriptors do not match their sha256 "
                                f"({prov.train_sha256[:12]}…); the file is damaged: copy it "
                                "again or rebuild it")
-    if samples is not None:
-        check_data(prov, samples, where)
     first = NBNNClassifier.from_state(state, where)
     return TrainedModel(_ensemble(first, arrays, meta, where), _spotter(arrays, meta, where),
                         prov)
@@ -266,15 +258,3 @@ def _ensemble(first: NBNNClassifier, arrays: Arrays, meta: dict[str, Any], where
                                    "rebuild it")
         members.append(NBNNClassifier.from_state(st, f"{w} member {i}"))
     return EnsembleClassifier(members, variants)
-
-
-def check_data(prov: Provenance, samples: Sequence[Sample], where: str = "the model") -> None:
-    """That ``samples`` match the recorded training digest (a file without one: an error)."""
-    if prov.data_sha256 is None:
-        raise ModelFormatError(f"{where} records no training-data digest (migrated from "
-                               f"{prov.migrated_from}); rebuild it with '{REBUILD}' to check it")
-    got = data_digest(samples)
-    if got != prov.data_sha256:
-        raise ModelFormatError(f"{where} was trained on data with digest "
-                               f"{prov.data_sha256[:12]}…, these {len(samples)} samples have "
-                               f"{got[:12]}…; rebuild the model from this data")

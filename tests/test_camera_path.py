@@ -235,7 +235,7 @@ def test_train_augment_camera_path(cli: Callable[[Sequence[str]], int], florence
     model = tmp_path / "m.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
                 "--augment-camera-path", "--exclude-subjects", "10", "--no-progress"]) == 0
-    m = modelfile.load(model, expect_joint_set="canonical15")
+    m = modelfile.load(model)
     training = m.provenance.training
     aug = training["augment_camera_path"]
     assert aug["copies"] + aug["lost"] == training["n_segments"] and aug["copies"] > 0

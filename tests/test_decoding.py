@@ -489,10 +489,7 @@ def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
                                                                     fps=ds.fps)]
     path = modelfile.save(tmp_path / "m.npz", nb, modelfile.SpotterPart("decoding", 1, model),
                           samples=samples)
-    assert modelfile.load(path, samples=samples).provenance.data_sha256 == \
-        modelfile.data_digest(samples)
-    with pytest.raises(ModelFormatError, match="trained on data with digest"):
-        modelfile.load(path, samples=samples[:1])
+    assert modelfile.load(path).provenance.data_sha256 == modelfile.data_digest(samples)
     with np.load(path) as z:
         arrays = {n: z[n] for n in z.files}
     meta = _json.loads(arrays.pop("meta").tobytes())
@@ -515,8 +512,7 @@ def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
         {"x": 1}
     np.testing.assert_array_equal(got.recogniser.decision_scores([j]), nb.decision_scores([j]))
     assert got.spotter_part("decoding").decoder == model.decoder
-    with pytest.raises(ModelFormatError, match="no training-data digest"):
-        modelfile.check_data(got.provenance, samples)
+    assert got.provenance.data_sha256 is None  # a /1 file records no training-data digest
     bad = dict(arrays)
     bad["recogniser.train"] = bad["recogniser.train"] + 1.0
     np.savez(tmp_path / "bad.npz", **bad, meta=np.frombuffer(_json.dumps(meta).encode(),

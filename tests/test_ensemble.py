@@ -92,7 +92,7 @@ def test_the_ensemble_is_its_members_combined_and_its_file_round_trips(
     np.testing.assert_allclose(ens.scores_from_descriptors(descs), want, rtol=1e-5)
 
     path = modelfile.save(tmp_path / "e.npz", ens, training={"members": variants})
-    back = modelfile.load(path, expect_joint_set="canonical15").recogniser
+    back = modelfile.load(path).recogniser
     assert isinstance(back, EnsembleClassifier) and back.variants == variants
     np.testing.assert_array_equal(back.predict(joints), ens.predict(joints))
     single = modelfile.load(modelfile.save(tmp_path / "one.npz", alone[0])).recogniser

@@ -102,8 +102,9 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     segs, labels = _toy()
     model = NBNNClassifier(features=CFG, n_components=16).fit(segs, labels)
     path = modelfile.save(tmp_path / "m.npz", model, training={"dataset": "toy", "n": len(segs)})
-    trained = modelfile.load(path, expect_joint_set="canonical15")
+    trained = modelfile.load(path)
     loaded = trained.recogniser
+    assert loaded.joint_set == "canonical15"
     np.testing.assert_array_equal(model.decision_scores(segs), loaded.decision_scores(segs))
     assert loaded.get_params()["features"] == CFG
     assert trained.provenance.training["dataset"] == "toy" and trained.spotter is None
@@ -112,12 +113,10 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
         assert all(name.endswith(".npy") for name in z.namelist())
 
 
-def test_load_refuses_other_joint_set_and_version(tmp_path: Path) -> None:
+def test_load_refuses_another_version(tmp_path: Path) -> None:
     segs, labels = _toy()
     path = modelfile.save(tmp_path / "m.npz",
                           NBNNClassifier(features=CFG, n_components=16).fit(segs, labels))
-    with pytest.raises(ModelFormatError, match=r"joint set 'canonical15'.*'msr20'"):
-        modelfile.load(path, expect_joint_set="msr20")
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
     meta = json.loads(arrays["meta"].tobytes())

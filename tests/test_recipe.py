@@ -55,7 +55,7 @@ def test_a_recipe_build_with_the_camera_path_augmentation(
     out = tmp_path / "small.npz"
     recipe = _recipe(tmp_path, shared_datasets, "augment_camera_path: true\n")
     assert cli(["train", "--recipe", str(recipe), "--out", str(out), "--no-progress"]) == 0
-    training = modelfile.load(out, expect_joint_set="canonical15").provenance.training
+    training = modelfile.load(out).provenance.training
     assert training["augment_camera_path"] is True
     assert training["n_train"] < training["n_fitted"] <= 2 * training["n_train"]
     cam = training["held_out_camera_path"]

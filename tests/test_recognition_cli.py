@@ -50,7 +50,8 @@ def test_train_writes_a_loadable_model(cli: Cli, florence: Imported, tmp_path: P
     model = tmp_path / "m.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "co",
                 "--exclude-subjects", "10"]) == 0
-    trained = modelfile.load(model, expect_joint_set="canonical15")
+    trained = modelfile.load(model)
+    assert trained.recogniser.joint_set == "canonical15"
     assert trained.provenance.training["excluded_subjects"] == ["10"]
     assert trained.recogniser.features_.co is True
     assert len(trained.recogniser.classes_) == 9

@@ -241,7 +241,7 @@ def test_train_defaults_to_auto(cli: Cli, florence: Imported, tmp_path: Path,
     assert cli(["train", str(florence[1].root), "--out", str(model),
                 "--exclude-subjects", "6,7,8,9,10"]) == 0
     assert "auto: " in capsys.readouterr().out
-    trained = modelfile.load(model, expect_joint_set="canonical15")
+    trained = modelfile.load(model)
     loaded, training = trained.recogniser, trained.provenance.training
     assert training["variant"] == "auto"
     chosen = parse_variant(training["chosen_variant"])

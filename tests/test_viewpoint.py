@@ -176,6 +176,6 @@ def test_cli_augment_views(cli: Cli, florence: Imported, tmp_path: Path) -> None
     model = tmp_path / "m.npz"
     assert cli(["train", str(ds.root), "--out", str(model), "--variant", "eigenjoints",
                 "--augment-views", "1", "--exclude-subjects", "10", "--no-progress"]) == 0
-    rec = modelfile.load(model, expect_joint_set="canonical15").recogniser
+    rec = modelfile.load(model).recogniser
     assert rec.augment_views == 1
     assert rec.n_train_segments_ == 2 * modelfile.load(model).provenance.training["n_segments"]
