@@ -7,6 +7,7 @@ frames instead of the sum leaves the argmin unchanged and makes scores comparabl
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Sequence
 from typing import Any
 
@@ -65,11 +66,8 @@ class NBNNClassifier:
 
     # -- parameters -------------------------------------------------------------------------
     def get_params(self) -> dict[str, Any]:
-        return {"features": self.features, "joint_set": self.joint_set,
-                "normalisation": self.normalisation, "n_components": self.n_components,
-                "search": self.search, "max_train_frames": self.max_train_frames,
-                "object_penalty": self.object_penalty, "mirror": self.mirror,
-                "augment_views": self.augment_views, "augment_seed": self.augment_seed}
+        """The constructor's arguments, in its order."""
+        return {k: getattr(self, k) for k in inspect.signature(type(self)).parameters}
 
     def _validate(self) -> FeatureConfig:
         cfg = self.features or FeatureConfig()

@@ -11,7 +11,7 @@ whatever the number of candidate segments.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -90,9 +90,7 @@ class SegmentVerifier:
 
     def to_json(self) -> dict[str, Any]:
         """The verifier as a JSON object (:meth:`from_json` reads it)."""
-        return {"features": list(self.features), "coef": list(self.coef),
-                "intercept": self.intercept, "mean": list(self.mean), "sd": list(self.sd),
-                "threshold": self.threshold}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> SegmentVerifier:
@@ -111,10 +109,9 @@ class SegmentVerifier:
 class DecoderParams:
     """The decoder's settings: ``tau`` (seconds of evidence per unit of score: larger, less
     eager), ``duration_weight`` (λ of the duration log-prior), ``bias`` (score added to every
-    action segment), ``rate_bias`` (score added per
-    second of action: a per-frame threshold, which does not favour long segments over short
-    ones as ``bias`` does), ``lag_s`` (seconds after a
-    segment's end before it is final), ``durations`` per action, ``max_delay_s``
+    action segment), ``rate_bias`` (score added per second of action: a per-frame threshold,
+    which does not favour long segments over short ones as ``bias`` does), ``lag_s`` (seconds
+    after a segment's end before it is final), ``durations`` per action, ``max_delay_s``
     (a segment final later than this after its end is not reported; None: always reported),
     ``refractory_s`` (a segment of the action last reported, starting less than this after
     that one's end, is taken as its continuation: fixed, not reported again; 0: off),
