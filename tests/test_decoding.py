@@ -84,7 +84,8 @@ def test_chained_stream_labels_and_boundaries_are_exact() -> None:
     assert sorted(lab for lab, _, _ in cs.segments) == ["a0", "a1", "a2", "a3"]
     assert [a for _, a, _ in cs.segments] == sorted(a for _, a, _ in cs.segments)
     by_label = {p.label: p.joints for p in segs}
-    labels = cs.frame_labels(BACKGROUND)
+    stream = from_joints("1", cs.joints, 10.0, cs.segments)
+    labels = stream.frame_labels({p.label for p in segs if p.label})
     covered = np.zeros(cs.joints.shape[0], bool)
     for label, a, b in cs.segments:
         seg = by_label[label]
@@ -96,7 +97,7 @@ def test_chained_stream_labels_and_boundaries_are_exact() -> None:
         covered[a:b + 1] = True
     assert (labels[~covered] == BACKGROUND).all()
     assert (~covered).sum() >= 3 * 3  # a blend of 3 frames before each later segment at least
-    np.testing.assert_allclose(np.diff(cs.times_s), 0.1)
+    np.testing.assert_array_equal(np.diff(stream.times_ns), 100_000_000)
 
 
 def test_chained_stream_speed_and_background_joins() -> None:

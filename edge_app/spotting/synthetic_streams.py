@@ -65,18 +65,11 @@ class ChainOptions:
 
 @dataclass(frozen=True)
 class ChainedStream:
-    """A synthetic stream: joints (T, J, 3) at times ``times_s`` (T,), and its actions as
+    """A synthetic stream: joints (T, J, 3) at the chain's ``fps``, and its actions as
     (label, first frame, last frame), inclusive, in stream order."""
 
     joints: Joints = field(repr=False)
-    times_s: npt.NDArray[np.float64] = field(repr=False)
     segments: list[tuple[str, int, int]]
-
-    def frame_labels(self, background: str) -> npt.NDArray[np.str_]:
-        out = np.full(self.joints.shape[0], background, dtype=object)
-        for label, a, b in self.segments:
-            out[a:b + 1] = label
-        return out.astype(str)
 
 
 def at_rate(joints: Joints, fps: float, out_fps: float, speed: float = 1.0) -> Joints:
@@ -147,7 +140,7 @@ def chain(segments: Sequence[Piece], background: Sequence[Piece], joint_set: str
                 add(held.astype(np.float32))
         add(place(x), seg.label)
     joints = np.concatenate(parts).astype(np.float32)
-    return ChainedStream(joints, np.arange(joints.shape[0]) / opt.fps, out_segments)
+    return ChainedStream(joints, out_segments)
 
 
 def _background_join(background: Sequence[Piece], gap: int, fps: float,
