@@ -1,6 +1,6 @@
-"""The object-free spotters by name: each :class:`SpotterKind` names its spotter class, the
-model part it runs on (what a model file's spotter section holds), how that part is read and
-written, and its trainer. ``edge_app.runtime.build.make_spotter``, ``edge-app train``,
+"""The object-free spotters by name: each :class:`SpotterKind` says how its model part (what a
+model file's spotter section holds) is read and written, how a running spotter is made on it,
+and its trainer. ``edge_app.runtime.build.make_spotter``, ``edge-app train``,
 ``edge-app evaluate-stream`` and ``edge_app.modelfile`` find a spotter here, never by an
 if-chain of names. One is registered: ``decoding`` (its part is a stream model, trained on
 continuous recordings, or on synthetic streams chained from the segments for a model of
@@ -30,15 +30,12 @@ Trainer = Callable[..., tuple[Any, dict[str, Any]]]
 @dataclass(frozen=True)
 class SpotterKind:
     """One spotter: ``name`` (``recognition.spotter``, ``train --spotter``, the model file's
-    spotter ``kind``), ``version`` of its model part's payload, its spotter class, the model
-    part's class with its ``read``/``write`` (arrays + JSON payload), ``make`` (the recogniser,
-    the part and the config's settings block, None: the defaults → a running spotter) and
-    ``train``."""
+    spotter ``kind``), ``version`` of its model part's payload, the model part's
+    ``read``/``write`` (arrays + JSON payload), ``make`` (the recogniser, the part and the
+    config's settings block, None: the defaults → a running spotter) and ``train``."""
 
     name: str
     version: int
-    spotter: type
-    model_part: type
     read: Callable[[Arrays, dict[str, Any], str], Any]
     write: Callable[[Any], tuple[Arrays, dict[str, Any]]]
     make: Callable[[Recogniser, Any, Any], Spotter]
@@ -52,8 +49,7 @@ def _make_decoding(recogniser: Recogniser, part: StreamModel, settings: Any) -> 
 
 
 SPOTTERS: dict[str, SpotterKind] = {
-    "decoding": SpotterKind("decoding", 2, DecodingSpotter, StreamModel,
-                            read=StreamModel.from_file, write=StreamModel.to_file,
+    "decoding": SpotterKind("decoding", 2, read=StreamModel.from_file, write=StreamModel.to_file,
                             make=_make_decoding, train=train_decoding),
 }
 DEFAULT = "decoding"
