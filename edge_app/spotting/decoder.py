@@ -300,7 +300,8 @@ class OnlineDecoder:
         return hit
 
     def _log_prior(self, dur_s: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """(A, n) duration log-prior of every action (``Duration.log_prob``, all at once)."""
+        """(A, n) unnormalised duration log-prior of every action: −½ z² of its log-normal
+        :class:`Duration`, −inf outside [lo_s, hi_s]."""
         d = np.maximum(dur_s, 1e-6)[None, :]
         z = (np.log(d) - self._mu) / self._sd
         out: npt.NDArray[np.float64] = np.where((d >= self._lo) & (d <= self._hi), -0.5 * z * z,
