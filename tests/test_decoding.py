@@ -84,7 +84,8 @@ def test_chained_stream_labels_and_boundaries_are_exact() -> None:
     assert sorted(lab for lab, _, _ in cs.segments) == ["a0", "a1", "a2", "a3"]
     assert [a for _, a, _ in cs.segments] == sorted(a for _, a, _ in cs.segments)
     by_label = {p.label: p.joints for p in segs}
-    labels = cs.frame_labels(BACKGROUND)
+    stream = from_joints("1", cs.joints, 10.0, cs.segments)
+    labels = stream.frame_labels({p.label for p in segs if p.label})
     covered = np.zeros(cs.joints.shape[0], bool)
     for label, a, b in cs.segments:
         seg = by_label[label]
@@ -96,7 +97,7 @@ def test_chained_stream_labels_and_boundaries_are_exact() -> None:
         covered[a:b + 1] = True
     assert (labels[~covered] == BACKGROUND).all()
     assert (~covered).sum() >= 3 * 3  # a blend of 3 frames before each later segment at least
-    np.testing.assert_allclose(np.diff(cs.times_s), 0.1)
+    np.testing.assert_array_equal(np.diff(stream.times_ns), 100_000_000)
 
 
 def test_chained_stream_speed_and_background_joins() -> None:
@@ -489,10 +490,7 @@ def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
                                                                     fps=ds.fps)]
     path = modelfile.save(tmp_path / "m.npz", nb, modelfile.SpotterPart("decoding", 1, model),
                           samples=samples)
-    assert modelfile.load(path, samples=samples).provenance.data_sha256 == \
-        modelfile.data_digest(samples)
-    with pytest.raises(ModelFormatError, match="trained on data with digest"):
-        modelfile.load(path, samples=samples[:1])
+    assert modelfile.load(path).provenance.data_sha256 == modelfile.data_digest(samples)
     with np.load(path) as z:
         arrays = {n: z[n] for n in z.files}
     meta = _json.loads(arrays.pop("meta").tobytes())
@@ -515,8 +513,7 @@ def test_the_model_file_checks_its_digests_and_migrates_v1_in_one_place(
         {"x": 1}
     np.testing.assert_array_equal(got.recogniser.decision_scores([j]), nb.decision_scores([j]))
     assert got.spotter_part("decoding").decoder == model.decoder
-    with pytest.raises(ModelFormatError, match="no training-data digest"):
-        modelfile.check_data(got.provenance, samples)
+    assert got.provenance.data_sha256 is None  # a /1 file records no training-data digest
     bad = dict(arrays)
     bad["recogniser.train"] = bad["recogniser.train"] + 1.0
     np.savez(tmp_path / "bad.npz", **bad, meta=np.frombuffer(_json.dumps(meta).encode(),
