@@ -181,9 +181,13 @@ class StreamTraining:
 # decoder's own). The tuning budget (3600 s of held-out stream per evaluation) bounds the
 # tuner's cost whatever the recorded time; every frame is scored (rate_hz 0): an internal rate
 # of 15 Hz cost 0.020 inner F1 on 30 fps recordings for 2.2x less CPU
-# (benchmarks/stream_scaling.py), so it stays a setting for hours of recordings.
+# (benchmarks/stream_scaling.py), so it stays a setting for hours of recordings. The tuner's
+# evaluations decode at 15 Hz (tune_rate_hz): the same inner F1 as at every frame on 4 x 0.5
+# min of 30 fps recordings (0.968) and 0.990 against 0.980 on 4 x 1.5 min, for 2.4x less
+# tuning CPU (the decoder's scores are per second, so its settings carry over to every frame).
 CHOSEN = StreamTraining(PoolOptions(search="hnsw"), synthetic_per_subject=2, max_delay_s=0.5,
-                        verifier=True, verifier_tune=True, rate_hz=0.0, tune_budget_s=3600.0)
+                        verifier=True, verifier_tune=True, rate_hz=0.0, tune_budget_s=3600.0,
+                        tune_rate_hz=15.0)
 
 # the decoder's settings the tuner searches, and the values of each
 GRID: dict[str, tuple[float, ...]] = {
