@@ -126,7 +126,13 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     t0 = time.perf_counter()
     with Engine(EngineOptions(jobs), show=False) as engine:
         stages["engine_start"] = time.perf_counter() - t0
-        for held in SUBJECTS if job == "loso" else ("",):
+        if job == "loso-folds":  # as evaluate-stream --protocol loso: a fold per task
+            for got, res in engine.map(_fold, list(SUBJECTS), (samples, recs, opt),
+                                       label="folds", show=False):
+                for k, v in got.items():
+                    stages[k] = stages.get(k, 0.0) + v
+                results += res
+        for held in SUBJECTS if job == "loso" else ("",) if job == "train" else ():
             model, report = train_stream_model(
                 [s for s in samples if s.subject != held],
                 [r for r in recs if r.subject != held], JS, opt, cache=cache, progress=False,
@@ -150,11 +156,38 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     if job == "train":
         out["inner_f1"] = round(deployed_f1(report), 4)
         out["inner_f1_decoder"] = report.inner["real"]["f1"]
-    if job == "loso":
+    out["peak_mb_children"] = round(
+        resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
+    if job in ("loso", "loso-folds"):
         sc = score(results, 30.0, 0.5)
         out.update(f1=round(sc.f1, 4), precision=round(sc.precision, 4),
                    recall=round(sc.recall, 4))
     return out
+
+
+def _fold(shared: tuple[list[Any], list[Any], Any], held: str
+          ) -> tuple[dict[str, float], list[Any]]:
+    """One LOSO fold (a task of ``loso-folds``): the training on the other subjects, serially,
+    and the held-out recording decoded → (seconds per stage, results)."""
+    from drivers.skeleton_dataset import Segment
+    from edge_app.spotting.decoder import decode
+    from edge_app.spotting.stream_training import DescriptorCache, train_stream_model
+
+    samples, recs, opt = shared
+    cache = DescriptorCache()
+    model, report = train_stream_model([s for s in samples if s.subject != held],
+                                       [r for r in recs if r.subject != held], JS, opt,
+                                       cache=cache, progress=False)
+    stages = dict(report.seconds)
+    t = time.perf_counter()
+    results = []
+    for r in (x for x in recs if x.subject == held):
+        s = cache.at_rate(r, model.rate_hz, model.features, JS)
+        costs = model.costs(cache.get(s, model.features, JS))
+        results.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder),
+                        [Segment(r.name, *g) for g in r.segments]))
+    stages["test_decoding"] = time.perf_counter() - t
+    return stages, results
 
 
 def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, job: str
@@ -208,11 +241,14 @@ def render(res: dict[str, Any]) -> str:
     exps = table(["settings", "job", "total", *stages],
                  [[s, j, exponent(rows, s, j, "total"),
                    *[exponent(rows, s, j, st) for st in stages]]
-                  for s in dict.fromkeys(r["setting"] for r in rows) for j in ("loso", "train")])
+                  for s in dict.fromkeys(r["setting"] for r in rows)
+                  for j in dict.fromkeys(r["job"] for r in rows)])
     return ("## Stream training against recorded time (issue 29)\n\n"
             f"{stamp_md(res['meta'])}\n\n{len(res['subjects'])} KARD subjects, one recording "
-            "each; LOSO = four trainings on three subjects + the held-out recording decoded; "
-            f"train = one on all four.\n\n{body}\n\nGrowth exponent (log(t_longest / "
+            "each; LOSO = four trainings on three subjects + the held-out recording decoded "
+            "(loso: one fold after another, the tuner's decodings on the workers; loso-folds: "
+            "a fold per worker, as evaluate-stream runs them; seconds per stage summed over "
+            f"the folds); train = one on all four.\n\n{body}\n\nGrowth exponent (log(t_longest / "
             f"t_shortest) / log of the length ratio), total and per stage:\n\n{exps}\n")
 
 
@@ -222,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plan", default="chosen:train:1,chosen:train:4,15hz:train:1,"
                    "chosen:train:2,chosen:loso:1,chosen:loso:4",
                    help="rows, in order: SETTING:JOB:LENGTH,... (settings "
-                   f"{', '.join(SETTINGS)}; jobs loso, train; length × --minutes)")
+                   f"{', '.join(SETTINGS)}; jobs loso, loso-folds (a fold per worker, as "
+                   "evaluate-stream --protocol loso --jobs N), train; length × --minutes)")
     p.add_argument("--root", help="an imported KARD folder (default: imported from shared)")
     p.add_argument("--row", help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, help=argparse.SUPPRESS)
