@@ -108,9 +108,7 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
          jobs: int | None = None, tune_rate: float | None = None) -> dict[str, Any]:
     """One measurement (in this process): 'loso' or 'train' (the tuner's decodings on a
     local cluster of ``jobs`` workers, None: here)."""
-    from drivers.skeleton_dataset import Segment
     from edge_app.parallel import Engine, EngineOptions
-    from edge_app.spotting.decoder import decode
     from edge_app.spotting.stream_eval import score
     from edge_app.spotting.stream_training import (
         DescriptorCache,
@@ -132,7 +130,8 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
                 for k, v in got.items():
                     stages[k] = stages.get(k, 0.0) + v
                 results += res
-        for held in SUBJECTS if job == "loso" else ("",) if job == "train" else ():
+        # loso: the folds one after another here; train: one training on all ("" held out)
+        for held in {"loso": SUBJECTS, "train": ("",)}.get(job, ()):
             model, report = train_stream_model(
                 [s for s in samples if s.subject != held],
                 [r for r in recs if r.subject != held], JS, opt, cache=cache, progress=False,
@@ -140,11 +139,7 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
             for k, v in report.seconds.items():
                 stages[k] = stages.get(k, 0.0) + v
             t = time.perf_counter()
-            for r in (x for x in recs if x.subject == held):
-                s = cache.at_rate(r, model.rate_hz, model.features, JS)
-                costs = model.costs(cache.get(s, model.features, JS))
-                dets = decode(s.times_ns, s.seqs, costs, model.classes, model.decoder)
-                results.append((dets, [Segment(r.name, *g) for g in r.segments]))
+            results += _decode_held(model, recs, held, cache)
             stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
     out = {"minutes": minutes, "job": job, "jobs": jobs or 1,
            "frames": int(sum(r.seqs.size for r in recs)),
@@ -169,8 +164,6 @@ def _fold(shared: tuple[list[Any], list[Any], Any], held: str
           ) -> tuple[dict[str, float], list[Any]]:
     """One LOSO fold (a task of ``loso-folds``): the training on the other subjects, serially,
     and the held-out recording decoded → (seconds per stage, results)."""
-    from drivers.skeleton_dataset import Segment
-    from edge_app.spotting.decoder import decode
     from edge_app.spotting.stream_training import DescriptorCache, train_stream_model
 
     samples, recs, opt = shared
@@ -180,14 +173,23 @@ def _fold(shared: tuple[list[Any], list[Any], Any], held: str
                                        cache=cache, progress=False)
     stages = dict(report.seconds)
     t = time.perf_counter()
-    results = []
+    results = _decode_held(model, recs, held, cache)
+    stages["test_decoding"] = time.perf_counter() - t
+    return stages, results
+
+
+def _decode_held(model: Any, recs: list[Any], held: str, cache: Any) -> list[Any]:
+    """The held-out subject's recordings decoded by ``model``: (detections, truth) each."""
+    from drivers.skeleton_dataset import Segment
+    from edge_app.spotting.decoder import decode
+
+    out = []
     for r in (x for x in recs if x.subject == held):
         s = cache.at_rate(r, model.rate_hz, model.features, JS)
         costs = model.costs(cache.get(s, model.features, JS))
-        results.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder),
-                        [Segment(r.name, *g) for g in r.segments]))
-    stages["test_decoding"] = time.perf_counter() - t
-    return stages, results
+        out.append((decode(s.times_ns, s.seqs, costs, model.classes, model.decoder),
+                    [Segment(r.name, *g) for g in r.segments]))
+    return out
 
 
 def _child(args: argparse.Namespace, root: Path, minutes: float, setting: str, job: str

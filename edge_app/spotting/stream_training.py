@@ -84,6 +84,12 @@ class LabelledStream:
             out[m] = label if label in vocabulary else OTHER
         return out.astype(str)
 
+    def kept(self, keep: npt.NDArray[np.bool_]) -> LabelledStream:
+        """The frames ``keep`` (T,) marks, with the same truth (frame numbers, so the
+        boundaries stay exact in time)."""
+        return replace(self, joints=self.joints[keep], times_ns=self.times_ns[keep],
+                       seqs=self.seqs[keep])
+
 
 def from_recording(rec: Recording, joint_set: str, name: str = "") -> LabelledStream:
     """The frames of a recording that have a skeleton, in ``joint_set``."""
@@ -253,7 +259,7 @@ class DescriptorCache:
         keep = keep_frames(s.times_ns, rate_hz)
         if keep.all():
             return s
-        out = replace(s, joints=s.joints[keep], times_ns=s.times_ns[keep], seqs=s.seqs[keep])
+        out = s.kept(keep)
         self._d[(id(out.joints), cfg, joint_set)] = (out.joints, self.get(s, cfg, joint_set)[keep])
         return out
 
@@ -527,9 +533,7 @@ def decimated(val: Validation, rate_hz: float) -> Validation:
     out: Validation = []
     for s, c in val:
         keep = keep_frames(s.times_ns, rate_hz)
-        out.append((s, c) if keep.all() else
-                   (replace(s, joints=s.joints[keep], times_ns=s.times_ns[keep],
-                            seqs=s.seqs[keep]), c[keep]))
+        out.append((s, c) if keep.all() else (s.kept(keep), c[keep]))
     return out
 
 
