@@ -616,14 +616,15 @@ def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
 def retune_for_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
                         groups: Sequence[Sequence[str]], grid: Grid, show: bool = True,
                         decodings: Decodings | None = None) -> tuple[DecoderParams, int]:
-    """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, one round (a
-    second changed nothing on the everyday build, 19 against 36 evaluations, and costs
-    evaluate-stream ~13 s): (settings, evaluations)."""
-    with prog.bar(max_evaluations(grid, 1), "stream training: eagerness for the verifier",
+    """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, two rounds as the
+    decoder's (one stopped the everyday build at bias −3, nested F1 0.568, where the second
+    round's bias −1 gives 0.620; on UTKinect the second changes nothing):
+    (settings, evaluations)."""
+    with prog.bar(max_evaluations(grid, 2), "stream training: eagerness for the verifier",
                   "setting", show) as b:
         got = tune(params, grid,
                    lambda p: nested_verifier(val, classes, p, groups, decodings)[0].score.f1,
-                   rounds=1,
+                   rounds=2,
                    on_evaluation=lambda: b.update(1))
     return got.settings, got.evaluations
 
