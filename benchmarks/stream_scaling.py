@@ -110,11 +110,7 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
     local cluster of ``jobs`` workers, None: here)."""
     from edge_app.parallel import Engine, EngineOptions
     from edge_app.spotting.stream_eval import score
-    from edge_app.spotting.stream_training import (
-        DescriptorCache,
-        deployed_f1,
-        train_stream_model,
-    )
+    from edge_app.spotting.stream_training import DescriptorCache, deployed_f1
 
     samples, recs = _data(root, minutes)
     opt = _options(rate, budget, tune_rate)
@@ -132,15 +128,10 @@ def _row(root: Path, minutes: float, rate: float | None, budget: float | None, j
                 results += res
         # loso: the folds one after another here; train: one training on all ("" held out)
         for held in {"loso": SUBJECTS, "train": ("",)}.get(job, ()):
-            model, report = train_stream_model(
-                [s for s in samples if s.subject != held],
-                [r for r in recs if r.subject != held], JS, opt, cache=cache, progress=False,
-                engine=engine)
-            for k, v in report.seconds.items():
+            got, res, report = _train_and_decode(samples, recs, opt, held, cache, engine)
+            for k, v in got.items():
                 stages[k] = stages.get(k, 0.0) + v
-            t = time.perf_counter()
-            results += _decode_held(model, recs, held, cache)
-            stages["test_decoding"] = stages.get("test_decoding", 0.0) + time.perf_counter() - t
+            results += res
     out = {"minutes": minutes, "job": job, "jobs": jobs or 1,
            "frames": int(sum(r.seqs.size for r in recs)),
            "rate_hz": opt.rate_hz if hasattr(opt, "rate_hz") else 0.0,
@@ -164,18 +155,28 @@ def _fold(shared: tuple[list[Any], list[Any], Any], held: str
           ) -> tuple[dict[str, float], list[Any]]:
     """One LOSO fold (a task of ``loso-folds``): the training on the other subjects, serially,
     and the held-out recording decoded → (seconds per stage, results)."""
-    from edge_app.spotting.stream_training import DescriptorCache, train_stream_model
+    from edge_app.spotting.stream_training import DescriptorCache
 
     samples, recs, opt = shared
-    cache = DescriptorCache()
+    stages, results, _ = _train_and_decode(samples, recs, opt, held, DescriptorCache())
+    return stages, results
+
+
+def _train_and_decode(samples: list[Any], recs: list[Any], opt: Any, held: str, cache: Any,
+                      engine: Any = None) -> tuple[dict[str, float], list[Any], Any]:
+    """The stream training without subject ``held`` (its decodings on ``engine``, None:
+    here) and ``held``'s recordings decoded → (seconds per stage, results, report)."""
+    from edge_app.parallel import SERIAL
+    from edge_app.spotting.stream_training import train_stream_model
+
     model, report = train_stream_model([s for s in samples if s.subject != held],
                                        [r for r in recs if r.subject != held], JS, opt,
-                                       cache=cache, progress=False)
+                                       cache=cache, progress=False, engine=engine or SERIAL)
     stages = dict(report.seconds)
     t = time.perf_counter()
     results = _decode_held(model, recs, held, cache)
     stages["test_decoding"] = time.perf_counter() - t
-    return stages, results
+    return stages, results, report
 
 
 def _decode_held(model: Any, recs: list[Any], held: str, cache: Any) -> list[Any]:

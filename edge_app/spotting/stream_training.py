@@ -205,6 +205,8 @@ GRID: dict[str, tuple[float, ...]] = {
     "min_confidence": (0.0, 0.05, 0.1, 0.2, 0.3)}
 # tuned again on the verifier's nested F1 (a decoder that finds more, for the verifier to sort)
 EAGERNESS = ("bias", "rate_bias", "min_confidence")
+# coordinate-ascent rounds of both tunings (the decoder's, then the eagerness for the verifier)
+ROUNDS = 2
 
 
 @dataclass
@@ -576,7 +578,7 @@ def excerpt(s: LabelledStream, a: int, b: int) -> LabelledStream:
 
 # -- the tuner's uses --------------------------------------------------------------------------
 def tune_decoder(val: Validation, classes: Sequence[str], start: DecoderParams, grid: Grid,
-                 show: bool = True, rounds: int = 2, decodings: Decodings | None = None
+                 show: bool = True, rounds: int = ROUNDS, decodings: Decodings | None = None
                  ) -> tuple[DecoderParams, float, int]:
     """The decoder's settings of ``grid`` with the best pooled F1@0.5 over ``val``: (settings,
     F1, evaluations)."""
@@ -616,16 +618,15 @@ def fit_deployed_verifier(rows: Sequence[Row], nested: NestedVerifier,
 def retune_for_verifier(val: Validation, classes: Sequence[str], params: DecoderParams,
                         groups: Sequence[Sequence[str]], grid: Grid, show: bool = True,
                         decodings: Decodings | None = None) -> tuple[DecoderParams, int]:
-    """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, two rounds as the
-    decoder's (one stopped the everyday build at bias −3, nested F1 0.568, where the second
+    """The decoder's eagerness (``grid``) tuned on the verifier's nested F1, :data:`ROUNDS` as
+    the decoder's (one stopped the everyday build at bias −3, nested F1 0.568, where the second
     round's bias −1 gives 0.620; on UTKinect the second changes nothing):
     (settings, evaluations)."""
-    with prog.bar(max_evaluations(grid, 2), "stream training: eagerness for the verifier",
+    with prog.bar(max_evaluations(grid, ROUNDS), "stream training: eagerness for the verifier",
                   "setting", show) as b:
         got = tune(params, grid,
                    lambda p: nested_verifier(val, classes, p, groups, decodings)[0].score.f1,
-                   rounds=2,
-                   on_evaluation=lambda: b.update(1))
+                   rounds=ROUNDS, on_evaluation=lambda: b.update(1))
     return got.settings, got.evaluations
 
 
